@@ -1,0 +1,60 @@
+"""The one clock: wall time on a real crane, the plant's published sim clock in simulation.
+
+Services ask `clock.now()` and `clock.sleep(dt)`; with source = "sim" both follow loader/sim/clock,
+so the whole stack (watchdogs included) runs as fast as the plant does.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+
+class WallClock:
+    source = "wall"
+
+    def __init__(self, stopping: threading.Event):
+        self._stopping = stopping
+
+    def now(self) -> float:
+        return time.time()
+
+    def sleep_until(self, t: float) -> bool:
+        """Wait until time t; False if the service is stopping."""
+        remaining = t - time.time()
+        return not self._stopping.wait(remaining) if remaining > 0 else not self._stopping.is_set()
+
+    def sleep(self, dt: float) -> bool:
+        return self.sleep_until(self.now() + dt)
+
+
+class SimClock:
+    """Time from the plant's clock messages; before the first message it reads 0."""
+
+    source = "sim"
+
+    def __init__(self, stopping: threading.Event):
+        self._stopping = stopping
+        self._now = 0.0
+        self._cond = threading.Condition()
+
+    def advance(self, t: float) -> None:
+        with self._cond:
+            self._now = t  # a reset plant goes back in time; follow it
+            self._cond.notify_all()
+
+    def now(self) -> float:
+        return self._now
+
+    def sleep_until(self, t: float) -> bool:
+        with self._cond:
+            while self._now < t and not self._stopping.is_set():
+                # wake up regularly so a stopped plant does not block shutdown
+                self._cond.wait(0.05)
+        return not self._stopping.is_set()
+
+    def sleep(self, dt: float) -> bool:
+        return self.sleep_until(self.now() + dt)
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()

@@ -1,0 +1,336 @@
+"""The shell every service runs in: session, typed keys, health, liveliness, clock, shutdown."""
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import signal
+import threading
+import time
+from typing import Any, Callable, TypeVar
+
+import zenoh
+
+from schemas import codec, keys
+
+from . import config as cfg
+from .clock import SimClock, WallClock
+from .logs import get_logger
+from .session import open_session
+
+S = TypeVar("S")
+
+
+@dataclasses.dataclass
+class Counters:
+    messages_in: int = 0
+    messages_out: int = 0
+    malformed: int = 0
+    errors: int = 0
+    dropped: int = 0
+    last_processing_ms: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class NoSettings:
+    pass
+
+
+class Publisher:
+    """Puts one key's messages: typed (encoded through the key's message type) or raw CDR bytes."""
+
+    def __init__(self, service: "Service", key: keys.Key, expr: str):
+        self.key = key
+        self.expr = expr
+        self._service = service
+        self._pub = service.session.declare_publisher(expr)
+
+    def put(self, msg: Any) -> None:
+        if msg.__msgtype__ != self.key.msgtype:
+            raise TypeError(f"{self.key.name} carries {self.key.msgtype}, not {msg.__msgtype__}")
+        # serialize_cdr returns a view of a fresh bytearray: hand zenoh that buffer, no copy
+        self.put_raw(codec.encode(msg).obj)
+
+    def put_raw(self, payload: bytes | bytearray) -> None:
+        self._pub.put(payload)
+        self._service.counters.messages_out += 1
+
+
+class Subscription:
+    """Received samples go to a bounded queue and a worker thread calls the handler.
+
+    latest=True keeps only the newest sample (a slow consumer skips stale frames); otherwise
+    samples queue up to `queue` deep and overflow is counted as dropped.
+    """
+
+    def __init__(self, service, key, expr, handler, *, raw, latest, queue, inline):
+        self.key = key
+        self._service = service
+        self._handler = handler
+        self._raw = raw
+        self._inline = inline
+        self._queue: collections.deque = collections.deque(maxlen=1 if latest else None)
+        self._limit = 1 if latest else queue
+        self._latest = latest
+        self._ready = threading.Condition()
+        if not inline:
+            self._worker = threading.Thread(target=self._work, name=f"sub:{key.name}", daemon=True)
+            self._worker.start()
+        self._sub = service.session.declare_subscriber(expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        item = (sample.payload.to_bytes(), str(sample.key_expr))
+        if self._inline:
+            self._service._handle(self.key, self._handler, item, self._raw)
+            return
+        with self._ready:
+            if not self._latest and len(self._queue) >= self._limit:
+                self._service.counters.dropped += 1
+                return
+            if self._latest and self._queue:
+                self._service.counters.dropped += 1
+            self._queue.append(item)
+            self._ready.notify()
+
+    def _work(self) -> None:
+        stopping = self._service.stopping
+        while not stopping.is_set():
+            with self._ready:
+                while not self._queue and not stopping.is_set():
+                    self._ready.wait(0.1)
+                if stopping.is_set():
+                    return
+                item = self._queue.popleft()
+            self._service._handle(self.key, self._handler, item, self._raw)
+
+    def wake(self) -> None:
+        with self._ready:
+            self._ready.notify_all()
+
+
+class Service:
+    """One process of the stack.
+
+        svc = Service("clustering", Settings, argv)
+        out = svc.publisher("clusters")
+        svc.subscribe("logs", lambda msg: out.put(...))
+        svc.run()
+    """
+
+    def __init__(
+        self,
+        name: str,
+        settings_type: type[S] = NoSettings,
+        argv: list[str] | None = None,
+        *,
+        add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+    ):
+        parser = argparse.ArgumentParser(prog=f"{name}", description=f"loader service {name}")
+        parser.add_argument("--config", help=f"deployment file (default ${cfg.CONFIG_ENV} or config/sim.toml)")
+        parser.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
+        if add_arguments:
+            add_arguments(parser)
+        self.args = parser.parse_args(argv)
+        self.name = name
+        self.config_file = cfg.config_path(self.args.config)
+        self.document = cfg.load_file(self.config_file)
+        source = str(self.config_file)
+        self.settings: S = cfg.section(self.document, name, settings_type, source)
+        logging_settings = cfg.section(self.document, "logging", cfg.LoggingSettings, source)
+        self.log = get_logger(name, self.args.log_level or logging_settings.level, logging_settings.format)
+        self.zenoh_settings = cfg.zenoh_settings(self.document, source)
+        clock_settings = cfg.section(self.document, "clock", cfg.ClockSettings, source)
+
+        self.counters = Counters()
+        self.stopping = threading.Event()
+        self.started = time.monotonic()
+        self.status = "starting"
+        self._subscriptions: list[Subscription] = []
+        self._threads: list[threading.Thread] = []
+        self._closed = False
+
+        self.session = open_session(self.zenoh_settings)
+        if clock_settings.source == "sim":
+            self.clock: WallClock | SimClock = SimClock(self.stopping)
+            self.subscribe("sim_clock", lambda m: self.clock.advance(m.clock.sec + m.clock.nanosec * 1e-9),
+                           inline=True, count=False)
+        else:
+            self.clock = WallClock(self.stopping)
+        self._token = self.session.liveliness().declare_token(keys.lookup("alive").format(service=name))
+        self._health = self.session.declare_queryable(
+            keys.lookup("health").format(service=name), self._on_health_query
+        )
+
+    # --- configuration shared between services (crane limits, cameras, ...)
+    def section(self, name: str, settings_type: type[S]) -> S:
+        return cfg.section(self.document, name, settings_type, str(self.config_file))
+
+    # --- keys
+    def _expr(self, key: keys.Key, fields: dict[str, str]) -> str:
+        return key.format(**fields) if fields else key.expr
+
+    def publisher(self, name: str, **fields: str) -> Publisher:
+        key = keys.lookup(name)
+        if key.kind != "topic":
+            raise keys.UnknownKeyError(f"key {name!r} is a {key.kind}, not a topic")
+        return Publisher(self, key, self._expr(key, fields))
+
+    def subscribe(
+        self,
+        name: str,
+        handler: Callable[..., Any],
+        *,
+        raw: bool = False,
+        latest: bool = False,
+        queue: int = 64,
+        inline: bool = False,
+        count: bool = True,
+        **fields: str,
+    ) -> Subscription:
+        """Call handler(msg) for each message on a key (raw=True: handler(payload_bytes, key_expr))."""
+        key = keys.lookup(name)
+        if key.kind != "topic":
+            raise keys.UnknownKeyError(f"key {name!r} is a {key.kind}, not a topic")
+        handle = handler if count else _Uncounted(handler)
+        sub = Subscription(self, key, self._expr(key, fields), handle,
+                           raw=raw, latest=latest, queue=queue, inline=inline)
+        self._subscriptions.append(sub)
+        return sub
+
+    def _handle(self, key: keys.Key, handler, item: tuple[bytes, str], raw: bool) -> None:
+        payload, expr = item
+        counted = not isinstance(handler, _Uncounted)
+        if counted:
+            self.counters.messages_in += 1
+        if raw:
+            args: tuple = (payload, expr)
+        else:
+            try:
+                args = (codec.decode(payload, key.msgtype),)
+            except codec.DecodeError as exc:
+                self.counters.malformed += 1
+                self.log.warning("malformed payload", extra={"key": expr, "bytes": len(payload), "error": str(exc)})
+                return
+        started = time.perf_counter()
+        try:
+            handler(*args)
+        except MalformedMessage as exc:
+            self.counters.malformed += 1
+            self.log.warning("malformed message", extra={"key": expr, "error": str(exc)})
+        except Exception:
+            self.counters.errors += 1
+            self.log.exception("handler failed", extra={"key": expr})
+        finally:
+            if counted:
+                self.counters.last_processing_ms = (time.perf_counter() - started) * 1e3
+
+    def query(self, name: str, timeout: float = 2.0, **fields: str) -> list[Any]:
+        """Ask a queryable key; decoded replies (errors are skipped)."""
+        key = keys.lookup(name)
+        if key.kind != "queryable":
+            raise keys.UnknownKeyError(f"key {name!r} is a {key.kind}, not a queryable")
+        replies = []
+        for reply in self.session.get(self._expr(key, fields), timeout=timeout):
+            if reply.ok is not None:
+                replies.append(codec.decode(reply.ok.payload.to_bytes(), key.msgtype))
+        return replies
+
+    # --- health
+    def health_message(self) -> Any:
+        c = self.counters
+        return codec.msgtype("loader_msgs/msg/ServiceHealth")(
+            header=codec.header(self.clock.now(), self.name),
+            service=self.name,
+            status=self.status,
+            messages_in=c.messages_in,
+            messages_out=c.messages_out,
+            malformed=c.malformed,
+            errors=c.errors,
+            last_processing_ms=c.last_processing_ms,
+            uptime_s=time.monotonic() - self.started,
+            detail=f"dropped={c.dropped}",
+        )
+
+    def _on_health_query(self, query: zenoh.Query) -> None:
+        query.reply(query.key_expr, codec.encode(self.health_message()).obj)
+
+    # --- time
+    def every(self, period_s: float, fn: Callable[[], Any], name: str = "timer") -> threading.Thread:
+        """Call fn every period_s of the service clock (sim or wall), on its own thread."""
+
+        def loop() -> None:
+            next_t = self.clock.now() + period_s
+            while self.clock.sleep_until(next_t):
+                try:
+                    fn()
+                except Exception:
+                    self.counters.errors += 1
+                    self.log.exception("timer failed", extra={"timer": name})
+                now = self.clock.now()
+                next_t += period_s
+                if next_t < now - period_s:  # fell behind (or the clock jumped): skip, don't burst
+                    next_t = now + period_s
+
+        thread = threading.Thread(target=loop, name=name, daemon=True)
+        self._threads.append(thread)
+        thread.start()
+        return thread
+
+    def thread(self, fn: Callable[[], Any], name: str = "worker") -> threading.Thread:
+        """Run fn on a thread that the service joins at shutdown (fn should watch svc.stopping)."""
+        thread = threading.Thread(target=fn, name=name, daemon=True)
+        self._threads.append(thread)
+        thread.start()
+        return thread
+
+    # --- lifetime
+    def run(self, until: Callable[[], bool] | None = None) -> None:
+        """Serve until SIGINT/SIGTERM (or until() is true), then close cleanly."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stop())
+        self.status = "ok"
+        self.log.info("up", extra={"config": str(self.config_file), "clock": self.clock.source})
+        try:
+            while not self.stopping.wait(0.1):
+                if until is not None and until():
+                    break
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        self.status = "stopping"
+        self.stopping.set()
+        if isinstance(self.clock, SimClock):
+            self.clock.wake()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self.stop()
+        self._closed = True
+        for sub in self._subscriptions:
+            sub.wake()
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=2.0)
+        # zenoh-python hangs at exit if a session with callback subscribers is left open
+        self.session.close()
+        self.log.info("stopped", extra=dataclasses.asdict(self.counters))
+
+    def __enter__(self) -> "Service":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class MalformedMessage(ValueError):
+    """Raise from a handler when a message decodes but its content is unusable (counted as malformed)."""
+
+
+class _Uncounted:
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, *args):
+        return self.fn(*args)

@@ -1,0 +1,144 @@
+"""The one table of every Zenoh key, in the style of openpilot's cereal/services.py.
+
+Each row: the key expression, its message type, its nominal rate (Hz, 0 = on event), whether the
+recorder writes it to MCAP, and its kind (a published topic, a queryable, or a liveliness token).
+Publishing, subscribing or querying a key that is not here is an error (see `lookup`).
+`{service}` in a key is filled with a service's name.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+Kind = Literal["topic", "queryable", "liveliness"]
+
+
+@dataclass(frozen=True)
+class Key:
+    name: str
+    expr: str
+    msgtype: str
+    rate_hz: float
+    recorded: bool
+    kind: Kind = "topic"
+    doc: str = ""
+
+    def format(self, **fields: str) -> str:
+        return self.expr.format(**fields)
+
+
+class UnknownKeyError(KeyError):
+    pass
+
+
+def _table(*rows: tuple) -> dict[str, Key]:
+    table = {}
+    for row in rows:
+        key = Key(*row)
+        if key.name in table:
+            raise ValueError(f"key table: duplicate name {key.name!r}")
+        table[key.name] = key
+    return table
+
+
+# name, key expression, message type, rate Hz, recorded, kind, what it carries
+KEYS: dict[str, Key] = _table(
+    # --- simulation only (the plant stands in for the hardware); never read by the pipeline
+    ("sim_clock", "loader/sim/clock", "rosgraph_msgs/msg/Clock", 100, True, "topic",
+     "the plant's simulated time; services follow it when clock.source = 'sim'"),
+    ("sim_command", "loader/sim/command", "loader_msgs/msg/SimCommand", 0, True, "topic",
+     "reset the plant to a scene, pause, resume (evaluation, datasets)"),
+    ("sim_truth_logs", "loader/sim/truth/logs", "loader_msgs/msg/LogArray", 5, True, "topic",
+     "true log poses, lengths and diameters"),
+    ("sim_truth_segmentation", "loader/sim/truth/segmentation", "sensor_msgs/msg/Image", 5, False,
+     "topic", "per-pixel object id of the crane camera frame (32SC1, -1 background)"),
+    ("sim_truth_grapple_segmentation", "loader/sim/truth/grapple_segmentation",
+     "sensor_msgs/msg/Image", 5, False, "topic",
+     "per-pixel class of the grapple view (0 background, 1 grapple, 2 grasped log)"),
+    ("sim_truth_grapple", "loader/sim/truth/grapple", "loader_msgs/msg/GrappleState", 5, True,
+     "topic", "true tong opening and number of logs held"),
+    ("sim_truth_joints", "loader/sim/truth/joints", "sensor_msgs/msg/JointState", 50, True, "topic",
+     "every joint of the simulated crane, passive ones included"),
+    # --- cameras
+    ("crane_camera", "loader/camera/crane/rgbd", "loader_msgs/msg/RgbdFrame", 5, True, "topic",
+     "the crane-mounted ZED 2i RGB-D frame"),
+    ("grapple_camera", "loader/camera/grapple/rgbd", "loader_msgs/msg/RgbdFrame", 5, True, "topic",
+     "the crane camera's view of the grapple for counting"),
+    # --- crane actuation (CAN bridge)
+    ("joint_states", "loader/crane/joint_states", "sensor_msgs/msg/JointState", 100, True, "topic",
+     "encoder positions and velocities of the actuated joints"),
+    ("joint_setpoints", "loader/crane/setpoints", "sensor_msgs/msg/JointState", 100, True, "topic",
+     "joint position/velocity setpoints; only the trajectory service may put them"),
+    ("grapple_command", "loader/crane/grapple_command", "loader_msgs/msg/GrappleCommand", 0, True,
+     "topic", "open/close the tongs; only the trajectory service may put it"),
+    ("crane_faults", "loader/crane/faults", "loader_msgs/msg/Fault", 0, True, "topic",
+     "safety faults: stale setpoints, clamps, heartbeat loss, e-stop"),
+    ("estop", "loader/crane/estop", "loader_msgs/msg/EStop", 0, True, "topic",
+     "engage or reset the emergency stop"),
+    # --- perception and planning
+    ("logs", "loader/perception/logs", "loader_msgs/msg/LogArray", 5, True, "topic",
+     "logs found in the crane camera frame, in the base frame"),
+    ("clusters", "loader/clustering/clusters", "loader_msgs/msg/LogClusters", 5, True, "topic",
+     "all piles and the index of the target"),
+    ("target_cluster", "loader/clustering/target", "loader_msgs/msg/LogCluster", 5, True, "topic",
+     "the pile to load next"),
+    ("render_request", "loader/rendering/request", "loader_msgs/msg/RenderRequest", 0, True,
+     "topic", "render this pile now"),
+    ("virtual_depth", "loader/rendering/depth", "loader_msgs/msg/VirtualDepth", 0, True, "topic",
+     "300x300 virtual depth image of the target pile with intrinsics and pose"),
+    ("grasp", "loader/grasp/grasp", "loader_msgs/msg/Grasp", 0, True, "topic",
+     "best grasp in the base frame"),
+    ("grasp_quality", "loader/grasp/quality", "sensor_msgs/msg/Image", 0, True, "topic",
+     "grasp quality map for viewing (mono8)"),
+    ("grapple_state", "loader/counting/grapple_state", "loader_msgs/msg/GrappleState", 5, True,
+     "topic", "estimated tong opening and logs held"),
+    # --- motion
+    ("motion_request", "loader/trajectory/request", "loader_msgs/msg/MotionRequest", 0, True,
+     "topic", "execute a grasp, unload, home, stop"),
+    ("motion_status", "loader/trajectory/status", "loader_msgs/msg/MotionStatus", 0, True, "topic",
+     "phase and outcome of the motion in progress"),
+    ("planned_trajectory", "loader/trajectory/plan", "trajectory_msgs/msg/JointTrajectory", 0,
+     True, "topic", "the time-parameterised joint trajectory about to be streamed"),
+    # --- the loading cycle
+    ("cycle_command", "loader/cycle/command", "loader_msgs/msg/CycleCommand", 0, True, "topic",
+     "start/stop a cycle; only the cycle coordinator may put it"),
+    ("cycle_events", "loader/cycle/events", "loader_msgs/msg/CycleEvent", 0, True, "topic",
+     "every state transition and abort, with its reason"),
+    ("inventory", "loader/cycle/inventory", "loader_msgs/msg/Inventory", 0, True, "topic",
+     "logs loaded so far"),
+    # --- viewing
+    ("markers", "loader/viz/markers", "visualization_msgs/msg/MarkerArray", 5, True, "topic",
+     "logs, piles and grasps as markers for Foxglove"),
+    ("tf", "loader/viz/tf", "tf2_msgs/msg/TFMessage", 10, True, "topic",
+     "crane link transforms from encoder forward kinematics"),
+    # --- every service
+    ("health", "loader/health/{service}", "loader_msgs/msg/ServiceHealth", 0, False, "queryable",
+     "a service's counters, answered on query"),
+    ("alive", "loader/alive/{service}", "", 0, False, "liveliness",
+     "a service's liveliness token"),
+)
+
+
+def lookup(name: str) -> Key:
+    """The table row for a key name; anything not in the table is refused."""
+    try:
+        return KEYS[name]
+    except KeyError:
+        raise UnknownKeyError(f"key {name!r} is not in the key table (schemas/keys.py)") from None
+
+
+def by_expr(expr: str) -> Key:
+    """The table row for a concrete key expression (as seen on the wire)."""
+    for key in KEYS.values():
+        if key.expr == expr:
+            return key
+    for key in KEYS.values():
+        if "{" in key.expr:
+            prefix = key.expr.split("{", 1)[0]
+            if expr.startswith(prefix) and "/" not in expr[len(prefix):]:
+                return key
+    raise UnknownKeyError(f"key expression {expr!r} is not in the key table (schemas/keys.py)")
+
+
+def recorded_keys() -> list[Key]:
+    return [k for k in KEYS.values() if k.recorded and k.kind == "topic"]

@@ -1,0 +1,9 @@
+# Progress of a motion request.
+std_msgs/Header header
+uint64 request_id
+string action
+# the current phase: above_target | descend | close | lift | transfer | open | return | done
+string phase
+# running | done | refused | failed
+string state
+string reason
