@@ -1,0 +1,1 @@
+"""Pile clustering service (thesis 3.2)."""
