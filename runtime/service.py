@@ -5,6 +5,7 @@ import argparse
 import collections
 import dataclasses
 import signal
+import sys
 import threading
 import time
 from typing import Any, Callable, TypeVar
@@ -133,13 +134,17 @@ class Service:
         self.args = parser.parse_args(argv)
         self.name = name
         self.config_file = cfg.config_path(self.args.config)
-        self.document = cfg.load_file(self.config_file)
         source = str(self.config_file)
-        self.settings: S = cfg.section(self.document, name, settings_type, source)
-        logging_settings = cfg.section(self.document, "logging", cfg.LoggingSettings, source)
+        try:
+            self.document = cfg.load_file(self.config_file)
+            self.settings: S = cfg.section(self.document, name, settings_type, source)
+            logging_settings = cfg.section(self.document, "logging", cfg.LoggingSettings, source)
+            self.zenoh_settings = cfg.zenoh_settings(self.document, source)
+            clock_settings = cfg.section(self.document, "clock", cfg.ClockSettings, source)
+        except cfg.ConfigError as exc:
+            sys.stderr.write(f"{name}: refusing to start: {exc}\n")
+            raise SystemExit(2) from None
         self.log = get_logger(name, self.args.log_level or logging_settings.level, logging_settings.format)
-        self.zenoh_settings = cfg.zenoh_settings(self.document, source)
-        clock_settings = cfg.section(self.document, "clock", cfg.ClockSettings, source)
 
         self.counters = Counters()
         self.stopping = threading.Event()
@@ -163,7 +168,12 @@ class Service:
 
     # --- configuration shared between services (crane limits, cameras, ...)
     def section(self, name: str, settings_type: type[S]) -> S:
-        return cfg.section(self.document, name, settings_type, str(self.config_file))
+        try:
+            return cfg.section(self.document, name, settings_type, str(self.config_file))
+        except cfg.ConfigError as exc:
+            sys.stderr.write(f"{self.name}: refusing to start: {exc}\n")
+            self.close()
+            raise SystemExit(2) from None
 
     # --- keys
     def _expr(self, key: keys.Key, fields: dict[str, str]) -> str:

@@ -1,0 +1,91 @@
+"""Starting services as real processes in tests, and a test-side Zenoh session."""
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from runtime import config as cfg
+from runtime.session import open_session
+from schemas import codec, keys
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def session():
+    """A Zenoh session like a service's (same namespace from the environment)."""
+    doc = cfg.load_file()
+    return open_session(cfg.zenoh_settings(doc, "test"))
+
+
+def wait_alive(zsession, service: str, timeout: float = 20.0, proc=None) -> None:
+    expr = keys.lookup("alive").format(service=service)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"{service} exited with {proc.returncode} before it was live")
+        replies = list(zsession.liveliness().get(expr, timeout=0.5))
+        if any(r.ok is not None for r in replies):
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"{service} was not live within {timeout} s")
+
+
+@contextlib.contextmanager
+def running(module: str, *args: str, service: str | None = None, zsession=None,
+            timeout: float = 30.0, env: dict | None = None, check_exit: bool = True):
+    """Run `python -m module args...` until the block ends; it must stop cleanly on SIGTERM."""
+    service = service or module.rsplit(".", 1)[-1]
+    full_env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", **(env or {}))
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, env=full_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    own = zsession is None
+    zsession = zsession or session()
+    try:
+        wait_alive(zsession, service, timeout, proc)
+        yield proc
+    finally:
+        if own:
+            zsession.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                raise AssertionError(f"{module} did not stop within 15 s of SIGTERM")
+        output = proc.stdout.read() if proc.stdout else ""
+        proc.output = output
+        if check_exit and proc.returncode != 0:
+            raise AssertionError(f"{module} exited with {proc.returncode}:\n{output[-4000:]}")
+
+
+def typed_sub(zsession, name: str, **fields):
+    """Subscribe to a key; returns (subscriber, queue of decoded messages)."""
+    key = keys.lookup(name)
+    inbox: queue.Queue = queue.Queue()
+    sub = zsession.declare_subscriber(
+        key.format(**fields) if fields else key.expr,
+        lambda s: inbox.put(codec.decode(s.payload.to_bytes(), key.msgtype)),
+    )
+    return sub, inbox
+
+
+def typed_pub(zsession, name: str, **fields):
+    key = keys.lookup(name)
+    pub = zsession.declare_publisher(key.format(**fields) if fields else key.expr)
+    return lambda msg: pub.put(codec.encode(msg).obj)
+
+
+def query_health(zsession, service: str, timeout: float = 2.0):
+    key = keys.lookup("health")
+    for reply in zsession.get(key.format(service=service), timeout=timeout):
+        if reply.ok is not None:
+            return codec.decode(reply.ok.payload.to_bytes(), key.msgtype)
+    return None

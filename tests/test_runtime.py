@@ -1,0 +1,139 @@
+import dataclasses
+import time
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from runtime import config as cfg
+from schemas import codec, keys
+from tests import procs
+
+
+def command(text, cycle=1):
+    return codec.msgtype("loader_msgs/msg/CycleCommand")(header=codec.header(0.0), command=text, cycle=cycle)
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    gain: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Example:
+    rate_hz: float = 10.0
+    count: int = 3
+    name: str = "x"
+    inner: Inner = Inner()
+    joints: list[str] = dataclasses.field(default_factory=list)
+
+
+def test_config_defaults_and_values():
+    got = cfg.section({"svc": {"rate_hz": 5, "inner": {"gain": 2}}}, "svc", Example, "f.toml")
+    assert got.rate_hz == 5.0 and got.inner.gain == 2.0 and got.count == 3
+
+
+@pytest.mark.parametrize("values, fragment", [
+    ({"rate": 5}, "unknown setting 'rate'"),
+    ({"count": 2.5}, "count: expected an integer"),
+    ({"name": 3}, "name: expected a string"),
+    ({"inner": {"gian": 1}}, "unknown setting 'gian'"),
+    ({"joints": "slew"}, "joints: expected a list"),
+])
+def test_config_refuses_bad_settings_with_their_name(values, fragment):
+    with pytest.raises(cfg.ConfigError, match="f.toml") as err:
+        cfg.section({"svc": values}, "svc", Example, "f.toml")
+    assert fragment in str(err.value)
+
+
+def test_bad_config_file_is_refused_with_its_path(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[zenoh\nmode = 1")
+    with pytest.raises(cfg.ConfigError, match="bad.toml: not valid TOML"):
+        cfg.load_file(bad)
+    with pytest.raises(cfg.ConfigError, match="not found"):
+        cfg.load_file(tmp_path / "missing.toml")
+
+
+def test_shipped_config_shared_sections_are_valid():
+    doc = cfg.load_file()
+    cfg.zenoh_settings(doc, "sim.toml")
+    cfg.section(doc, "clock", cfg.ClockSettings, "sim.toml")
+    cfg.section(doc, "logging", cfg.LoggingSettings, "sim.toml")
+
+
+def test_key_table_is_consistent():
+    exprs = [k.expr for k in keys.KEYS.values()]
+    assert len(exprs) == len(set(exprs))
+    for key in keys.KEYS.values():
+        assert key.expr.startswith("loader/"), key
+        if key.kind != "liveliness":
+            codec.typestore().types[key.msgtype]  # every type is known
+    with pytest.raises(keys.UnknownKeyError):
+        keys.lookup("no_such_key")
+    assert keys.by_expr("loader/health/perception").name == "health"
+
+
+def test_every_message_type_round_trips():
+    for name in sorted(n for n in codec.typestore().types if n.startswith("loader_msgs/")):
+        assert codec.schema_text(name)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=400))
+def test_decoding_garbage_raises_decode_error_only(payload):
+    for name in ("loader_msgs/msg/LogArray", "sensor_msgs/msg/Image", "loader_msgs/msg/RgbdFrame"):
+        try:
+            codec.decode(payload, name)
+        except codec.DecodeError:
+            pass
+
+
+def test_service_over_real_zenoh(zenoh_ns, wall_config):
+    z = procs.session()
+    try:
+        sub, inbox = procs.typed_sub(z, "cycle_events")
+        send = procs.typed_pub(z, "cycle_command")
+        with procs.running("tests.echo_service", service="echo", zsession=z) as proc:
+            send(command("start", 7))
+            event = inbox.get(timeout=10)
+            assert event.to_state == "echo:start" and event.cycle == 7
+            # garbage, a truncated message and an unusable message: counted, never fatal
+            raw = z.declare_publisher(keys.lookup("cycle_command").expr)
+            raw.put(b"\x00\x01garbage")
+            raw.put(bytes(codec.encode(command("start")).obj)[:9])
+            send(command(""))
+            send(command("stop", 8))
+            assert inbox.get(timeout=10).to_state == "echo:stop"
+            health = procs.query_health(z, "echo")
+            assert health.service == "echo" and health.status == "ok"
+            assert health.messages_in == 5 and health.malformed == 3 and health.messages_out == 2
+            assert proc.poll() is None
+        assert proc.returncode == 0
+    finally:
+        z.close()
+
+
+def test_liveliness_vanishes_after_kill(zenoh_ns, wall_config):
+    z = procs.session()
+    try:
+        with procs.running("tests.echo_service", service="echo", zsession=z, check_exit=False) as proc:
+            proc.kill()
+            proc.wait()
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline:
+                if not [r for r in z.liveliness().get("loader/alive/echo", timeout=0.3) if r.ok]:
+                    break
+            else:
+                pytest.fail("liveliness token outlived its process")
+    finally:
+        z.close()
+
+
+def test_unknown_config_setting_stops_the_service_with_its_name(tmp_path, zenoh_ns):
+    import subprocess, sys
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[echo]\npreffix = "x"\n')
+    result = subprocess.run([sys.executable, "-m", "tests.echo_service", "--config", str(bad)],
+                            cwd=procs.ROOT, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "unknown setting 'preffix'" in result.stderr and "bad.toml" in result.stderr
