@@ -1,0 +1,221 @@
+"""From instance masks to characterised logs in the crane base frame.
+
+mask pieces -> cylinder fit of each piece -> join the pieces of one log that an occluder split
+(collinear, same radius, the gap between them hidden) -> collect every above-ground point on each
+fitted surface -> final fit -> plausibility -> which ends were seen, visible fraction, confidence.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cameras import quaternion_from_rotation, rotation_from_rpy
+from schemas import codec
+
+from .cloud import Frame
+from .cylinder import CylinderFit, fit_cylinder, tait_bryan
+from .masks import MaskSource, height_above_ground
+from .settings import Settings
+
+BASE_FRAME = "base_link"
+
+
+@dataclass(frozen=True)
+class LogEstimate:
+    fit: CylinderFit
+    ends_seen: tuple[bool, bool]
+    visible_fraction: float
+    confidence: float
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self.fit.centre
+
+    @property
+    def length(self) -> float:
+        return self.fit.length
+
+    @property
+    def diameter(self) -> float:
+        return 2.0 * self.fit.radius
+
+    @property
+    def rpy(self) -> tuple[float, float, float]:
+        return tait_bryan(self.fit.axis)
+
+
+def candidate_pixels(frame: Frame, settings: Settings) -> np.ndarray:
+    """Grid pixels with a return above the ground and below max_height: where logs can be."""
+    height = height_above_ground(frame, settings.ground)
+    with np.errstate(invalid="ignore"):
+        return frame.valid & (height > settings.min_height) & (height < settings.max_height)
+
+
+def _pieces(labels: np.ndarray, candidate: np.ndarray) -> list[np.ndarray]:
+    """Flat grid indices of each label's candidate pixels."""
+    flat = np.where(candidate, labels, -1).ravel()
+    order = np.argsort(flat, kind="stable")
+    sorted_labels = flat[order]
+    start = np.searchsorted(sorted_labels, 0)
+    if start == len(sorted_labels):
+        return []
+    values, first = np.unique(sorted_labels[start:], return_index=True)
+    bounds = list(first + start) + [len(sorted_labels)]
+    return [order[bounds[i]:bounds[i + 1]] for i in range(len(values))]
+
+
+def _top_line(fit: CylinderFit, frame: Frame, t: np.ndarray) -> np.ndarray:
+    """Points at axial positions t on the surface line nearest the camera (the line whose tangent
+    plane faces it): the log itself can never hide them, whichever end faces the camera."""
+    v = np.asarray(frame.camera_position, dtype=float) - fit.centre
+    v = v - (v @ fit.axis) * fit.axis
+    up = v / max(float(np.linalg.norm(v)), 1e-9)
+    return fit.centre + np.outer(t, fit.axis) + fit.radius * up
+
+
+def _seen_through(frame: Frame, fit: CylinderFit, t: np.ndarray, margin: float) -> np.ndarray:
+    """Whether the camera sees past the top-line point at each t: then the log is not there
+    (were it there, that point would be on its surface)."""
+    predicted, measured, inside = frame.lookup(_top_line(fit, frame, t))
+    with np.errstate(invalid="ignore"):
+        return inside & np.isfinite(measured) & (measured > predicted + margin)
+
+
+def _same_log(a: CylinderFit, b: CylinderFit, frame: Frame, s: Settings) -> bool:
+    """Two fitted pieces are one log split by an occluder (or by a false cut)."""
+    if abs(float(a.axis @ b.axis)) < math.cos(math.radians(s.merge_angle_deg)):
+        return False
+    r = max(a.radius, b.radius)
+    if abs(a.radius - b.radius) > s.merge_radius_ratio * r:
+        return False
+    for p, q in ((a, b), (b, a)):   # each centre lies on the other's axis line
+        rel = q.centre - p.centre
+        if np.linalg.norm(rel - (rel @ p.axis) * p.axis) > 0.5 * r + 0.03:
+            return False
+    tb = a.axial_position(np.array(b.ends))
+    lo, hi = float(tb.min()), float(tb.max())
+    gap_start, gap_end = (a.t_max, lo) if lo > 0 else (hi, a.t_min)
+    gap = gap_end - gap_start
+    if gap > s.merge_max_gap:
+        return False
+    if gap <= 0.02:
+        return True   # overlapping or touching pieces of one surface
+    t = np.linspace(gap_start + 0.02, gap_end - 0.02, max(3, int(gap / 0.05)))
+    # where the gap is not seen through, the log may go on under the occluder
+    return _seen_through(frame, a, t, s.visibility_margin).mean() < 0.3
+
+
+def merge_fragments(groups: list[np.ndarray], fits: list[CylinderFit], frame: Frame,
+                    s: Settings, points: np.ndarray) -> tuple[list[np.ndarray], list[CylinderFit]]:
+    """Join pieces that are one log; refit each joined group."""
+    groups, fits = list(groups), list(fits)
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(fits)):
+            for j in range(i + 1, len(fits)):
+                if _same_log(fits[i], fits[j], frame, s):
+                    joined = np.concatenate([groups[i], groups[j]])
+                    fit = fit_cylinder(points[joined], inlier_tolerance=s.inlier_tolerance)
+                    if fit is None:
+                        continue
+                    groups[i], fits[i] = joined, fit
+                    del groups[j], fits[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return groups, fits
+
+
+def collect_surface(fits: list[CylinderFit], candidate_idx: np.ndarray, points: np.ndarray,
+                    tolerance: float, end_margin: float) -> list[np.ndarray]:
+    """Every candidate point within `tolerance` of a fitted surface (and near its extent) goes to
+    the nearest such surface: this takes back the pixels cut at edges and folds."""
+    pts = points[candidate_idx]
+    best = np.full(len(pts), np.inf)
+    owner = np.full(len(pts), -1)
+    for i, fit in enumerate(fits):
+        lo, hi = fit.ends
+        box_lo = np.minimum(lo, hi) - fit.radius - end_margin
+        box_hi = np.maximum(lo, hi) + fit.radius + end_margin
+        near = np.flatnonzero(np.all((pts >= box_lo) & (pts <= box_hi), axis=1))
+        if len(near) == 0:
+            continue
+        sub = pts[near]
+        radial = np.abs(fit.radial_distance(sub))
+        t = fit.axial_position(sub)
+        take = ((radial <= tolerance) & (t >= fit.t_min - end_margin) & (t <= fit.t_max + end_margin)
+                & (radial < best[near]))
+        best[near[take]] = radial[take]
+        owner[near[take]] = i
+    return [candidate_idx[owner == i] for i in range(len(fits))]
+
+
+def plausible(fit: CylinderFit, s: Settings) -> bool:
+    d = 2 * fit.radius
+    return (s.min_diameter <= d <= s.max_diameter and fit.length >= s.min_length
+            and fit.length >= 2.0 * d and fit.rms <= s.max_rms_fraction * fit.radius)
+
+
+def ends_seen(fit: CylinderFit, frame: Frame, s: Settings) -> tuple[bool, bool]:
+    """Whether each end is a real end: just beyond it the camera sees past where the log would be.
+
+    An end at the image border, in a depth hole or under an occluder is not seen: the log may go on.
+    """
+    seen = []
+    for end, outward in ((fit.t_min, -1.0), (fit.t_max, 1.0)):
+        t = end + outward * np.array([0.04, 0.08, 0.12])
+        seen.append(bool(_seen_through(frame, fit, t, s.visibility_margin).sum() >= 2))
+    return seen[0], seen[1]
+
+
+def estimate(fit: CylinderFit, frame: Frame, s: Settings) -> LogEstimate:
+    seen = ends_seen(fit, frame, s)
+    # The whole log is seen when both ends are; coverage tells how much of that extent had points.
+    visible = fit.coverage
+    quality = 1.0 / (1.0 + (fit.rms / s.rms_scale) ** 2)
+    support = min(1.0, fit.n_points / s.full_support_points)
+    confidence = visible * quality * support * (0.5 + 0.25 * sum(seen))
+    return LogEstimate(fit=fit, ends_seen=seen, visible_fraction=float(visible),
+                       confidence=float(np.clip(confidence, 0.0, 1.0)))
+
+
+def detect_logs(frame: Frame, source: MaskSource, s: Settings) -> list[LogEstimate]:
+    """Every log found in one frame, in the base frame, nearest the camera first."""
+    candidate = candidate_pixels(frame, s)
+    labels = source.segment(frame, candidate)
+    points = frame.points.reshape(-1, 3).astype(np.float64)
+    groups, fits = [], []
+    for idx in _pieces(labels, candidate):
+        if len(idx) < s.min_pixels:
+            continue
+        fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance)
+        if fit is not None and 2 * fit.radius <= s.max_diameter:
+            groups.append(idx)
+            fits.append(fit)
+    groups, fits = merge_fragments(groups, fits, frame, s, points)
+    candidate_idx = np.flatnonzero(candidate.ravel())
+    final = []
+    for idx in collect_surface(fits, candidate_idx, points, s.inlier_tolerance, s.end_margin):
+        fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance) if len(idx) >= s.min_pixels else None
+        if fit is not None and plausible(fit, s):
+            final.append(estimate(fit, frame, s))
+    cam = np.asarray(frame.camera_position, dtype=float)
+    return sorted(final, key=lambda e: float(np.linalg.norm(e.centre - cam)))
+
+
+def log_array_message(estimates: list[LogEstimate], header):
+    """loader_msgs/LogArray of the estimates (header: the camera frame's stamp, base frame)."""
+    Log = codec.msgtype("loader_msgs/msg/Log")
+    logs = []
+    for i, e in enumerate(estimates):
+        roll, pitch, yaw = e.rpy
+        q = quaternion_from_rotation(rotation_from_rpy(roll, pitch, yaw))
+        logs.append(Log(id=i, pose=codec.pose(e.centre, q), roll=roll, pitch=pitch, yaw=yaw,
+                        length=float(e.length), diameter=float(e.diameter),
+                        confidence=e.confidence, visible_fraction=e.visible_fraction))
+    out_header = codec.msgtype("std_msgs/msg/Header")(stamp=header.stamp, frame_id=BASE_FRAME)
+    return codec.msgtype("loader_msgs/msg/LogArray")(header=out_header, logs=logs)

@@ -1,0 +1,51 @@
+"""Message-level perception: an RgbdFrame and the camera pose -> LogArray."""
+from __future__ import annotations
+
+import numpy as np
+
+from cameras import PinholeCamera
+from schemas import codec
+
+from .cloud import Frame
+from .logs import detect_logs, log_array_message
+from .masks import MaskSource
+from .segment_geometric import GeometricParams, GeometricSegmenter
+from .settings import Settings
+
+
+def make_mask_source(settings: Settings) -> MaskSource:
+    if settings.mask_source == "onnx":
+        from .segment_onnx import OnnxSegmenter   # onnxruntime is only loaded when asked for
+        return OnnxSegmenter(settings.onnx_model, settings.onnx_score_threshold, settings.onnx_threads)
+    return GeometricSegmenter(GeometricParams(
+        jump_factor=settings.jump_factor, jump_abs=settings.jump_abs,
+        concave_threshold=settings.concave_threshold, min_pixels=settings.min_pixels))
+
+
+def frame_from_message(rgbd, camera_position, camera_rotation, settings: Settings) -> Frame:
+    """Decode an RgbdFrame; a frame whose images and CameraInfo disagree raises ValueError."""
+    depth = codec.array_from_image(rgbd.depth)
+    if rgbd.depth.encoding != "32FC1":
+        raise ValueError(f"depth must be 32FC1 metres, got {rgbd.depth.encoding}")
+    camera = PinholeCamera.from_camera_info(rgbd.info)
+    if depth.shape != (camera.height, camera.width):
+        raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match CameraInfo "
+                         f"{camera.width}x{camera.height}")
+    if not (camera.fx > 0 and camera.fy > 0):
+        raise ValueError(f"CameraInfo has no focal length (k = {list(rgbd.info.k)})")
+    rgb = None
+    if rgbd.rgb.width and rgbd.rgb.height:
+        if rgbd.rgb.encoding != "rgb8":
+            raise ValueError(f"rgb must be rgb8, got {rgbd.rgb.encoding}")
+        rgb = codec.array_from_image(rgbd.rgb)
+        if rgb.shape[:2] != depth.shape:
+            raise ValueError("rgb and depth sizes differ")
+    return Frame(rgb, depth, camera, np.asarray(camera_position, float),
+                 np.asarray(camera_rotation, float), settings.stride)
+
+
+def perceive(rgbd, camera_position, camera_rotation, source: MaskSource, settings: Settings):
+    """RgbdFrame + optical-frame pose in the base frame -> LogArray (stamped like the frame)."""
+    frame = frame_from_message(rgbd, camera_position, camera_rotation, settings)
+    estimates = [e for e in detect_logs(frame, source, settings) if e.confidence >= settings.min_confidence]
+    return log_array_message(estimates, rgbd.header)

@@ -1,0 +1,60 @@
+"""[perception] settings."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class Settings:
+    # Where instance masks come from: the training-free depth-geometric segmenter, or an ONNX
+    # instance-segmentation model (contract in services/perception/README.md).
+    mask_source: Literal["geometric", "onnx"] = "geometric"
+    onnx_model: str = ""
+    onnx_score_threshold: float = 0.5
+    onnx_threads: int = 1
+    # Process every stride-th pixel in both directions (2: a 1280x720 frame becomes 640x360).
+    stride: int = 2
+    # Ground: the known plane z = 0 of the base frame, or a RANSAC plane fitted to each frame.
+    ground: Literal["known", "ransac"] = "known"
+    # Log candidates: returns this far above the ground (m) ...
+    min_height: float = 0.03
+    # ... and below this (the boom and grapple are higher when the crane is parked).
+    max_height: float = 3.0
+    # Geometric segmenter: a depth jump of jump_factor pixel footprints + jump_abs cuts; so does a
+    # concave fold whose normal change per metre exceeds concave_threshold.
+    jump_factor: float = 4.0
+    jump_abs: float = 0.02
+    concave_threshold: float = 0.15
+    # Pieces with fewer grid pixels are ignored (noise, a log seen through a gap).
+    min_pixels: int = 30
+    # Cylinder fit: a point within this distance (m) of the surface is on it.
+    inlier_tolerance: float = 0.02
+    # Points this far past a fitted end (m) are still collected for the final fit.
+    end_margin: float = 0.15
+    # Pieces of one log: axes within this angle, radii within this fraction, gap at most (m).
+    merge_angle_deg: float = 8.0
+    merge_radius_ratio: float = 0.35
+    merge_max_gap: float = 1.2
+    # Depth difference (m) that tells "something in front" / "seen past" from "the log itself".
+    visibility_margin: float = 0.04
+    # Plausible logs (anything else, e.g. a bunk stake, is not reported).
+    min_diameter: float = 0.06
+    max_diameter: float = 0.8
+    min_length: float = 0.3
+    max_rms_fraction: float = 0.25
+    # Confidence: fit RMS (m) that halves it; points for full support.
+    rms_scale: float = 0.01
+    full_support_points: int = 150
+    # Publish logs of at least this confidence (0: every plausible log, however little was seen).
+    min_confidence: float = 0.0
+
+    def __post_init__(self):
+        if self.stride < 1:
+            raise ValueError(f"stride must be at least 1, got {self.stride}")
+        if self.mask_source == "onnx" and not self.onnx_model:
+            raise ValueError("mask_source = 'onnx' needs onnx_model (path of the .onnx file)")
+        if not 0 < self.min_height < self.max_height:
+            raise ValueError("need 0 < min_height < max_height")
+        if not 0 < self.min_diameter < self.max_diameter:
+            raise ValueError("need 0 < min_diameter < max_diameter")
