@@ -179,6 +179,12 @@ ENV_OVERRIDES = {
 def zenoh_settings(doc: dict[str, Any], source: str) -> ZenohSettings:
     """[zenoh] with environment overrides (comma-separated lists), for multi-machine set-ups."""
     values = dict(doc.get("zenoh", {}))
+    password_file = os.environ.get("LOADER_ZENOH_PASSWORD_FILE")
+    if password_file:  # compose secrets: the password never sits in the environment
+        try:
+            values["password"] = Path(password_file).read_text().strip()
+        except OSError as exc:
+            raise ConfigError(f"LOADER_ZENOH_PASSWORD_FILE={password_file}: {exc.strerror}") from None
     for env, name in ENV_OVERRIDES.items():
         if env in os.environ:
             raw = os.environ[env]

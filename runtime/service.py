@@ -154,6 +154,10 @@ class Service:
         self._threads: list[threading.Thread] = []
         self._closed = False
 
+        if threading.current_thread() is threading.main_thread():
+            # before the liveliness token: a SIGTERM from then on must stop the service cleanly
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop())
         self.session = open_session(self.zenoh_settings)
         if clock_settings.source == "sim":
             self.clock: WallClock | SimClock = SimClock(self.stopping)
@@ -161,7 +165,6 @@ class Service:
                            inline=True, count=False)
         else:
             self.clock = WallClock(self.stopping)
-        self._token = self.session.liveliness().declare_token(keys.lookup("alive").format(service=name))
         self._health = self.session.declare_queryable(
             keys.lookup("health").format(service=name), self._on_health_query
         )
@@ -296,9 +299,9 @@ class Service:
     # --- lifetime
     def run(self, until: Callable[[], bool] | None = None) -> None:
         """Serve until SIGINT/SIGTERM (or until() is true), then close cleanly."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.stop())
         self.status = "ok"
+        # live only once every key is wired: whoever waits for the token can talk to us at once
+        self._token = self.session.liveliness().declare_token(keys.lookup("alive").format(service=self.name))
         self.log.info("up", extra={"config": str(self.config_file), "clock": self.clock.source})
         try:
             while not self.stopping.wait(0.1):

@@ -1,0 +1,277 @@
+"""Run the stack of compose.yaml as local processes (no Docker engine needed).
+
+    python -m runtime.launcher up [--profile sim] [--only plant,perception] [--config FILE]
+    python -m runtime.launcher list [--profile sim]
+
+compose.yaml stays the one list of services: the launcher reads each service's `command`,
+`environment`, `restart` and `profiles` from it. Locally every process is a Zenoh peer on loopback,
+so the compose settings that point services at the router (LOADER_ZENOH_*) are left out, and
+services marked `x-local: {skip: true}` (the router) are not started. Each service is started,
+waited for until its liveliness token appears, restarted if it crashes (per its restart policy,
+with back-off), and stopped with SIGTERM (SIGKILL after a grace period) in reverse order.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from schemas import keys
+
+from . import config as cfg
+from .session import open_session
+
+ROOT = Path(__file__).resolve().parent.parent
+COMPOSE = ROOT / "compose.yaml"
+RESTARTING = {"always", "unless-stopped", "on-failure"}
+
+
+class ComposeError(ValueError):
+    pass
+
+
+@dataclasses.dataclass
+class ServiceSpec:
+    name: str
+    command: list[str]
+    environment: dict[str, str]
+    restart: str
+    profiles: list[str]
+
+
+def load_compose(path: Path = COMPOSE) -> dict:
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError:
+        raise ComposeError(f"{path}: not found") from None
+    except yaml.YAMLError as exc:
+        raise ComposeError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("services"), dict):
+        raise ComposeError(f"{path}: no services: table")
+    return doc
+
+
+def local_services(doc: dict, profiles: list[str] = (), source: str = "compose.yaml") -> list[ServiceSpec]:
+    """The services a local run starts, in compose order."""
+    specs = []
+    for name, body in doc["services"].items():
+        if (body.get("x-local") or {}).get("skip"):
+            continue
+        wanted = body.get("profiles") or []
+        if wanted and not set(wanted) & set(profiles):
+            continue
+        command = body.get("command")
+        if not isinstance(command, list) or not all(isinstance(c, str) for c in command):
+            raise ComposeError(f"{source}: services.{name}.command must be a list of strings")
+        env = body.get("environment") or {}
+        if isinstance(env, list):
+            env = dict(item.split("=", 1) for item in env)
+        env = {k: str(v) for k, v in env.items() if not k.startswith("LOADER_ZENOH_")}
+        specs.append(ServiceSpec(name, command, env, body.get("restart", "no"), wanted))
+    return specs
+
+
+class Process:
+    def __init__(self, spec: ServiceSpec, command: list[str], env: dict, log_dir: Path):
+        self.spec = spec
+        self.command = command
+        self.env = env
+        self.log_path = log_dir / f"{spec.name}.log"
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.wanted = True
+        self.lock = threading.Lock()
+
+    def start(self) -> None:
+        command = [sys.executable if c == "python" else c for c in self.command]
+        log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen(command, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        log.close()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+
+class Stack:
+    """The compose stack as local processes; a context manager for tests and evaluations.
+
+        with Stack(profiles=["sim"], extra_args={"plant": ["--speed", "0"]}) as stack:
+            stack.kill("perception")         # it comes back by its restart policy
+    """
+
+    def __init__(self, compose: Path | str = COMPOSE, profiles: list[str] = ("sim",), *,
+                 only: list[str] | None = None, exclude: list[str] = (), config: str | None = None,
+                 extra_args: dict[str, list[str]] | None = None, env: dict[str, str] | None = None,
+                 log_dir: Path | str | None = None, live_timeout: float = 60.0,
+                 echo=print):
+        self.doc = load_compose(Path(compose))
+        specs = local_services(self.doc, list(profiles), str(compose))
+        known = {s.name for s in specs}
+        for name in list(only or []) + list(exclude) + list(extra_args or {}):
+            if name not in known:
+                raise ComposeError(f"{compose}: no local service {name!r} (have: {', '.join(sorted(known))})")
+        self.specs = [s for s in specs if (not only or s.name in only) and s.name not in exclude]
+        self.config = config
+        self.extra_args = extra_args or {}
+        self.env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", **(env or {}))
+        if config:
+            self.env["LOADER_CONFIG"] = str(config)
+        self.log_dir = Path(log_dir or ROOT / "out" / "logs")
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.live_timeout = live_timeout
+        self.echo = echo
+        self.processes: dict[str, Process] = {}
+        self._stopping = threading.Event()
+        self._watcher: threading.Thread | None = None
+        self.session = None
+
+    def _command(self, spec: ServiceSpec) -> list[str]:
+        command = list(spec.command)
+        if self.config and "--config" in command:
+            command[command.index("--config") + 1] = str(self.config)
+        return command + list(self.extra_args.get(spec.name, []))
+
+    def start(self) -> "Stack":
+        settings = cfg.zenoh_settings(cfg.load_file(self.env.get("LOADER_CONFIG")), "launcher")
+        self.session = open_session(settings)
+        for spec in self.specs:
+            env = dict(self.env, **{k: v for k, v in spec.environment.items() if k != "LOADER_CONFIG" or not self.config})
+            process = Process(spec, self._command(spec), env, self.log_dir)
+            self.processes[spec.name] = process
+            process.start()
+        for name in self.processes:
+            self.wait_live(name)
+        self.echo(self.status_table())
+        self._watcher = threading.Thread(target=self._watch, name="launcher-watch", daemon=True)
+        self._watcher.start()
+        return self
+
+    def is_live(self, name: str) -> bool:
+        expr = keys.lookup("alive").format(service=name)
+        return any(r.ok is not None for r in self.session.liveliness().get(expr, timeout=0.5))
+
+    def wait_live(self, name: str, timeout: float | None = None) -> None:
+        process = self.processes[name]
+        deadline = time.monotonic() + (timeout or self.live_timeout)
+        while time.monotonic() < deadline:
+            if self.is_live(name):
+                return
+            if not process.alive() and process.spec.restart not in RESTARTING:
+                raise RuntimeError(f"{name} exited with {process.proc.returncode}; see {process.log_path}")
+            time.sleep(0.2)
+        raise TimeoutError(f"{name} was not live within {timeout or self.live_timeout:.0f} s; see {process.log_path}")
+
+    def _watch(self) -> None:
+        while not self._stopping.wait(0.5):
+            for name, process in self.processes.items():
+                with process.lock:
+                    if self._stopping.is_set() or not process.wanted or process.alive():
+                        continue
+                    code = process.proc.returncode
+                    if process.spec.restart not in RESTARTING or (process.spec.restart == "on-failure" and code == 0):
+                        continue
+                    time.sleep(min(0.5 * 2 ** min(process.restarts, 4), 8.0))  # back-off
+                    if self._stopping.is_set():
+                        return
+                    process.restarts += 1
+                    self.echo(f"launcher: {name} exited with {code}; restart {process.restarts}")
+                    process.start()
+
+    def kill(self, name: str) -> None:
+        """SIGKILL one service (it comes back by its restart policy)."""
+        self.processes[name].signal(signal.SIGKILL)
+
+    def restart(self, name: str) -> None:
+        process = self.processes[name]
+        with process.lock:
+            self._terminate(process)
+            process.start()
+        self.wait_live(name)
+
+    def _terminate(self, process: Process, grace: float = 15.0) -> int | None:
+        if not process.alive():
+            return process.proc.returncode if process.proc else None
+        process.signal(signal.SIGTERM)
+        try:
+            return process.proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            self.echo(f"launcher: {process.spec.name} ignored SIGTERM for {grace:.0f} s; killing it")
+            process.signal(signal.SIGKILL)
+            return process.proc.wait()
+
+    def stop(self) -> dict[str, int | None]:
+        self._stopping.set()
+        codes = {}
+        for name, process in reversed(list(self.processes.items())):
+            process.wanted = False
+            with process.lock:
+                codes[name] = self._terminate(process)
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        return codes
+
+    def status_table(self) -> str:
+        rows = [f"{'service':<16} {'pid':>7} {'live':<5} {'restarts':>8}  command"]
+        for name, p in self.processes.items():
+            pid = p.proc.pid if p.alive() else "-"
+            rows.append(f"{name:<16} {pid:>7} {'yes' if self.is_live(name) else 'no':<5} {p.restarts:>8}  "
+                        f"{' '.join(p.command[1:])}")
+        return "\n".join(rows)
+
+    def __enter__(self) -> "Stack":
+        try:
+            return self.start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="launcher", description="run compose.yaml as local processes")
+    parser.add_argument("action", choices=["up", "list"])
+    parser.add_argument("--compose", default=str(COMPOSE))
+    parser.add_argument("--profile", action="append", default=[], help="compose profiles (sim, view)")
+    parser.add_argument("--only", help="comma-separated services")
+    parser.add_argument("--exclude", default="", help="comma-separated services")
+    parser.add_argument("--config", help="deployment file for every service")
+    args = parser.parse_args(argv)
+    try:
+        if args.action == "list":
+            for spec in local_services(load_compose(Path(args.compose)), args.profile):
+                print(f"{spec.name:<16} restart={spec.restart:<15} {' '.join(spec.command)}")
+            return
+        stack = Stack(args.compose, args.profile, only=args.only.split(",") if args.only else None,
+                      exclude=[e for e in args.exclude.split(",") if e], config=args.config)
+    except (ComposeError, cfg.ConfigError) as exc:
+        raise SystemExit(f"launcher: {exc}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with stack:
+        print(f"launcher: {len(stack.processes)} services up; logs in {stack.log_dir}; Ctrl-C stops them",
+              flush=True)
+        while not stop.wait(1.0):
+            pass
+        print("launcher: stopping", flush=True)
+    print("launcher: all stopped", flush=True)
+
+
+if __name__ == "__main__":
+    main()
