@@ -1,0 +1,1 @@
+"""Trajectory service: IK, collision-free paths (OMPL), ruckig timing, setpoint streaming."""

@@ -1,0 +1,151 @@
+"""Motion requests as sequences of timed steps: grasp (above target, descend, close, lift),
+unload (transfer over the bunk, open, return) and home (return).
+
+Everything is planned before the first setpoint goes out, so an unreachable target or a blocked
+path is refused with its reason while the crane is still at rest.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from crane import description as desc
+from crane.kinematics import CraneModel, UnreachableError, grapple_yaw, solve_grasp_ik
+
+from .collision import CollisionModel
+from .planner import PlanningError, plan_path
+from .settings import Settings
+from .timing import Limits, TimedPath, TimingError, time_path
+
+JOINTS = desc.ACTUATED_JOINTS
+OPEN, CLOSE = 0, 1   # loader_msgs/GrappleCommand
+
+
+class RefusedError(ValueError):
+    """A motion the crane will not make; the message is the reason sent back."""
+
+
+@dataclass
+class Step:
+    phase: str
+    path: TimedPath | None = None      # follow this path
+    grapple: int | None = None         # send this GrappleCommand when the step starts
+    wait_s: float = 0.0                # then wait this long
+    track: bool = True                 # and wait until the measured joints reach the path's end
+
+    @property
+    def end(self) -> np.ndarray | None:
+        return None if self.path is None else self.path.end
+
+
+def as_vector(joints: dict[str, float]) -> np.ndarray:
+    return np.array([float(joints[j]) for j in JOINTS])
+
+
+class MotionPlanner:
+    def __init__(self, settings: Settings, crane: CraneModel | None = None):
+        self.settings = s = settings
+        self.crane = crane or CraneModel()
+        common = dict(margin=s.collision_margin_m, ground_clearance=s.ground_clearance_m,
+                      load_length=s.carried_log_length_m, load_diameter=s.carried_log_diameter_m,
+                      crane=self.crane)
+        self.free = CollisionModel(loaded=False, **common)
+        self.loaded = CollisionModel(loaded=True, **common)
+        self.limits = Limits.from_tables(s.max_velocity, s.max_acceleration, s.max_jerk)
+        self.home_joints = as_vector(s.home)
+
+    # --- geometry helpers
+    def centre(self, q) -> np.ndarray:
+        """Grasp centre (where a held log's axis sits) for actuated joints q, grapple plumb."""
+        return self.crane.grapple_centre(dict(zip(JOINTS, map(float, q))))
+
+    def ik(self, point, yaw: float, rotator_hint: float, what: str) -> np.ndarray:
+        try:
+            return as_vector(solve_grasp_ik(point, yaw, rotator_hint).actuated())
+        except UnreachableError as exc:
+            p = ", ".join(f"{c:.2f}" for c in point)
+            raise RefusedError(f"{what} ({p}) unreachable: {exc}") from None
+
+    def vertical(self, qa, qb, depth: int = 0) -> list[np.ndarray]:
+        """Joint waypoints after qa up to qb whose grasp centre stays on the straight line."""
+        mid = 0.5 * (qa + qb)
+        target = 0.5 * (self.centre(qa) + self.centre(qb))
+        if depth >= 4 or np.linalg.norm(self.centre(mid) - target) <= self.settings.straight_line_tolerance_m:
+            return [qb]
+        yaw = grapple_yaw(dict(zip(JOINTS, qa)))
+        qm = self.ik(target, yaw, qa[4], "straight-line waypoint")
+        return self.vertical(qa, qm, depth + 1) + self.vertical(qm, qb, depth + 1)
+
+    def timed(self, waypoints) -> TimedPath:
+        try:
+            return time_path(np.asarray(waypoints), self.limits)
+        except TimingError as exc:
+            raise RefusedError(f"cannot time the path: {exc}") from None
+
+    def free_path(self, start, goal, model: CollisionModel, what: str) -> TimedPath:
+        """Planned path start -> goal; a start too near the ground first rises straight up."""
+        s = self.settings
+        lead: list[np.ndarray] = [start]
+        if not model.is_valid(start):
+            c = self.centre(start)
+            risen = self.ik((c[0], c[1], max(c[2], s.lift_height_m)),
+                            grapple_yaw(dict(zip(JOINTS, start))), start[4], "rise before " + what)
+            lead = [start] + self.vertical(start, risen)
+        try:
+            rest = plan_path(model, lead[-1], goal, planner=s.planner, time_s=s.planning_time_s,
+                             resolution=s.edge_resolution)
+        except PlanningError as exc:
+            raise RefusedError(f"{what}: {exc}") from None
+        return self.timed(lead + list(rest[1:]))
+
+    # --- requests
+    def grasp(self, current, point, yaw: float) -> list[Step]:
+        s = self.settings
+        current = np.asarray(current, float)
+        x, y, z = (float(c) for c in point)
+        if not all(math.isfinite(v) for v in (x, y, z, yaw)):
+            raise RefusedError(f"grasp target is not finite: ({x}, {y}, {z}), yaw {yaw}")
+        at = self.ik((x, y, z - s.grasp_sink_m), yaw, current[4], "grasp point")
+        above = self.ik((x, y, z + s.approach_height_m), yaw, at[4], "above-target point")
+        lifted = self.ik((x, y, max(z + s.approach_height_m, s.lift_height_m)), yaw, at[4],
+                         "lift point")
+        if not self.free.is_valid(above):
+            raise RefusedError("above-target pose in collision: " + "; ".join(self.free.violations(above)))
+        return [
+            Step("above_target", self.free_path(current, above, self.free, "above target"),
+                 grapple=OPEN, wait_s=s.settle_s),
+            Step("descend", self.timed([above] + self.vertical(above, at))),
+            Step("close", grapple=CLOSE, wait_s=s.close_time_s),
+            Step("lift", self.timed([at] + self.vertical(at, lifted))),
+        ]
+
+    def unload(self, current) -> list[Step]:
+        s = self.settings
+        b = desc.BUNK
+        current = np.asarray(current, float)
+        over = self.ik((b.centre[0], b.centre[1], b.bed_height + s.bunk_transfer_height_m),
+                       s.bunk_yaw, current[4], "over the bunk")
+        drop = self.ik((b.centre[0], b.centre[1], b.bed_height + s.bunk_drop_height_m),
+                       s.bunk_yaw, over[4], "bunk drop point")
+        return [
+            Step("transfer", self.free_path(current, over, self.loaded, "transfer")),
+            Step("transfer", self.timed([over] + self.vertical(over, drop))),
+            Step("open", grapple=OPEN, wait_s=s.open_time_s),
+            Step("return", self.timed([drop] + self.vertical(drop, over))),
+            Step("return", self.free_path(over, self.home_joints, self.free, "return home")),
+        ]
+
+    def home(self, current) -> list[Step]:
+        current = np.asarray(current, float)
+        return [Step("return", self.free_path(current, self.home_joints, self.free, "return home"))]
+
+    def plan(self, action: str, current, point=None, yaw: float = 0.0) -> list[Step]:
+        if action == "grasp":
+            return self.grasp(current, point, yaw)
+        if action == "unload":
+            return self.unload(current)
+        if action == "home":
+            return self.home(current)
+        raise RefusedError(f"unknown action {action!r} (grasp | unload | home | stop)")

@@ -1,0 +1,166 @@
+"""Trajectory service: motion_request -> planned, timed motion streamed as joint_setpoints.
+
+Setpoints go out at the control rate on the service clock, always: the planned motion while one
+runs, else the last position held (the CAN bridge holds the crane when setpoints stop).
+"""
+from __future__ import annotations
+
+import queue
+import threading
+
+import numpy as np
+
+from crane import description as desc
+from runtime import MalformedMessage, Service
+from schemas import codec
+
+from .executor import Executor
+from .motions import MotionPlanner, RefusedError, Step
+from .settings import Settings
+from .timing import joint_trajectory_points
+
+JOINTS = desc.ACTUATED_JOINTS
+# A motion starts from the measured joints only if they are this fresh, s (service clock).
+JOINT_STATE_MAX_AGE_S = 1.0
+
+
+def trajectory_message(steps: list[Step], t: float, dt: float):
+    """All the steps' paths as one trajectory_msgs/JointTrajectory (waits appear as holds)."""
+    Point = codec.msgtype("trajectory_msgs/msg/JointTrajectoryPoint")
+    Duration = codec.msgtype("builtin_interfaces/msg/Duration")
+    points, offset = [], 0.0
+    for step in steps:
+        if step.path is not None:
+            for ts, pos, vel in joint_trajectory_points(step.path, dt):
+                stamp = codec.stamp(offset + ts)
+                points.append(Point(positions=np.asarray(pos, float), velocities=np.asarray(vel, float),
+                                    accelerations=np.zeros(0), effort=np.zeros(0),
+                                    time_from_start=Duration(sec=stamp.sec, nanosec=stamp.nanosec)))
+            offset += step.path.duration
+        offset += step.wait_s
+    return codec.msgtype("trajectory_msgs/msg/JointTrajectory")(
+        header=codec.header(t, "base_link"), joint_names=list(JOINTS), points=points)
+
+
+def main(argv=None):
+    svc = Service("trajectory", Settings, argv)
+    s = svc.settings
+    planner = MotionPlanner(s)
+    setpoints = svc.publisher("joint_setpoints")
+    grapple_out = svc.publisher("grapple_command")
+    status_out = svc.publisher("motion_status")
+    plan_out = svc.publisher("planned_trajectory")
+    JointState = codec.msgtype("sensor_msgs/msg/JointState")
+    MotionStatus = codec.msgtype("loader_msgs/msg/MotionStatus")
+    GrappleCommand = codec.msgtype("loader_msgs/msg/GrappleCommand")
+
+    lock = threading.Lock()
+    state = {"measured": None, "measured_at": -1.0, "hold": None, "executor": None, "request": None}
+    requests: queue.Queue = queue.Queue()
+
+    def status(request, phase: str, st: str, reason: str = "") -> None:
+        status_out.put(MotionStatus(header=codec.header(svc.clock.now(), "base_link"),
+                                    request_id=request.request_id, action=request.action,
+                                    phase=phase, state=st, reason=reason))
+        if st in ("refused", "failed"):
+            svc.log.warning("motion " + st, extra={"request": int(request.request_id), "reason": reason})
+
+    def on_joint_states(msg) -> None:
+        index = {n: i for i, n in enumerate(msg.name)}
+        if any(j not in index for j in JOINTS) or len(msg.position) < len(msg.name):
+            raise MalformedMessage(f"joint_states needs {JOINTS}, got {list(msg.name)}")
+        q = np.array([msg.position[index[j]] for j in JOINTS], float)
+        if not np.all(np.isfinite(q)):
+            raise MalformedMessage("joint_states has non-finite positions")
+        with lock:
+            state["measured"], state["measured_at"] = q, svc.clock.now()
+            if state["hold"] is None:
+                state["hold"] = q.copy()
+
+    def on_request(msg) -> None:
+        if msg.action not in ("grasp", "unload", "home", "stop"):
+            status(msg, "", "refused", f"unknown action {msg.action!r} (grasp | unload | home | stop)")
+            return
+        requests.put(msg)
+
+    def abort_current(reason: str) -> None:
+        with lock:
+            executor, request = state["executor"], state["request"]
+            state["executor"] = state["request"] = None
+        if executor is not None and not executor.finished:
+            status(request, executor.phase, "failed", reason)
+
+    def plan_and_start(msg) -> None:
+        if msg.action == "stop":
+            abort_current(f"stopped by request {msg.request_id}")
+            status(msg, "done", "done")
+            return
+        with lock:
+            fresh = svc.clock.now() - state["measured_at"] <= JOINT_STATE_MAX_AGE_S
+            start = state["measured"] if fresh else None
+        if start is None:
+            status(msg, "", "refused", "no fresh joint_states from the CAN bridge")
+            return
+        abort_current(f"preempted by request {msg.request_id} ({msg.action})")
+        g = msg.grasp.position
+        try:
+            steps = planner.plan(msg.action, start, (g.x, g.y, g.z), float(msg.grasp.yaw))
+        except RefusedError as exc:
+            status(msg, "", "refused", str(exc))
+            return
+        plan_out.put(trajectory_message(steps, svc.clock.now(), 1.0 / s.control_rate_hz))
+        with lock:
+            state["executor"] = Executor(steps, svc.clock.now(), start, s.tracking_tolerance,
+                                         s.tracking_timeout_s)
+            state["request"] = msg
+            state["hold"] = start.copy()
+        svc.log.info("motion planned", extra={"request": int(msg.request_id), "action": msg.action,
+                                              "duration_s": round(state["executor"].total_duration, 2)})
+
+    def planning_worker() -> None:
+        while not svc.stopping.is_set():
+            try:
+                msg = requests.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                plan_and_start(msg)
+            except Exception as exc:   # a bug must not leave the coordinator waiting forever
+                svc.counters.errors += 1
+                svc.log.exception("planning failed", extra={"request": int(msg.request_id)})
+                status(msg, "", "failed", f"internal error: {exc}")
+
+    def control_tick() -> None:
+        now = svc.clock.now()
+        with lock:
+            executor, request, measured = state["executor"], state["request"], state["measured"]
+            if executor is None:
+                hold = state["hold"]
+                if hold is None:
+                    return            # nothing measured yet: nothing to hold
+                position, velocity, tick = hold, np.zeros(len(JOINTS)), None
+            else:
+                tick = executor.tick(now, measured)
+                position, velocity = tick.position, tick.velocity
+                state["hold"] = executor.hold
+                if tick.done or tick.failure:
+                    state["executor"] = state["request"] = None
+        setpoints.put(JointState(header=codec.header(now, "base_link"), name=list(JOINTS),
+                                 position=np.asarray(position, float),
+                                 velocity=np.asarray(velocity, float), effort=np.zeros(0)))
+        if tick is None:
+            return
+        for command in tick.grapple:
+            grapple_out.put(GrappleCommand(header=codec.header(now, "base_link"), command=command))
+        for phase in tick.phases:
+            status(request, phase, "running")
+        if tick.failure:
+            status(request, executor.phase, "failed", tick.failure)
+        elif tick.done:
+            status(request, "done", "done")
+
+    svc.subscribe("joint_states", on_joint_states, latest=True)
+    svc.subscribe("motion_request", on_request)
+    svc.thread(planning_worker, name="planning")
+    svc.every(1.0 / s.control_rate_hz, control_tick, name="control")
+    svc.run()

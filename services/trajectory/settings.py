@@ -1,0 +1,95 @@
+"""[trajectory] settings."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from crane import description as desc
+
+
+def _default_velocity() -> dict[str, float]:
+    # 80 % of the drives' rated speeds, so PD tracking keeps up.
+    return {j: 0.8 * desc.MAX_VELOCITY[j] for j in desc.ACTUATED_JOINTS}
+
+
+def _default_acceleration() -> dict[str, float]:
+    return {"slew": 0.4, "main_boom": 0.3, "outer_boom": 0.35, "telescope": 0.4, "rotator": 1.0}
+
+
+def _default_jerk() -> dict[str, float]:
+    # Low jerk keeps the passive grapple from swinging.
+    return {"slew": 1.0, "main_boom": 0.8, "outer_boom": 1.0, "telescope": 1.0, "rotator": 3.0}
+
+
+def _default_home() -> dict[str, float]:
+    # Boom raised, grapple about 3.9 m up and 2.9 m out: above the crane camera's view.
+    return {"slew": 0.0, "main_boom": 1.2, "outer_boom": -0.6, "telescope": 0.13, "rotator": 0.0}
+
+
+@dataclass(frozen=True)
+class Settings:
+    # Setpoint stream rate on the service clock, Hz (the CAN bridge holds after 200 ms of silence).
+    control_rate_hz: float = 50.0
+    # Per-joint limits of the time parameterisation (rad or m, per s, s^2, s^3).
+    max_velocity: dict[str, float] = field(default_factory=_default_velocity)
+    max_acceleration: dict[str, float] = field(default_factory=_default_acceleration)
+    max_jerk: dict[str, float] = field(default_factory=_default_jerk)
+    # Where "home" and "return" go (actuated joints).
+    home: dict[str, float] = field(default_factory=_default_home)
+    # Above-target pose: the grasp centre this high above the grasp point, m.
+    approach_height_m: float = 1.2
+    # The grasp centre goes this far below the grasp point (negative: stays above), m.
+    grasp_sink_m: float = 0.0
+    # After the lift the grasp centre is at least this high above the ground, m.
+    lift_height_m: float = 2.2
+    # Over the bunk: the grasp centre this high above the bed for the transfer, then lowered to
+    # drop_height_m above the bed before opening, m.
+    bunk_transfer_height_m: float = 2.4
+    bunk_drop_height_m: float = 1.1
+    # Logs go into the bunk along its length (base x): grapple yaw there, rad.
+    bunk_yaw: float = 0.0
+    # Tongs: time to close / open fully (open-loop), s.
+    close_time_s: float = 2.5
+    open_time_s: float = 2.0
+    # Wait at the above-target pose for the grapple's swing to settle, s.
+    settle_s: float = 1.0
+    # A phase ends when every measured joint is within this of its target (rad or m), or after
+    # tracking_timeout_s (then the motion fails with the tracking error as the reason).
+    tracking_tolerance: float = 0.05
+    tracking_timeout_s: float = 8.0
+    # Vertical moves (descend, lift, drop) are joint-space lines refined until the grasp centre
+    # stays within this of the straight line, m.
+    straight_line_tolerance_m: float = 0.03
+    # Collision model: clearance kept between crane links, the bunk and the ground, m.
+    collision_margin_m: float = 0.10
+    ground_clearance_m: float = 0.25
+    # The load carried between lift and drop, modelled as a cylinder along the grapple yaw, m.
+    carried_log_length_m: float = 3.6
+    carried_log_diameter_m: float = 0.35
+    # OMPL planner and its time budget per query, s.
+    planner: Literal["rrtconnect", "rrtstar"] = "rrtconnect"
+    planning_time_s: float = 1.0
+    # Validity checks along a path edge every this fraction of the joint space extent.
+    edge_resolution: float = 0.004
+
+    def __post_init__(self):
+        for name in ("max_velocity", "max_acceleration", "max_jerk", "home"):
+            table = getattr(self, name)
+            missing = [j for j in desc.ACTUATED_JOINTS if j not in table]
+            unknown = [j for j in table if j not in desc.ACTUATED_JOINTS]
+            if missing or unknown:
+                raise ValueError(f"{name} needs exactly the joints {desc.ACTUATED_JOINTS} "
+                                 f"(missing {missing}, unknown {unknown})")
+        for name in ("max_velocity", "max_acceleration", "max_jerk"):
+            bad = {j: v for j, v in getattr(self, name).items() if not v > 0}
+            if bad:
+                raise ValueError(f"{name} must be positive, got {bad}")
+        for joint, value in self.home.items():
+            lo, hi = desc.JOINT_LIMITS[joint]
+            if not lo <= value <= hi:
+                raise ValueError(f"home {joint} = {value} is outside Table 4.2 [{lo}, {hi}]")
+        if not self.control_rate_hz >= 10:
+            raise ValueError(f"control_rate_hz must be at least 10 (the CAN bridge holds after "
+                             f"200 ms), got {self.control_rate_hz}")
+        if not 0 < self.tracking_tolerance < 0.5:
+            raise ValueError(f"tracking_tolerance must be in (0, 0.5), got {self.tracking_tolerance}")

@@ -1,0 +1,129 @@
+"""Time parameterisation of joint paths with ruckig (jerk-limited, rest to rest at each waypoint).
+
+Each segment between waypoints is a one-dimensional ruckig trajectory of the path parameter
+s in [0, 1] with q = a + s (b - a), limited by the tightest joint, so every joint starts and stops
+together and the motion stays exactly on the straight joint-space line the planner validated.
+(Ruckig's phase synchronisation falls back to time synchronisation here, which leaves the line
+by centimetres.) The community ruckig ignores position limits: they are checked on
+`position_extrema`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+from crane import description as desc
+
+JOINTS = desc.ACTUATED_JOINTS
+
+
+class TimingError(ValueError):
+    """A path that cannot be timed inside the limits; the message says which joint and why."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def from_tables(cls, velocity: dict, acceleration: dict, jerk: dict) -> "Limits":
+        return cls(
+            velocity=np.array([velocity[j] for j in JOINTS], float),
+            acceleration=np.array([acceleration[j] for j in JOINTS], float),
+            jerk=np.array([jerk[j] for j in JOINTS], float),
+            lower=np.array([desc.JOINT_LIMITS[j][0] for j in JOINTS], float),
+            upper=np.array([desc.JOINT_LIMITS[j][1] for j in JOINTS], float),
+        )
+
+
+@dataclass(frozen=True)
+class Segment:
+    start: np.ndarray
+    delta: np.ndarray
+    profile: Trajectory     # of the path parameter s, 0 -> 1
+
+    @property
+    def duration(self) -> float:
+        return self.profile.duration
+
+    def at_time(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        (s,), (ds,), (dds,) = self.profile.at_time(t)
+        return self.start + s * self.delta, ds * self.delta, dds * self.delta
+
+
+class TimedPath:
+    """A chain of straight segments; sample(t) gives position, velocity, acceleration at t."""
+
+    def __init__(self, segments: list[Segment], waypoints: np.ndarray):
+        self.segments = segments
+        self.waypoints = waypoints
+        self.starts = np.concatenate([[0.0], np.cumsum([s.duration for s in segments])])
+        self.duration = float(self.starts[-1])
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self.segments or t >= self.duration:
+            end = self.waypoints[-1]
+            return end.copy(), np.zeros_like(end), np.zeros_like(end)
+        t = max(t, 0.0)
+        i = int(np.searchsorted(self.starts, t, side="right")) - 1
+        i = min(max(i, 0), len(self.segments) - 1)
+        return self.segments[i].at_time(t - self.starts[i])
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.waypoints[-1].copy()
+
+
+def _segment(otg: Ruckig, start: np.ndarray, goal: np.ndarray, limits: Limits) -> Segment:
+    delta = goal - start
+    moving = np.abs(delta) > 1e-12
+    scale = np.abs(delta[moving])
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [1.0]
+    inp.current_velocity, inp.target_velocity = [0.0], [0.0]
+    inp.current_acceleration, inp.target_acceleration = [0.0], [0.0]
+    inp.max_velocity = [float(np.min(limits.velocity[moving] / scale))]
+    inp.max_acceleration = [float(np.min(limits.acceleration[moving] / scale))]
+    inp.max_jerk = [float(np.min(limits.jerk[moving] / scale))]
+    profile = Trajectory(1)
+    result = otg.calculate(inp, profile)
+    if result not in (Result.Working, Result.Finished):
+        raise TimingError(f"ruckig could not time the segment {start} -> {goal}: {result}")
+    (extrema,) = profile.position_extrema
+    for j in range(len(JOINTS)):
+        lo = start[j] + min(extrema.min * delta[j], extrema.max * delta[j])
+        hi = start[j] + max(extrema.min * delta[j], extrema.max * delta[j])
+        if lo < limits.lower[j] - 1e-9 or hi > limits.upper[j] + 1e-9:
+            raise TimingError(f"{JOINTS[j]} would reach [{lo:.4f}, {hi:.4f}], outside "
+                              f"Table 4.2 [{limits.lower[j]}, {limits.upper[j]}]")
+    return Segment(start, delta, profile)
+
+
+def time_path(waypoints, limits: Limits) -> TimedPath:
+    """Time a joint path (N, 5) in ACTUATED_JOINTS order, stopping at every waypoint."""
+    points = np.asarray(waypoints, dtype=float)
+    if points.ndim != 2 or points.shape[1] != len(JOINTS) or len(points) == 0:
+        raise TimingError(f"waypoints must be (N, {len(JOINTS)}), got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise TimingError("waypoints must be finite")
+    outside = (points < limits.lower - 1e-9) | (points > limits.upper + 1e-9)
+    if outside.any():
+        i, j = map(int, np.argwhere(outside)[0])
+        raise TimingError(f"waypoint {i}: {JOINTS[j]} = {points[i, j]:.4f} outside Table 4.2 "
+                          f"[{limits.lower[j]}, {limits.upper[j]}]")
+    otg = Ruckig(1)
+    segments = [_segment(otg, a, b, limits) for a, b in zip(points[:-1], points[1:])
+                if np.max(np.abs(b - a)) > 1e-9]
+    return TimedPath(segments, points)
+
+
+def joint_trajectory_points(path: TimedPath, dt: float) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(time, position, velocity) every dt to the end, for the planned_trajectory message."""
+    times = np.arange(0.0, path.duration, dt).tolist() + [path.duration]
+    return [(t, *path.sample(t)[:2]) for t in times]

@@ -1,0 +1,223 @@
+"""Trajectory planning: ruckig timing, collision model, OMPL paths, grasp/unload phases, executor."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from crane import description as desc
+from crane.kinematics import grapple_yaw
+from services.trajectory.executor import Executor
+from services.trajectory.motions import CLOSE, OPEN, MotionPlanner, RefusedError, Step
+from services.trajectory.planner import PlanningError, plan_path
+from services.trajectory.settings import Settings
+from services.trajectory.timing import Limits, TimingError, time_path
+
+JOINTS = desc.ACTUATED_JOINTS
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return MotionPlanner(Settings())
+
+
+def joints(q):
+    return dict(zip(JOINTS, map(float, q)))
+
+
+def dense(path, dt=0.02):
+    times = np.arange(0.0, path.duration, dt)
+    return times, [path.sample(t) for t in times]
+
+
+# --- timing
+
+
+def test_timed_path_respects_limits_and_stops_on_waypoints(planner):
+    limits = planner.limits
+    waypoints = np.array([[0.0, 0.5, -1.0, 0.5, 0.0], [0.8, 1.0, -0.5, 1.2, 2.0],
+                          [-0.5, 0.2, -2.0, 0.3, -1.0]])
+    path = time_path(waypoints, limits)
+    _, samples = dense(path)
+    pos = np.array([p for p, _, _ in samples])
+    vel = np.array([v for _, v, _ in samples])
+    acc = np.array([a for _, _, a in samples])
+    assert np.all(np.abs(vel) <= limits.velocity + 1e-6)
+    assert np.all(np.abs(acc) <= limits.acceleration + 1e-6)
+    assert np.all(pos >= limits.lower - 1e-9) and np.all(pos <= limits.upper + 1e-9)
+    for k, start in enumerate(path.starts[:-1]):
+        p, v, _ = path.sample(start)
+        np.testing.assert_allclose(p, waypoints[k], atol=1e-9)
+        np.testing.assert_allclose(v, 0.0, atol=1e-9)
+    np.testing.assert_allclose(path.sample(path.duration + 1.0)[0], waypoints[-1])
+
+
+def test_each_segment_stays_on_the_joint_space_line(planner):
+    a, b = np.array([0.0, 0.5, -1.0, 0.5, 0.0]), np.array([0.8, 1.0, -0.5, 1.2, 2.0])
+    path = time_path(np.stack([a, b]), planner.limits)
+    for _, (p, _, _) in zip(*dense(path)):
+        s = np.dot(p - a, b - a) / np.dot(b - a, b - a)
+        np.testing.assert_allclose(p, a + s * (b - a), atol=1e-6)
+
+
+def test_waypoint_outside_table_4_2_is_refused(planner):
+    with pytest.raises(TimingError, match="telescope"):
+        time_path(np.array([[0, 0.5, -1.0, 0.5, 0], [0, 0.5, -1.0, 2.5, 0]]), planner.limits)
+
+
+def test_limits_are_positive_and_complete():
+    with pytest.raises(ValueError, match="max_jerk"):
+        Settings(max_jerk={"slew": 1.0})
+    with pytest.raises(ValueError, match="home"):
+        Settings(home={"slew": 0.0, "main_boom": 3.0, "outer_boom": -1.0, "telescope": 0.5, "rotator": 0})
+
+
+# --- collision model and OMPL
+
+
+def test_grapple_inside_the_bunk_is_a_collision(planner):
+    b = desc.BUNK
+    q = planner.ik((b.centre[0], b.centre[1], b.bed_height + 0.3), 0.0, 0.0, "bunk")
+    assert not planner.free.is_valid(q)
+    assert any("bunk" in v for v in planner.free.violations(q))
+    assert planner.free.is_valid(planner.home_joints)
+
+
+def test_planned_transfer_with_a_load_is_collision_free_everywhere(planner):
+    grasp = planner.grasp(planner.home_joints, (4.5, 1.5, 0.15), 0.7)
+    lifted = grasp[-1].end
+    unload = planner.unload(lifted)
+    for step in unload[:1] + unload[-1:]:
+        model = planner.loaded if step is unload[0] else planner.free
+        _, samples = dense(step.path, 0.05)
+        assert all(model.is_valid(p) for p, _, _ in samples)
+
+
+def test_blocked_line_is_planned_around(planner):
+    # Slewing straight across the bunk with the grapple low would hit its stakes.
+    b = desc.BUNK
+    near = planner.ik((b.centre[0] + 1.7, b.centre[1] - 1.6, 2.0), 0.0, 0.0, "a")
+    far = planner.ik((b.centre[0] + 1.7, b.centre[1] + 1.8, 2.0), 0.0, 0.0, "b")
+    line = [near + s * (far - near) for s in np.linspace(0, 1, 60)]
+    assert not all(planner.loaded.is_valid(q) for q in line)
+    path = plan_path(planner.loaded, near, far, time_s=2.0)
+    for a, b2 in zip(path[:-1], path[1:]):
+        assert all(planner.loaded.is_valid(a + s * (b2 - a)) for s in np.linspace(0, 1, 40))
+
+
+def test_goal_in_collision_is_refused_with_the_pair(planner):
+    b = desc.BUNK
+    inside = planner.ik((b.centre[0], b.centre[1], b.bed_height + 0.3), 0.0, 0.0, "bunk")
+    with pytest.raises(PlanningError, match="goal is in collision: .*bunk"):
+        plan_path(planner.free, planner.home_joints, inside)
+
+
+# --- phases
+
+
+def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
+    target, yaw = (4.2, -0.8, 0.2), 0.4
+    steps = planner.grasp(planner.home_joints, target, yaw)
+    assert [s.phase for s in steps] == ["above_target", "descend", "close", "lift"]
+    assert steps[0].grapple == OPEN and steps[2].grapple == CLOSE
+    at = steps[1].end
+    np.testing.assert_allclose(planner.centre(at), target, atol=1e-6)
+    # yaw is the tong hinge direction (the log direction), modulo pi
+    assert abs(math.remainder(grapple_yaw(joints(at)) - yaw, math.pi)) < 1e-6
+    above = steps[0].end
+    np.testing.assert_allclose(planner.centre(above), np.add(target, (0, 0, planner.settings.approach_height_m)),
+                               atol=1e-6)
+    assert planner.centre(steps[3].end)[2] >= planner.settings.lift_height_m - 1e-6
+
+
+def test_vertical_moves_stay_on_the_vertical_line(planner):
+    target = (5.0, 1.0, 0.15)
+    steps = planner.grasp(planner.home_joints, target, -1.0)
+    tol = planner.settings.straight_line_tolerance_m
+    for step in (steps[1], steps[3]):
+        _, samples = dense(step.path, 0.05)
+        xy = np.array([planner.centre(p)[:2] for p, _, _ in samples])
+        assert np.max(np.linalg.norm(xy - np.array(target[:2]), axis=1)) < 2.5 * tol
+
+
+def test_unload_ends_home_over_the_bunk_yaw(planner):
+    steps = planner.unload(planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end)
+    assert [s.phase for s in steps] == ["transfer", "transfer", "open", "return", "return"]
+    drop = steps[1].end
+    b = desc.BUNK
+    np.testing.assert_allclose(planner.centre(drop)[:2], b.centre, atol=1e-6)
+    assert abs(math.remainder(grapple_yaw(joints(drop)) - planner.settings.bunk_yaw, math.pi)) < 1e-6
+    np.testing.assert_allclose(steps[-1].end, planner.home_joints)
+
+
+@pytest.mark.parametrize("target, reason", [
+    ((9.0, 0.0, 0.2), "beyond"),
+    ((-3.0, -0.5, 0.2), "slew"),
+    ((0.2, 0.0, 0.2), "too close|inside Table 4.2"),
+    ((float("nan"), 0.0, 0.2), "not finite"),
+])
+def test_unreachable_targets_are_refused_with_the_reason(planner, target, reason):
+    with pytest.raises(RefusedError, match=reason):
+        planner.grasp(planner.home_joints, target, 0.0)
+
+
+def test_unknown_action_is_refused(planner):
+    with pytest.raises(RefusedError, match="unknown action"):
+        planner.plan("dance", planner.home_joints)
+
+
+def test_start_near_the_ground_rises_before_planning(planner):
+    at = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)[1].end
+    assert not planner.free.is_valid(at)
+    steps = planner.home(at)
+    centres = np.array([planner.centre(q) for q in steps[0].path.waypoints])
+    risen = np.flatnonzero(centres[:, 2] >= planner.settings.lift_height_m - 1e-6)[0]
+    np.testing.assert_allclose(centres[:risen + 1, :2], np.tile(centres[0, :2], (risen + 1, 1)), atol=0.05)
+    np.testing.assert_allclose(steps[0].end, planner.home_joints)
+
+
+# --- executor
+
+
+def test_executor_runs_phases_in_order_and_tracks(planner):
+    steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
+    ex = Executor(steps, 0.0, planner.home_joints, 0.05, 5.0)
+    phases, grapple, t = [], [], 0.0
+    while True:
+        tick = ex.tick(t, None if t == 0 else last)
+        phases += tick.phases
+        grapple += tick.grapple
+        last = tick.position   # a perfect follower
+        assert not tick.failure
+        if tick.done:
+            break
+        t += 0.02
+        assert t < 200
+    assert phases == ["above_target", "descend", "close", "lift"]
+    assert grapple == [OPEN, CLOSE]
+    assert t == pytest.approx(ex.total_duration, abs=0.2)
+    np.testing.assert_allclose(ex.hold, steps[-1].end)
+
+
+def test_executor_fails_when_the_crane_does_not_follow(planner):
+    steps = planner.home(planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)[0].end)
+    ex = Executor(steps, 0.0, steps[0].path.waypoints[0], 0.05, 1.0)
+    stuck = steps[0].path.waypoints[0]
+    t, tick = 0.0, None
+    while t < steps[0].path.duration + 5.0:
+        tick = ex.tick(t, stuck)
+        if tick.failure:
+            break
+        t += 0.05
+    assert "did not reach the setpoint" in tick.failure
+    assert t == pytest.approx(steps[0].path.duration + 1.0, abs=0.1)
+
+
+def test_executor_wait_only_step():
+    step = Step("close", grapple=CLOSE, wait_s=1.0)
+    ex = Executor([step], 10.0, np.zeros(5), 0.05, 1.0)
+    first = ex.tick(10.0, None)
+    assert first.grapple == [CLOSE] and first.phases == ["close"] and not first.done
+    assert not ex.tick(10.9, None).done
+    assert ex.tick(11.0, None).done
