@@ -14,12 +14,14 @@ from .settings import Settings
 
 
 def make_mask_source(settings: Settings) -> MaskSource:
-    if settings.mask_source == "onnx":
-        from .segment_onnx import OnnxSegmenter   # onnxruntime is only loaded when asked for
-        return OnnxSegmenter(settings.onnx_model, settings.onnx_score_threshold, settings.onnx_threads)
-    return GeometricSegmenter(GeometricParams(
+    geometric = GeometricSegmenter(GeometricParams(
         jump_factor=settings.jump_factor, jump_abs=settings.jump_abs,
         concave_threshold=settings.concave_threshold, min_pixels=settings.min_pixels))
+    if settings.mask_source == "onnx":
+        from .segment_onnx import OnnxSegmenter   # onnxruntime is only loaded when asked for
+        return OnnxSegmenter(settings.onnx_model, settings.onnx_score_threshold, settings.onnx_threads,
+                             refine=geometric if settings.onnx_refine_with_geometry else None)
+    return geometric
 
 
 def frame_from_message(rgbd, camera_position, camera_rotation, settings: Settings) -> Frame:

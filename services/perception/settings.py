@@ -13,6 +13,9 @@ class Settings:
     onnx_model: str = ""
     onnx_score_threshold: float = 0.5
     onnx_threads: int = 1
+    # Split each model instance along the geometric segmenter's cuts (one mask over two touching
+    # logs still gives two logs; the pieces of one log are joined again after the fit).
+    onnx_refine_with_geometry: bool = True
     # Process every stride-th pixel in both directions (2: a 1280x720 frame becomes 640x360).
     stride: int = 2
     # Ground: the known plane z = 0 of the base frame, or a RANSAC plane fitted to each frame.
@@ -46,6 +49,8 @@ class Settings:
     # Confidence: fit RMS (m) that halves it; points for full support.
     rms_scale: float = 0.01
     full_support_points: int = 150
+    # A frame is matched with slew encoder readings at most this far from its stamp (s).
+    max_joint_gap_s: float = 0.5
     # Publish logs of at least this confidence (0: every plausible log, however little was seen).
     min_confidence: float = 0.0
 

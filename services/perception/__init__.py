@@ -1,0 +1,1 @@
+"""Perception service: logs from the crane camera (thesis 3.1)."""

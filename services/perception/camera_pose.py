@@ -1,0 +1,62 @@
+"""The crane camera's pose from the encoder joint states (forward kinematics, never the simulator)."""
+from __future__ import annotations
+
+import bisect
+import threading
+
+import numpy as np
+
+from schemas import codec
+
+
+class JointHistory:
+    """Recent slew encoder readings, so a frame gets the pose of the instant it was taken."""
+
+    def __init__(self, horizon_s: float = 2.0):
+        self.horizon_s = horizon_s
+        self._times: list[float] = []
+        self._slew: list[float] = []
+        self._lock = threading.Lock()
+
+    def add(self, joint_state) -> None:
+        names = list(joint_state.name)
+        if "slew" not in names:
+            return
+        i = names.index("slew")
+        if i >= len(joint_state.position):
+            raise ValueError("joint_states: fewer positions than names")
+        value = float(joint_state.position[i])
+        if not np.isfinite(value):
+            raise ValueError("joint_states: slew position is not finite")
+        t = codec.seconds(joint_state.header.stamp)
+        with self._lock:
+            if self._times and t < self._times[-1]:   # a reset plant goes back in time
+                self._times.clear()
+                self._slew.clear()
+            self._times.append(t)
+            self._slew.append(value)
+            while self._times and self._times[0] < t - self.horizon_s:
+                self._times.pop(0)
+                self._slew.pop(0)
+
+    def slew_at(self, t: float, max_gap_s: float) -> float | None:
+        """Slew interpolated at time t; None when no reading lies within max_gap_s of t."""
+        with self._lock:
+            if not self._times:
+                return None
+            k = bisect.bisect_left(self._times, t)
+            if 0 < k < len(self._times):
+                t0, t1 = self._times[k - 1], self._times[k]
+                if t1 - t0 <= 2 * max_gap_s:
+                    w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+                    return self._slew[k - 1] + w * (self._slew[k] - self._slew[k - 1])
+            nearest = min(range(len(self._times)), key=lambda j: abs(self._times[j] - t))
+            if abs(self._times[nearest] - t) > max_gap_s:
+                return None
+            return self._slew[nearest]
+
+
+def camera_pose(model, slew: float) -> tuple[np.ndarray, np.ndarray]:
+    """(position, rotation) of the optical frame in the base frame; model: crane.kinematics.CraneModel."""
+    pose = model.camera_pose({"slew": slew})
+    return pose[:3, 3].copy(), pose[:3, :3].copy()

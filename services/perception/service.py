@@ -1,0 +1,41 @@
+"""Perception service: crane camera RGB-D frames + encoder joint states -> logs in the base frame."""
+from __future__ import annotations
+
+from crane.kinematics import CraneModel
+from runtime import MalformedMessage, Service
+from schemas import codec
+
+from .camera_pose import JointHistory, camera_pose
+from .pipeline import make_mask_source, perceive
+from .settings import Settings
+
+
+def main(argv=None):
+    svc = Service("perception", Settings, argv)
+    source = make_mask_source(svc.settings)
+    crane = CraneModel()
+    joints = JointHistory()
+    out = svc.publisher("logs")
+
+    def on_joints(msg):
+        try:
+            joints.add(msg)
+        except ValueError as exc:
+            raise MalformedMessage(str(exc)) from None
+
+    def on_frame(rgbd):
+        stamp = codec.seconds(rgbd.header.stamp)
+        slew = joints.slew_at(stamp, svc.settings.max_joint_gap_s)
+        if slew is None:
+            raise MalformedMessage(f"no slew encoder reading within {svc.settings.max_joint_gap_s} s "
+                                   f"of the frame at t={stamp:.3f}: camera pose unknown")
+        position, rotation = camera_pose(crane, slew)
+        try:
+            logs = perceive(rgbd, position, rotation, source, svc.settings)
+        except (ValueError, codec.DecodeError) as exc:
+            raise MalformedMessage(str(exc)) from None
+        out.put(logs)
+
+    svc.subscribe("joint_states", on_joints, inline=True)
+    svc.subscribe("crane_camera", on_frame, latest=True)
+    svc.run()
