@@ -102,6 +102,8 @@ KEYS: dict[str, Key] = _table(
     # --- the loading cycle
     ("cycle_command", "loader/cycle/command", "loader_msgs/msg/CycleCommand", 0, True, "topic",
      "start/stop a cycle; only the cycle coordinator may put it"),
+    ("cycle_control", "loader/cycle/control", "loader_msgs/msg/CycleCommand", 0, True, "topic",
+     "operator or evaluation harness to the cycle coordinator: start | stop | pause | resume"),
     ("cycle_events", "loader/cycle/events", "loader_msgs/msg/CycleEvent", 0, True, "topic",
      "every state transition and abort, with its reason"),
     ("inventory", "loader/cycle/inventory", "loader_msgs/msg/Inventory", 0, True, "topic",
