@@ -1,0 +1,1 @@
+"""CAN bridge: the CANopen master between the Zenoh setpoint streams and the crane's CAN bus."""

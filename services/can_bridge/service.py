@@ -1,0 +1,170 @@
+"""CAN bridge service: setpoints from Zenoh -> PLC over CANopen; encoders -> joint_states.
+
+The control loop runs on wall time (a bus master's cycle), at control_rate_hz; setpoint ages
+follow the service clock (sim or wall). Safety decisions are the pure `safety.step`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+from crane.description import ACTUATED_JOINTS, ALL_JOINTS, JOINT_LIMITS
+from runtime import MalformedMessage, Service
+from schemas import codec
+from schemas.canopen import GRAPPLE_HOLD, load_network, open_network
+
+from . import safety
+from .master import CraneMaster
+from .messages import fault, joint_state, setpoint_positions
+from .settings import Settings
+
+
+@dataclass
+class Inbox:
+    """What the Zenoh handlers leave for the control loop."""
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    setpoint: safety.Setpoint | None = None
+    bad_setpoint: str = ""
+    grapple: int = GRAPPLE_HOLD
+    estop: bool = False
+
+
+@dataclass
+class CycleStats:
+    cycles: int = 0
+    late: int = 0
+    missed: int = 0
+    max_lateness_s: float = 0.0
+
+
+def main(argv=None):
+    svc = Service("can_bridge", Settings, argv)
+    settings: Settings = svc.settings
+    crane = load_network(settings.network_map) if settings.network_map else load_network()
+    if set(crane.joints) != set(ACTUATED_JOINTS):
+        raise SystemExit(f"network map joints {crane.joints} are not the crane's actuated joints {ACTUATED_JOINTS}")
+    safety_settings = safety.SafetySettings(
+        joints=crane.joints, limits={j: JOINT_LIMITS[j] for j in crane.joints},
+        setpoint_timeout_s=settings.setpoint_timeout_s, max_jump=settings.max_setpoint_jump)
+    bus = settings.bus.with_env()
+    network = open_network(bus)
+    master = CraneMaster(network, crane, settings.encoder_cycle_ms, settings.heartbeat_ms)
+    states_out = svc.publisher("joint_states")
+    faults_out = svc.publisher("crane_faults")
+    inbox = Inbox()
+    stats = CycleStats()
+
+    def on_setpoint(msg):
+        try:
+            positions = setpoint_positions(msg, crane.joints, ALL_JOINTS)
+        except ValueError as exc:
+            with inbox.lock:
+                inbox.bad_setpoint = str(exc)
+            raise MalformedMessage(f"setpoint refused: {exc}") from None
+        with inbox.lock:
+            inbox.setpoint = safety.Setpoint(positions, svc.clock.now())
+            inbox.bad_setpoint = ""
+
+    def on_grapple(msg):
+        if msg.command not in (0, 1, 2):
+            raise MalformedMessage(f"grapple command {msg.command} is not OPEN(0), CLOSE(1) or HOLD(2)")
+        with inbox.lock:
+            inbox.grapple = msg.command
+
+    def on_estop(msg):
+        with inbox.lock:
+            inbox.estop = bool(msg.engaged)
+        svc.log.warning("e-stop " + ("engaged" if msg.engaged else "reset"), extra={"reason": msg.reason})
+
+    # inline: a setpoint's age starts when it arrives, not when a worker thread gets to it
+    svc.subscribe("joint_setpoints", on_setpoint, inline=True)
+    svc.subscribe("grapple_command", on_grapple, inline=True)
+    svc.subscribe("estop", on_estop, inline=True)
+
+    state = safety.SafetyState()
+
+    def cycle(counter: int) -> None:
+        nonlocal state
+        feedback = master.feedback()
+        mono = time.monotonic()
+        lost = safety.lost_nodes(
+            master.heartbeats(), {j: f.received for j, f in feedback.items()}, mono, master.started,
+            settings.heartbeat_timeout_s, settings.feedback_timeout_s)
+        live = [j for j in crane.joints if j in feedback and j not in lost]
+        measured = {j: feedback[j].position for j in live}
+        now = svc.clock.now()
+        with inbox.lock:
+            inputs = safety.CycleInputs(now=now, measured=measured, lost=lost, setpoint=inbox.setpoint,
+                                        grapple=inbox.grapple, estop=inbox.estop, bad_setpoint=inbox.bad_setpoint)
+        previous = state.mode
+        state, command, events = safety.step(state, inputs, safety_settings)
+        if command.positions is not None:
+            master.send(command.positions, command.valves_enabled, command.grapple, counter)
+        if measured:
+            states_out.put(joint_state(now, measured, {j: feedback[j].velocity for j in live}))
+        for event in events:
+            faults_out.put(fault(now, event.code, event.detail, event.active))
+            svc.log.warning("fault", extra={"code": event.code, "detail": event.detail, "active": event.active})
+        if command.mode != previous:
+            svc.log.info("mode", extra={"from": previous, "to": command.mode})
+
+    def control_loop() -> None:
+        period = 1.0 / settings.control_rate_hz
+        late_after = settings.late_fraction * period
+        slot = 0
+        next_t = time.monotonic()
+        while not svc.stopping.is_set():
+            slot += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0 and svc.stopping.wait(delay):
+                break
+            lateness = time.monotonic() - next_t
+            if lateness >= period:  # whole slots passed: count them missed, do not burst
+                skipped = int(lateness // period)
+                stats.missed += skipped
+                slot += skipped
+                next_t += skipped * period
+                svc.log.warning("missed control cycles", extra={"missed": skipped, "lateness_ms": lateness * 1e3})
+            elif lateness > late_after:
+                stats.late += 1
+            stats.max_lateness_s = max(stats.max_lateness_s, lateness)
+            stats.cycles += 1
+            try:
+                cycle(slot)
+            except Exception:
+                svc.counters.errors += 1
+                svc.log.exception("control cycle failed")
+
+    def supervisor() -> None:
+        """Sets up nodes that boot or appear (SDO + NMT start), off the control thread."""
+        retry_at: dict[str, float] = {}
+        reported: dict[str, str] = {}
+        while not svc.stopping.wait(0.05):
+            for name in master.pending_setup():
+                if time.monotonic() < retry_at.get(name, 0.0):
+                    continue
+                try:
+                    master.set_up(name)
+                    svc.log.info("node started", extra={"node": name})
+                except Exception as exc:
+                    retry_at[name] = time.monotonic() + 1.0
+                    svc.log.warning("node set-up failed", extra={"node": name, "error": str(exc)})
+                    error = master.setup_errors.get(name)
+                    if error and reported.get(name) != error:
+                        reported[name] = error
+                        faults_out.put(fault(svc.clock.now(), "config_mismatch", error, True))
+
+    # build the typestore and encoders now, not in the first control cycle
+    codec.encode(joint_state(0.0, {j: 0.0 for j in crane.joints}, {}))
+    codec.encode(fault(0.0, "", "", False))
+    svc.thread(control_loop, name="control")
+    svc.thread(supervisor, name="nmt-supervisor")
+    svc.log.info("bus", extra={"interface": bus.interface, "channel": bus.channel, "port": bus.port,
+                               "rate_hz": settings.control_rate_hz})
+    try:
+        svc.run()
+    finally:
+        network.disconnect()
+        svc.log.info("cycle stats", extra=vars(stats))

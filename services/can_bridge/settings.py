@@ -1,0 +1,34 @@
+"""[can_bridge] settings; the defaults are the documented values."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from schemas.canopen import CanBusSettings
+
+
+@dataclass(frozen=True)
+class Settings:
+    # The CAN bus ([can_bridge.bus]); the plant's simulated devices open the same one.
+    bus: CanBusSettings = field(default_factory=CanBusSettings)
+    # Network map (nodes, PDOs, scaling); "" is schemas/canopen/network.toml.
+    network_map: str = ""
+    # Control cycle: one RPDO set to the PLC and one joint_states message per cycle, Hz.
+    control_rate_hz: float = 100.0
+    # A setpoint older than this (service clock) makes the bridge hold; the thesis-test-bed 200 ms.
+    setpoint_timeout_s: float = 0.2
+    # Largest distance (rad or m) from the commanded position a new setpoint may ask for.
+    max_setpoint_jump: float = 0.2
+    # Encoder cyclic TPDO period written to 6200h at start-up, ms.
+    encoder_cycle_ms: int = 10
+    # Heartbeat producer time written to 1017h of every node, ms.
+    heartbeat_ms: int = 100
+    # A node silent for longer than this (wall time; the bus runs in wall time) is lost, s.
+    heartbeat_timeout_s: float = 0.35
+    # An OPERATIONAL encoder whose position PDO is older than this is lost, s.
+    feedback_timeout_s: float = 0.1
+    # A cycle that starts later than this fraction of a period after its slot counts as late.
+    late_fraction: float = 0.5
+
+    def __post_init__(self):
+        if self.control_rate_hz <= 0 or self.setpoint_timeout_s <= 0:
+            raise ValueError("control_rate_hz and setpoint_timeout_s must be positive")
