@@ -44,7 +44,10 @@ class Publisher:
         self.key = key
         self.expr = expr
         self._service = service
-        self._pub = service.session.declare_publisher(expr)
+        # events (rate 0: commands, grasps, cycle events) must not be lost under load; periodic
+        # streams (frames, joint states) would rather drop a stale sample than block the producer
+        congestion = zenoh.CongestionControl.BLOCK if key.rate_hz == 0 else zenoh.CongestionControl.DROP
+        self._pub = service.session.declare_publisher(expr, congestion_control=congestion)
 
     def put(self, msg: Any) -> None:
         if msg.__msgtype__ != self.key.msgtype:
@@ -68,6 +71,7 @@ class Subscription:
         self.key = key
         self._service = service
         self._handler = handler
+        self._counted = not isinstance(handler, _Uncounted)
         self._raw = raw
         self._inline = inline
         self._queue: collections.deque = collections.deque(maxlen=1 if latest else None)
@@ -81,6 +85,8 @@ class Subscription:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         item = (sample.payload.to_bytes(), str(sample.key_expr))
+        if self._counted:
+            self._service.counters.messages_in += 1
         if self._inline:
             self._service._handle(self.key, self._handler, item, self._raw)
             return
@@ -153,6 +159,7 @@ class Service:
         self._subscriptions: list[Subscription] = []
         self._threads: list[threading.Thread] = []
         self._closed = False
+        self._malformed_log: dict[str, tuple[float, int]] = {}
 
         if threading.current_thread() is threading.main_thread():
             # before the liveliness token: a SIGTERM from then on must stop the service cleanly
@@ -195,7 +202,7 @@ class Service:
         *,
         raw: bool = False,
         latest: bool = False,
-        queue: int = 64,
+        queue: int = 1024,
         inline: bool = False,
         count: bool = True,
         **fields: str,
@@ -213,8 +220,6 @@ class Service:
     def _handle(self, key: keys.Key, handler, item: tuple[bytes, str], raw: bool) -> None:
         payload, expr = item
         counted = not isinstance(handler, _Uncounted)
-        if counted:
-            self.counters.messages_in += 1
         if raw:
             args: tuple = (payload, expr)
         else:
@@ -222,20 +227,30 @@ class Service:
                 args = (codec.decode(payload, key.msgtype),)
             except codec.DecodeError as exc:
                 self.counters.malformed += 1
-                self.log.warning("malformed payload", extra={"key": expr, "bytes": len(payload), "error": str(exc)})
+                self._warn_malformed("malformed payload", expr, str(exc), bytes=len(payload))
                 return
         started = time.perf_counter()
         try:
             handler(*args)
         except MalformedMessage as exc:
             self.counters.malformed += 1
-            self.log.warning("malformed message", extra={"key": expr, "error": str(exc)})
+            self._warn_malformed("malformed message", expr, str(exc))
         except Exception:
             self.counters.errors += 1
             self.log.exception("handler failed", extra={"key": expr})
         finally:
             if counted:
                 self.counters.last_processing_ms = (time.perf_counter() - started) * 1e3
+
+    def _warn_malformed(self, what: str, expr: str, error: str, **fields) -> None:
+        """Log malformed input at most once a second per key, so a flood cannot drown the log."""
+        now = time.monotonic()
+        last, suppressed = self._malformed_log.get(expr, (0.0, 0))
+        if now - last < 1.0:
+            self._malformed_log[expr] = (last, suppressed + 1)
+            return
+        self._malformed_log[expr] = (now, 0)
+        self.log.warning(what, extra={"key": expr, "error": error, "suppressed": suppressed, **fields})
 
     def query(self, name: str, timeout: float = 2.0, **fields: str) -> list[Any]:
         """Ask a queryable key; decoded replies (errors are skipped)."""

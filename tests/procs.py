@@ -7,6 +7,7 @@ import queue
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -42,8 +43,10 @@ def running(module: str, *args: str, service: str | None = None, zsession=None,
     """Run `python -m module args...` until the block ends; it must stop cleanly on SIGTERM."""
     service = service or module.rsplit(".", 1)[-1]
     full_env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", **(env or {}))
+    # output to a file, not a pipe: a chatty process must never block on a full pipe
+    log = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, env=full_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=log, stderr=subprocess.STDOUT, text=True)
     own = zsession is None
     zsession = zsession or session()
     try:
@@ -60,7 +63,9 @@ def running(module: str, *args: str, service: str | None = None, zsession=None,
                 proc.kill()
                 proc.wait()
                 raise AssertionError(f"{module} did not stop within 15 s of SIGTERM")
-        output = proc.stdout.read() if proc.stdout else ""
+        log.seek(0)
+        output = log.read()
+        log.close()
         proc.output = output
         if check_exit and proc.returncode != 0:
             raise AssertionError(f"{module} exited with {proc.returncode}:\n{output[-4000:]}")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -103,7 +104,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, **writer_optio
                         writer.add_message(out_channels[record.channel_id], record.log_time,
                                            record.publish_time, record.data)
                         count += 1
-            except (McapError, ValueError, KeyError, EOFError) as exc:
+            except (McapError, ValueError, KeyError, EOFError, struct.error) as exc:  # a torn record
                 complete = False
                 reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     finally:
