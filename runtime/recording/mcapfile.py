@@ -196,8 +196,8 @@ class McapWriter:
 
     @property
     def size(self) -> int:
-        """Bytes in the file so far (the open chunk not included)."""
-        return self._offset
+        """Bytes in the file so far plus the open chunk (uncompressed)."""
+        return self._offset + len(self._chunk)
 
     def finish(self) -> None:
         """Write the last chunk, the summary (schemas, channels, statistics, chunk indexes) and

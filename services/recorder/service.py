@@ -1,0 +1,56 @@
+"""Recorder service: every recorded key of the key table to MCAP (ros2msg schemas, cdr payloads).
+
+One wildcard subscriber on loader/** sees every key (so a key that is not in the table is noticed
+and counted); the table decides what is recorded. SIGTERM finishes the file with its footer.
+"""
+from __future__ import annotations
+
+from runtime import Service
+
+from .recorder import Recorder
+from .settings import Settings
+
+
+class RecorderService(Service):
+    recorder: Recorder | None = None
+
+    def health_message(self):
+        msg = super().health_message()
+        if self.recorder is not None:
+            c = self.recorder.counts
+            w = self.recorder.writer
+            msg.detail = (f"dropped={c.dropped} ignored={c.ignored} unrecorded={c.unrecorded} "
+                          f"written={c.written} write_errors={c.write_errors} files={len(w.files)} "
+                          f"queued_bytes={self.recorder.queued_bytes} file={w.current.path}")
+        return msg
+
+
+def _arguments(parser):
+    parser.add_argument("--directory", help="output directory (default: [recorder] directory)")
+
+
+def main(argv=None):
+    svc = RecorderService("recorder", Settings, argv, add_arguments=_arguments)
+    try:
+        recorder = Recorder(svc.settings, svc.args.directory or svc.settings.directory, svc.log)
+    except OSError as exc:
+        svc.log.error("cannot record", extra={"error": str(exc)})
+        svc.close()
+        raise SystemExit(2) from None
+    svc.recorder = recorder
+
+    def on_sample(sample):
+        recorder.on_sample(str(sample.key_expr), sample.payload.to_bytes)
+        svc.counters.messages_in = recorder.counts.received
+        svc.counters.dropped = recorder.counts.dropped
+
+    svc.session.declare_subscriber("loader/**", on_sample)
+    svc.log.info("recording", extra={"file": str(recorder.writer.current.path)})
+    try:
+        svc.run()
+    finally:
+        recorder.close()   # the session is closed: nothing more arrives; drain and finish
+        c = recorder.counts
+        svc.log.info("recording finished", extra={
+            "files": [str(f) for f in recorder.writer.files], "written": c.written,
+            "dropped": c.dropped, "ignored": c.ignored})
