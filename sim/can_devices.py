@@ -9,6 +9,7 @@ schemas/canopen/, on the bus the deployment configures ([can_bridge.bus] in conf
     devices.update_positions({joint: value}, {joint: velocity})   # each plant tick, measured values
     targets = devices.setpoints()      # joint -> position target, or None before any setpoint arrived
     grapple = devices.grapple_command()  # 0 open, 1 close, 2 hold
+    devices.valves_enabled             # False while the PLC holds (e-stop, fault, no master)
     devices.close()
 
 Behaviour the plant sees (as a real PLC would do it):
@@ -126,6 +127,12 @@ class SimulatedCraneDevices:
             if self._targets is None or self._holding_locked():
                 return GRAPPLE_HOLD
             return self._grapple
+
+    @property
+    def valves_enabled(self) -> bool:
+        """False while the PLC holds by locking the valves (e-stop, lost node, no master)."""
+        with self._lock:
+            return self._targets is not None and not self._holding_locked()
 
     def close(self) -> None:
         self._stopping.set()

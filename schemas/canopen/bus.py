@@ -95,5 +95,6 @@ def open_bus(settings: CanBusSettings) -> can.BusABC:
 def open_network(settings: CanBusSettings) -> canopen.Network:
     """A connected canopen.Network on the configured bus (call network.disconnect() to close)."""
     network = canopen.Network(open_bus(settings))
+    network.NOTIFIER_CYCLE = 0.1  # the receive thread's poll: how long disconnect() may wait for it
     network.connect()
     return network
