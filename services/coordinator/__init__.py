@@ -1,0 +1,1 @@
+"""Cycle coordinator: the loading cycle state machine (perceive ... tally), events, inventory."""

@@ -1,0 +1,4 @@
+"""Cycle coordinator service."""
+from .service import main
+
+main()

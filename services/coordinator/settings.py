@@ -1,0 +1,50 @@
+"""[coordinator] settings."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+
+def _default_timeouts() -> dict[str, float]:
+    # Service-clock seconds each step may wait before it is retried.
+    return {"home": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
+            "execute": 90.0, "verify": 10.0, "unload": 120.0}
+
+
+@dataclass(frozen=True)
+class Settings:
+    # Start loading as soon as the coordinator is up (false: wait for a "start" on cycle_control).
+    autostart: bool = True
+    # load: cycle until the area is clear; pick: one grasp and lift per "start", then hold
+    # (the evaluation protocol of thesis 4.3).
+    mode: Literal["load", "pick"] = "load"
+    timeouts_s: dict[str, float] = field(default_factory=_default_timeouts)
+    # Times a step is retried (request sent again) before the cycle is aborted.
+    max_retries: int = 2
+    # Consecutive aborted or empty-handed cycles after which loading stops.
+    max_failed_cycles: int = 4
+    # Camera frames must be this much newer than the crane coming to rest, s.
+    perceive_settle_s: float = 0.5
+    # Consecutive empty perceptions that mean the area is clear.
+    clear_confirmations: int = 2
+    # Held-log check after the lift: the counting service's grapple_state, re-perceiving whether
+    # the pile shrank, or none (assume one log).
+    verify_source: Literal["grapple_state", "perception", "none"] = "grapple_state"
+    # grapple_state with less count confidence than this is not trusted (wait for the next).
+    min_count_confidence: float = 0.5
+    # Re-perception: logs whose centroid is lower than this count as still on the ground, m, and
+    # within this radius of the pile centre as still in the pile.
+    ground_log_max_height_m: float = 0.8
+    pile_radius_m: float = 2.5
+    # Inventory kept across restarts of the coordinator ("" = not kept).
+    state_file: str = ""
+
+    def __post_init__(self):
+        missing = sorted(set(_default_timeouts()) - set(self.timeouts_s))
+        if missing:
+            raise ValueError(f"timeouts_s lacks {missing}")
+        bad = {k: v for k, v in self.timeouts_s.items() if not v > 0}
+        if bad:
+            raise ValueError(f"timeouts_s must be positive, got {bad}")
+        if self.max_retries < 0 or self.max_failed_cycles < 1 or self.clear_confirmations < 1:
+            raise ValueError("max_retries >= 0, max_failed_cycles >= 1, clear_confirmations >= 1")

@@ -1,0 +1,125 @@
+"""The trajectory service as a real process: refusals, phases, setpoint stream, grapple commands.
+
+The test stands in for the crane side only: it answers setpoints with joint_states as a perfectly
+following crane would (the CAN bridge and plant have their own tests).
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from crane import description as desc
+from schemas import codec
+from tests import procs
+
+T = codec.msgtype
+JOINTS = desc.ACTUATED_JOINTS
+FAST = """
+[trajectory]
+control_rate_hz = 50.0
+settle_s = 0.0
+close_time_s = 0.2
+open_time_s = 0.2
+max_velocity = {slew = 2.0, main_boom = 2.0, outer_boom = 2.0, telescope = 2.0, rotator = 4.0}
+max_acceleration = {slew = 4.0, main_boom = 4.0, outer_boom = 4.0, telescope = 4.0, rotator = 8.0}
+max_jerk = {slew = 30.0, main_boom = 30.0, outer_boom = 30.0, telescope = 30.0, rotator = 60.0}
+"""
+
+
+@pytest.fixture
+def fast_config(wall_config):
+    wall_config.write_text(wall_config.read_text() + FAST)
+    return wall_config
+
+
+def request(rid, action, x=0.0, y=0.0, z=0.0, yaw=0.0):
+    grasp = T("loader_msgs/msg/Grasp")(
+        header=codec.header(time.time()), position=T("geometry_msgs/msg/Point")(x=x, y=y, z=z),
+        yaw=yaw, quality=1.0, image_x=0.0, image_y=0.0, image_angle=0.0, image_length=0.0,
+        cluster_id=0, request_id=rid)
+    return T("loader_msgs/msg/MotionRequest")(header=codec.header(time.time()), request_id=rid,
+                                              action=action, grasp=grasp)
+
+
+def follow(zs, stop: threading.Event, start):
+    """A crane that goes exactly where the setpoints say, reporting joint_states at 50 Hz."""
+    publish = procs.typed_pub(zs, "joint_states")
+    current = {"q": np.array(start, float)}
+    sub, setpoints = procs.typed_sub(zs, "joint_setpoints")
+    while not stop.is_set():
+        try:
+            while True:
+                sp = setpoints.get_nowait()
+                current["q"] = np.array([sp.position[list(sp.name).index(j)] for j in JOINTS])
+        except queue.Empty:
+            pass
+        publish(T("sensor_msgs/msg/JointState")(header=codec.header(time.time()), name=list(JOINTS),
+                                                position=current["q"], velocity=np.zeros(5),
+                                                effort=np.zeros(0)))
+        time.sleep(0.02)
+    sub.undeclare()
+
+
+def wait_for(inbox, pred, timeout):
+    deadline = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < deadline:
+        try:
+            msg = inbox.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        seen.append(msg)
+        if pred(msg):
+            return msg, seen
+    raise AssertionError(f"timed out; saw {[(m.phase, m.state, m.reason) for m in seen]}")
+
+
+def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
+    home = [0.0, 1.2, -0.6, 0.13, 0.0]
+    zs = procs.session()
+    stop = threading.Event()
+    crane = threading.Thread(target=follow, args=(zs, stop, home), daemon=True)
+    try:
+        _, statuses = procs.typed_sub(zs, "motion_status")
+        _, setpoints = procs.typed_sub(zs, "joint_setpoints")
+        _, grapple = procs.typed_sub(zs, "grapple_command")
+        _, plans = procs.typed_sub(zs, "planned_trajectory")
+        crane.start()
+        with procs.running("services.trajectory", zsession=zs):
+            send = procs.typed_pub(zs, "motion_request")
+            time.sleep(0.5)
+            send(request(7, "grasp", 9.5, 0.0, 0.2))
+            refused, _ = wait_for(statuses, lambda m: m.request_id == 7, 10)
+            assert refused.state == "refused" and "beyond" in refused.reason
+            send(request(8, "dance"))
+            odd, _ = wait_for(statuses, lambda m: m.request_id == 8, 10)
+            assert odd.state == "refused" and "unknown action" in odd.reason
+
+            send(request(9, "grasp", 4.0, 0.5, 0.15, 0.3))
+            done, seen = wait_for(statuses, lambda m: m.request_id == 9 and m.state != "running", 40)
+            assert done.state == "done", done.reason
+            assert [m.phase for m in seen if m.request_id == 9 and m.state == "running"] == \
+                ["above_target", "descend", "close", "lift"]
+            plan = plans.get(timeout=5)
+            assert list(plan.joint_names) == list(JOINTS) and len(plan.points) > 10
+            commands = [grapple.get(timeout=2).command for _ in range(2)]
+            assert commands == [0, 1]   # open on the way, close at the target
+
+            # the stream keeps going while idle, at the control rate
+            while not setpoints.empty():
+                setpoints.get_nowait()
+            time.sleep(1.0)
+            n = setpoints.qsize()
+            assert 35 <= n <= 65, n
+            last = None
+            while not setpoints.empty():
+                last = setpoints.get_nowait()
+            np.testing.assert_allclose(last.velocity, 0.0)
+    finally:
+        stop.set()
+        crane.join(timeout=2)
+        zs.close()
