@@ -98,7 +98,7 @@ def test_blocked_line_is_planned_around(planner):
     # Slewing straight across the bunk with the grapple low would hit its stakes.
     b = desc.BUNK
     near = planner.ik((b.centre[0] + 1.7, b.centre[1] - 1.6, 2.0), 0.0, 0.0, "a")
-    far = planner.ik((b.centre[0] + 1.7, b.centre[1] + 1.8, 2.0), 0.0, 0.0, "b")
+    far = planner.ik((b.centre[0] + 2.5, b.centre[1] + 1.8, 1.8), 0.0, 0.0, "b")
     line = [near + s * (far - near) for s in np.linspace(0, 1, 60)]
     assert not all(planner.loaded.is_valid(q) for q in line)
     path = plan_path(planner.loaded, near, far, time_s=2.0)
