@@ -1,0 +1,186 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cameras import d435_depth, look_down_pose, render_depth
+from models import grasp_success, rectangle_iou
+from models.grasp.dataset import (Scene, augment, draw_maps, graspable_groups, image_rectangles,
+                                  make_sample, normalise_depth, world_grasps)
+from models.grasp.inference import NETWORKS, build_network, post_process
+from models.grasp.metrics import angle_difference
+from models.grasp.summary import count_macs, parameter_count
+
+
+# --- networks -------------------------------------------------------------------------------------
+
+def test_table_2_1_parameter_count():
+    assert parameter_count(build_network("ours", with_width=True)) == 78_820
+    assert parameter_count(build_network("ours")) == 78_820 - 17   # log version: no width head
+
+
+# ours by hand: 100^2*16*121 + 100^2*16*16*49 + 2*50^2*16*16*25 + 50^2*32*16*25 + 50^2*32*32*25
+#   + 100^2*16*32*25 + 4 heads * 300^2*16, plus one per batch-norm element = 406.84 M
+OURS_MACS = (100**2 * 16 * 121 + 100**2 * 256 * 49 + 2 * 50**2 * 256 * 25 + 50**2 * 512 * 25
+             + 50**2 * 1024 * 25 + 100**2 * 512 * 25 + 4 * 300**2 * 16 + 100**2 * 16 + 50**2 * 48)
+
+
+@pytest.mark.parametrize("name,params,gmacs", [("ours", 78_820, OURS_MACS / 1e9), ("ggcnn", 62_420, 0.528),
+                                               ("ggcnn2", 66_676, 1.571)])
+def test_networks_shapes_parameters_and_multiply_adds(name, params, gmacs):
+    model = build_network(name, with_width=True)
+    out = model(torch.zeros(2, 1, 300, 300))
+    assert len(out) == 4 and all(o.shape == (2, 1, 300, 300) for o in out)
+    assert len(build_network(name)(torch.zeros(1, 1, 300, 300))) == 3
+    macs = sum(count_macs(model).values())
+    print(f"{name}: {parameter_count(model):,} parameters, {macs / 1e9:.3f} G multiply-adds, "
+          f"{2 * macs / 1e9:.3f} GFLOPs")
+    assert parameter_count(model) == params
+    assert macs / 1e9 == pytest.approx(gmacs, abs=0.001)
+
+
+# --- metric -----------------------------------------------------------------------------------------
+
+def test_rectangle_iou_known_overlaps():
+    a = (50, 50, 0.3, 40, 10)
+    assert rectangle_iou(a, a) == pytest.approx(1.0)
+    assert rectangle_iou((10, 10, 0, 10, 4), (15, 10, 0, 10, 4)) == pytest.approx(1 / 3)
+    assert rectangle_iou((10, 10, 0, 10, 4), (10, 10, math.pi / 2, 10, 4)) == pytest.approx(16 / 64)
+    assert rectangle_iou((10, 10, 0, 10, 4), (40, 10, 0, 10, 4)) == 0.0
+    assert rectangle_iou(a, (50, 50, 0.3 + math.pi, 40, 10)) == pytest.approx(1.0)
+
+
+def test_grasp_success_thresholds():
+    truth = (100, 100, 0.2, 60, 20)
+    assert grasp_success((100, 100, 0.2 + math.pi, 60, 20), [truth])          # modulo pi
+    assert grasp_success((100, 100, 0.2 + math.radians(29), None, None), [truth])
+    assert not grasp_success((100, 100, 0.2 + math.radians(31), None, None), [truth])
+    # 60 x 20 shifted 45 px along: overlap 15/60 -> IoU 15/105 < 25 %
+    dx, dy = 45 * math.cos(0.2), -45 * math.sin(0.2)
+    assert not grasp_success((100 + dx, 100 + dy, 0.2, None, None), [truth])
+    assert grasp_success((100 + dx, 100 + dy, 0.2, None, None), [truth, (145, 90, 0.25, 60, 20)])
+    assert not grasp_success((100, 100, 0.2, None, None), [[np.nan] * 5])
+    assert angle_difference(math.radians(89), math.radians(-89)) == pytest.approx(math.radians(2))
+
+
+# --- post-processing ----------------------------------------------------------------------------------
+
+def test_post_process_finds_the_peak_and_its_angle():
+    q = np.zeros((300, 300), np.float32)
+    q[180:190, 60:70] = 1.0
+    q[20, 20] = 3.0                         # a single-pixel spike is smoothed away
+    angle = 1.3                             # beyond pi/4 so cos 2θ is negative
+    cos2 = np.full_like(q, math.cos(2 * angle))
+    sin2 = np.full_like(q, math.sin(2 * angle))
+    g = post_process(q, cos2, sin2)
+    assert (g.x, g.y) == pytest.approx((64.5, 184.5), abs=1.0)
+    assert angle_difference(g.angle, angle) < 1e-5
+    assert -math.pi / 2 <= g.angle < math.pi / 2
+    with pytest.raises(ValueError):
+        post_process(q, cos2[:10], sin2)
+
+
+# --- dataset ------------------------------------------------------------------------------------------
+
+def test_crossed_log_rests_on_the_lower_one():
+    scene = Scene()
+    scene.drop(0.0, 0.0, 0.0, 3.0, 0.4)
+    scene.drop(0.0, 0.0, math.pi / 2, 3.0, 0.2)        # centred across: balanced on top
+    assert scene.centres[0][2] == pytest.approx(0.2)
+    assert scene.centres[1][2] == pytest.approx(0.4 + 0.1, abs=1e-6)
+    assert scene.pitches[1] == pytest.approx(0.0)
+    assert scene.supports[1] == {0}
+    scene.drop(0.8, 1.0, math.pi / 2, 3.0, 0.2)        # off-centre: one end on the ground, tilted
+    assert scene.supports[2] == {0}
+    assert 0.05 < abs(scene.pitches[2]) < math.radians(30)
+    assert 0.1 < scene.centres[2][2] < 0.5
+    assert graspable_groups(scene) == [[1], [2]]        # the bottom log is not a top log
+
+
+def test_parallel_touching_logs_make_one_grasp_and_stacked_top_logs_rest_in_grooves():
+    scene = Scene()
+    for y in (0.0, 0.3, 0.6):                           # touching, diameters 0.3
+        scene.drop(0.0, y, 0.0, 3.0, 0.3)
+    grasps = world_grasps(scene)
+    assert len(grasps) == 1 and sorted(grasps[0].logs) == [0, 1, 2]
+    assert grasps[0].width == pytest.approx(0.9) and grasps[0].centre[1] == pytest.approx(0.3)
+    assert grasps[0].centre[2] == pytest.approx(0.3)
+    scene.drop(0.0, 0.15, 0.0, 3.0, 0.3)               # into the groove between logs 0 and 1
+    assert scene.centres[3][2] == pytest.approx(0.15 + math.sqrt(0.3 ** 2 - 0.15 ** 2), abs=1e-6)
+    assert scene.supports[3] == {0, 1}
+    assert sorted(sorted(g) for g in graspable_groups(scene)) == [[2], [3]]
+
+
+def test_image_rectangle_angle_follows_log_yaw_minus_camera_yaw():
+    cam = d435_depth(301, 301)
+    scene = Scene()
+    scene.drop(0.0, 0.0, 0.9, 3.0, 0.3)
+    for cam_yaw in (0.0, 0.5, -2.0):
+        pos, rot = look_down_pose([0, 0, 0], 4.0, cam_yaw)
+        depth, labels = render_depth(cam, pos, rot, scene.cylinders(), return_labels=True)
+        rects = image_rectangles(world_grasps(scene), cam, pos, rot, cam_yaw, labels)
+        assert len(rects) == 1
+        cx, cy, angle, length, width = rects[0]
+        assert (cx, cy) == pytest.approx((150, 150), abs=0.01)
+        assert angle_difference(angle, 0.9 - cam_yaw) < 1e-6
+        # walking along the rectangle's angle stays on the log; across it falls off
+        along = (cx + 40 * math.cos(angle), cy - 40 * math.sin(angle))
+        across = (cx + 40 * math.sin(angle), cy + 40 * math.cos(angle))
+        assert depth[int(round(along[1])), int(round(along[0]))] < 3.9
+        assert depth[int(round(across[1])), int(round(across[0]))] == pytest.approx(4.0)
+        assert width == pytest.approx(0.3 * cam.fx / (4.0 - 0.3), rel=1e-3)
+
+
+def test_augment_moves_maps_and_rectangles_together():
+    rng = np.random.default_rng(5)
+    sample = make_sample(rng, kind="single", noise=False)
+    x = normalise_depth(sample.depth)
+    q0, _, _ = draw_maps(sample.rects, x.shape)
+    for seed in range(4):
+        # the same warp applied to the quality map must land on the redrawn map
+        xa, ra = augment(np.stack([x, q0], axis=-1), sample.rects, np.random.default_rng(seed))
+        if not np.isfinite(ra[0, 0]):
+            continue
+        warped_q = xa[..., 1] > 0.5
+        qa, ca, sa = draw_maps(ra, x.shape)
+        inter = (warped_q & (qa > 0)).sum()
+        union = (warped_q | (qa > 0)).sum()
+        assert inter / union > 0.7
+        assert math.cos(2 * ra[0, 2]) == pytest.approx(float(ca[qa > 0][0]), abs=1e-6)
+
+
+def test_generated_samples_have_labels_noise_and_holes():
+    rng = np.random.default_rng(11)
+    for kind in ("single", "parallel", "crossed", "stacked", "pile"):
+        s = make_sample(rng, kind=kind)
+        assert s.depth.shape == (300, 300) and s.depth.dtype == np.float32
+        assert len(s.rects) >= 1 and np.all(np.isfinite(s.rects))
+        assert 3.0 <= s.camera_height <= 5.0
+    with pytest.raises(ValueError):
+        normalise_depth(np.full((300, 300), np.nan))
+
+
+def test_a_few_training_steps_reduce_the_loss_on_a_batch():
+    from models.grasp.storage import GraspData
+    from models.grasp.dataset import pad_rects
+    from models.grasp.train import make_batch, summed_mse
+    rng = np.random.default_rng(2)
+    samples = [make_sample(rng) for _ in range(4)]
+    data = GraspData(np.stack([s.depth for s in samples]), np.stack([pad_rects(s.rects) for s in samples]))
+    torch.manual_seed(0)
+    model = build_network("ours")
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    x, targets = make_batch(data, range(4), None)
+    losses = []
+    for _ in range(8):
+        loss = summed_mse(model(x), targets)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_all_networks_registered():
+    assert set(NETWORKS) == {"ours", "ggcnn", "ggcnn2"}
