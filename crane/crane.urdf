@@ -134,12 +134,12 @@
     <inertial>
       <origin xyz="0 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
       <mass value="15.0"/>
-      <inertia ixx="1.335" ixy="0" ixz="0" iyy="0.60225" iyz="0.492544" izz="0.741751"/>
+      <inertia ixx="1.279" ixy="0" ixz="0" iyy="0.625521" iyz="0.499711" izz="0.77448"/>
     </inertial>
-    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.22 0.06"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.22 0.06"/></geometry></collision>
-    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.22 0.06"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.22 0.06"/></geometry></collision>
+    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
   </link>
   <joint name="tong_left" type="revolute">
     <origin xyz="0 0.22 0.28" rpy="0 0 0"/>
@@ -152,12 +152,12 @@
     <inertial>
       <origin xyz="0 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
       <mass value="15.0"/>
-      <inertia ixx="1.335" ixy="0" ixz="0" iyy="0.60225" iyz="0.492544" izz="0.741751"/>
+      <inertia ixx="1.279" ixy="0" ixz="0" iyy="0.625521" iyz="0.499711" izz="0.77448"/>
     </inertial>
-    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.22 0.06"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.22 0.06"/></geometry></collision>
-    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.22 0.06"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.22 0.06"/></geometry></collision>
+    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
   </link>
   <joint name="tong_right" type="revolute">
     <origin xyz="0 -0.22 0.28" rpy="0 0 3.141592653589793"/>
@@ -186,7 +186,7 @@
     </inertial>
   </link>
   <joint name="grasp_centre_joint" type="fixed">
-    <origin xyz="0 0 0.95" rpy="0 0 0"/>
+    <origin xyz="0 0 1.08" rpy="0 0 0"/>
     <parent link="rotator_link"/>
     <child link="grasp_centre"/>
   </joint>
@@ -198,7 +198,7 @@
     </inertial>
   </link>
   <joint name="camera_optical_frame_joint" type="fixed">
-    <origin xyz="-0.35 0.75 1.75" rpy="-2.303834612632515 0 -1.6755160819145565"/>
+    <origin xyz="-0.4 1.1 1.9" rpy="-2.2689280275926285 0 -1.3264502315156905"/>
     <parent link="slew_link"/>
     <child link="camera_optical_frame"/>
   </joint>
@@ -208,10 +208,10 @@
       <mass value="0.001"/>
       <inertia ixx="1e-06" ixy="0" ixz="0" iyy="1e-06" iyz="0" izz="1e-06"/>
     </inertial>
-    <visual><origin xyz="-0.375 0.75 0.59" rpy="0 -1.546762493841139 3.141592653589793"/><geometry><box size="2.080601 0.06 0.06"/></geometry><material name="stick"/></visual>
-    <collision><origin xyz="-0.375 0.75 0.59" rpy="0 -1.546762493841139 3.141592653589793"/><geometry><box size="2.080601 0.06 0.06"/></geometry></collision>
-    <visual><origin xyz="-0.175 0.475 -0.45" rpy="0 0 2.137525544318403"/><geometry><box size="0.65192 0.08 0.08"/></geometry><material name="stick"/></visual>
-    <collision><origin xyz="-0.175 0.475 -0.45" rpy="0 0 2.137525544318403"/><geometry><box size="0.65192 0.08 0.08"/></geometry></collision>
+    <visual><origin xyz="-0.425 1.1 0.665" rpy="0 -1.5483785582835614 3.141592653589793"/><geometry><box size="2.23056 0.06 0.06"/></geometry><material name="stick"/></visual>
+    <collision><origin xyz="-0.425 1.1 0.665" rpy="0 -1.5483785582835614 3.141592653589793"/><geometry><box size="2.23056 0.06 0.06"/></geometry></collision>
+    <visual><origin xyz="-0.2 0.65 -0.45" rpy="0 0 1.9890206563741257"/><geometry><box size="0.984886 0.08 0.08"/></geometry><material name="stick"/></visual>
+    <collision><origin xyz="-0.2 0.65 -0.45" rpy="0 0 1.9890206563741257"/><geometry><box size="0.984886 0.08 0.08"/></geometry></collision>
   </link>
   <joint name="camera_stick_joint" type="fixed">
     <origin xyz="0 0 0" rpy="0 0 0"/>

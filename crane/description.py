@@ -88,9 +88,9 @@ class GrappleGeometry:
     tong_thickness: float = 0.06
     opening_min_cm: float = -72.8
     opening_max_cm: float = 146.2
-    # Frame 7 goes this far above the axis of the log to be grasped (the tips then pass just
-    # under a log lying on the ground as they close).
-    grasp_depth: float = 0.95
+    # Frame 7 goes this far above the axis of the log to be grasped, so the closing tips pass
+    # under it (kinematics.solve_grasp_ik also keeps them off the ground, see sweep_depth).
+    grasp_depth: float = 1.08
 
     def _tip_from_pivot(self, angle: float) -> tuple[float, float]:
         y = self.elbow[0] + self.tip[0]
@@ -120,6 +120,14 @@ class GrappleGeometry:
             else:
                 hi = mid
         return 0.5 * (lo + hi)
+
+    @property
+    def sweep_depth(self) -> float:
+        """Deepest point (m below frame 7) the tong tips pass while closing from fully open:
+        frame 7 must stay this high above the ground for the tongs to close freely."""
+        hi = self.angle_for_opening(self.opening_max_cm)
+        deepest = max(self.tip_depth(hi * i / 200) for i in range(201))
+        return deepest + 0.5 * self.tong_thickness
 
     @property
     def tong_limits(self) -> tuple[float, float]:
@@ -174,11 +182,15 @@ class CameraSpec:
 
     def intrinsics(self, width: int | None = None, height: int | None = None
                    ) -> tuple[float, float, float, float]:
-        """fx, fy, cx, cy (pixels, square pixels) for a resolution (default: the native one)."""
+        """fx, fy, cx, cy (pixels, square pixels) for a resolution (default: the native one).
+
+        Pixel coordinates are of pixel centres (u = 0 is the first column's centre), so the
+        principal point of a centred image is (w - 1) / 2, as in cameras.pinhole.
+        """
         w = width or self.width
         h = height or self.height
         fx = 0.5 * w / math.tan(math.radians(self.hfov_deg) / 2)
-        return fx, fx, 0.5 * w, 0.5 * h
+        return fx, fx, 0.5 * (w - 1), 0.5 * (h - 1)
 
 
 # ZED 2i with the 2.1 mm lens, HD720; the depth range of its stereo matcher.
@@ -194,9 +206,9 @@ class CameraMount:
     yaw: float          # rad about the slew axis, positive to the left (toward +y)
 
 
-# On a stick above the column top, beside the boom, looking forward and down over the working
-# area. The slew frame is frame 1 (z up, 1.364 m above ground); it turns with slew.
-CAMERA_MOUNT = CameraMount("slew_link", (-0.35, 0.75, 1.75), math.radians(42.0), math.radians(-6.0))
+# On a stick above the column top, 1.1 m left of the boom, looking forward (14 deg left) and down
+# (40 deg) over the working area. The slew frame is frame 1 (z up, 1.364 m above ground); it turns with slew.
+CAMERA_MOUNT = CameraMount("slew_link", (-0.4, 1.1, 1.9), math.radians(40.0), math.radians(14.0))
 
 # --- trailer bunk (fixed, beside the crane, within reach) ---------------------------------------
 

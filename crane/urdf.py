@@ -195,7 +195,7 @@ def _arm_links() -> list[Link]:
     for side in desc.TONG_JOINTS:
         elbow = (0.0, g.elbow[0], g.elbow[1])
         tip = (0.0, g.elbow[0] + g.tip[0], g.elbow[1] + g.tip[1])
-        section = (g.tong_width, g.tong_thickness)
+        section = (g.tong_thickness, g.tong_width)   # (in the closing plane, along the hinge)
         tongs.append(Link(f"{side}_link", m[f"{side}_link"], [
             box_between((0, 0, 0), elbow, section, up=(1, 0, 0)),
             box_between(elbow, tip, section, up=(1, 0, 0)),

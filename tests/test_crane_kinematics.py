@@ -96,10 +96,12 @@ def test_ik_round_trip_hits_target_plumb_within_limits():
     assert solved > 250
 
 
-def test_grasp_ik_puts_grasp_centre_on_the_point(model):
-    solution = solve_grasp_ik((4.5, 0.8, 0.12), 0.4)
-    centre = model.grapple_centre(solution.joints)
-    np.testing.assert_allclose(centre, (4.5, 0.8, 0.12), atol=1e-9)
+def test_grasp_ik_puts_grasp_centre_on_the_point_and_tongs_off_the_ground(model):
+    solution = solve_grasp_ik((4.5, 0.8, 0.6), 0.4)
+    np.testing.assert_allclose(model.grapple_centre(solution.joints), (4.5, 0.8, 0.6), atol=1e-9)
+    low = solve_grasp_ik((4.5, 0.8, 0.05), 0.4)
+    rotator_z = model.frame_pose(low.joints, "rotator_link")[2, 3]
+    assert rotator_z == pytest.approx(desc.GRAPPLE.sweep_depth + 0.01)
 
 
 @pytest.mark.parametrize("target, reason", [
@@ -129,7 +131,8 @@ def test_camera_turns_with_slew_and_looks_forward_down(model):
         assert abs(wrap_angle(heading - slew)) < 0.3  # and ahead of the boom
         np.testing.assert_allclose(pose, model.camera_pose({"slew": slew}), atol=1e-12)
     fx, fy, cx, cy = desc.ZED2I.intrinsics()
-    assert 2 * math.degrees(math.atan(cx / fx)) == pytest.approx(110.0)
+    assert 2 * math.degrees(math.atan(desc.ZED2I.width / 2 / fx)) == pytest.approx(110.0)
+    assert (cx, cy) == (639.5, 359.5)
 
 
 def test_grapple_opening_range_matches_the_thesis():

@@ -1,0 +1,367 @@
+"""The pybullet plant: the crane, logs, the bunk, and the cameras, stepped in-process.
+
+    plant = Plant(PlantSettings(), CameraSettings(), scene=load_scene("crossed_pair"))
+    plant.set_joint_targets({"slew": 0.3, ...})        # PD position control (actuated joints)
+    plant.set_grapple(GRAPPLE_CLOSE)                   # tongs closed by force (0 open, 1 close, 2 hold)
+    plant.step(240)                                    # physics steps (240 Hz)
+    frame = plant.render_crane_camera()                # rgb, depth (m, NaN), segmentation, K, pose
+    plant.close()
+
+Nothing here publishes: the service shell (service.py) wires this to Zenoh and CAN, the dataset
+generators and tests drive it directly. The camera's pose comes from FK of the encoder joints
+(crane.kinematics), the same computation the pipeline makes, never from the simulator.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from crane import description as desc
+from crane.kinematics import CraneModel
+from crane.urdf import URDF_PATH
+from sim.scenes import Scene
+
+from . import camera as cam
+from .settings import CameraSettings, PlantSettings
+
+GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD = 0, 1, 2
+CRANE_ID = 1000        # crane camera segmentation: logs keep their scene id (0..999)
+BUNK_ID = 1001
+BACKGROUND_ID = -1     # ground and sky
+GRAPPLE_CLASS, HELD_LOG_CLASS = 1, 2
+# Standing pose: boom up and folded, grapple clear of the working area.
+HOME = {"slew": 0.0, "main_boom": 1.1, "outer_boom": -1.6, "telescope": 0.13, "rotator": 0.0}
+GROUND_COLOUR = (0.42, 0.42, 0.40, 1.0)
+GRAPPLE_LINKS = ("grapple_pitch_link", "grapple_roll_link", "rotator_link", "tong_left_link",
+                 "tong_right_link")
+
+
+@dataclass
+class CameraFrame:
+    rgb: np.ndarray             # (H, W, 3) uint8
+    depth: np.ndarray           # (H, W) float32 planar z, m, NaN = no return
+    segmentation: np.ndarray    # (H, W) int32: crane camera object ids / grapple view classes
+    intrinsics: cam.Intrinsics
+    pose: np.ndarray            # optical frame in the base frame (from encoder FK)
+    stamp: float                # sim time, s
+    window: tuple[float, float, float] | None = None   # grapple view: crop of the crane frame
+
+
+@dataclass
+class LogState:
+    id: int
+    length: float
+    diameter: float
+    position: np.ndarray
+    rotation: np.ndarray       # log frame (x along the log) in the base frame
+    pile: int | None = None
+
+    @property
+    def rpy(self) -> tuple[float, float, float]:
+        """eq. 3.2 angles: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+        r = self.rotation
+        pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
+        return math.atan2(r[2, 1], r[2, 2]), pitch, math.atan2(r[1, 0], r[0, 0])
+
+
+@dataclass
+class GrappleTruth:
+    opening_cm: float
+    held_ids: list[int] = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        return len(self.held_ids)
+
+
+# The cylinder shape's axis is z; a log's axis is its x: body = log * Ry(pi/2).
+_LOG_TO_BODY = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+
+class Plant:
+    def __init__(self, settings: PlantSettings | None = None,
+                 cameras: CameraSettings | None = None, scene: Scene | None = None,
+                 seed: int | None = None):
+        self.settings = settings or PlantSettings()
+        self.cameras = cameras or CameraSettings()
+        self.kinematics = CraneModel()
+        self.client = p.connect(p.DIRECT)
+        self._egl = None
+        if self.cameras.renderer == "egl":
+            import pkgutil
+            egl = pkgutil.get_loader("eglRenderer")
+            self._egl = p.loadPlugin(egl.get_filename(), "_eglRendererPlugin",
+                                     physicsClientId=self.client)
+        self.dt = 1.0 / self.settings.physics_hz
+        self.time = 0.0
+        self.steps = 0
+        self._logs: dict[int, tuple[int, object]] = {}    # body id -> (log id, LogSpec)
+        self._targets: dict[str, float] = {}
+        self._build_world()
+        self.scene: Scene | None = None
+        self.reset(scene, self.settings.seed if seed is None else seed)
+
+    # --- world ------------------------------------------------------------------------------
+    def _call(self, fn, *args, **kwargs):
+        return fn(*args, physicsClientId=self.client, **kwargs)
+
+    def _build_world(self) -> None:
+        s = self.settings
+        self._call(p.setTimeStep, self.dt)
+        self._call(p.setGravity, 0, 0, -9.81)
+        self._call(p.setPhysicsEngineParameter, numSolverIterations=s.solver_iterations)
+        half = [30.0, 30.0, 0.05]
+        ground_shape = self._call(p.createCollisionShape, p.GEOM_BOX, halfExtents=half)
+        ground_visual = self._call(p.createVisualShape, p.GEOM_BOX, halfExtents=half,
+                                   rgbaColor=GROUND_COLOUR)
+        self.ground = self._call(p.createMultiBody, 0, ground_shape, ground_visual, [0, 0, -0.05])
+        self._call(p.changeDynamics, self.ground, -1, lateralFriction=s.ground_friction)
+        self.crane = self._call(p.loadURDF, str(URDF_PATH), useFixedBase=True,
+                                flags=p.URDF_USE_INERTIA_FROM_FILE)
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {}
+        for i in range(self._call(p.getNumJoints, self.crane)):
+            info = self._call(p.getJointInfo, self.crane, i)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        for name in desc.PASSIVE_JOINTS:
+            # Free: no motor; viscous damping so a swing settles.
+            self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
+                       p.VELOCITY_CONTROL, force=0)
+            self._call(p.changeDynamics, self.crane, self.joint_index[name],
+                       jointDamping=desc.PASSIVE_DAMPING)
+        for name in ("tong_left_link", "tong_right_link", "rotator_link"):
+            self._call(p.changeDynamics, self.crane, self.link_index[name],
+                       lateralFriction=s.tong_friction)
+        # The tongs are synchronised (one cylinder and a link rod on the C4): equal angles.
+        sync = self._call(p.createConstraint, self.crane, self.joint_index["tong_left"],
+                          self.crane, self.joint_index["tong_right"], p.JOINT_GEAR, [1, 0, 0],
+                          [0, 0, 0], [0, 0, 0])
+        self._call(p.changeConstraint, sync, gearRatio=-1.0, maxForce=1.0e5, erp=0.2)
+        self._grapple_links = {self.link_index[n] for n in GRAPPLE_LINKS}
+        self._bunk_link = self.link_index["bunk_link"]
+
+    def _add_log(self, spec, rng) -> int:
+        s = self.settings
+        radius, length = spec.radius, spec.length
+        mass = s.log_density * math.pi * radius**2 * length
+        shape = self._call(p.createCollisionShape, p.GEOM_CYLINDER, radius=radius, height=length)
+        shade = rng.uniform(0.8, 1.1)
+        colour = [min(1.0, 0.55 * shade), min(1.0, 0.38 * shade), min(1.0, 0.22 * shade), 1.0]
+        visual = self._call(p.createVisualShape, p.GEOM_CYLINDER, radius=radius, length=length,
+                            rgbaColor=colour)
+        roll, pitch, yaw = spec.rpy
+        rot = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ _LOG_TO_BODY
+        body = self._call(p.createMultiBody, mass, shape, visual, list(spec.position),
+                          list(cam.quaternion_xyzw(rot)))
+        self._call(p.changeDynamics, body, -1, lateralFriction=s.log_friction,
+                   rollingFriction=s.rolling_friction, spinningFriction=s.rolling_friction,
+                   restitution=0.0, linearDamping=0.04, angularDamping=0.04)
+        return body
+
+    def reset(self, scene: Scene | None = None, seed: int | None = None) -> None:
+        """Put the crane at home with the tongs closed, load `scene`'s logs, let them settle."""
+        if seed is not None:
+            self.seed = seed
+        rng = np.random.default_rng(self.seed)
+        for body in self._logs:
+            self._call(p.removeBody, body)
+        self._logs = {}
+        self.scene = scene
+        for spec in (scene.logs if scene else ()):
+            self._logs[self._add_log(spec, rng)] = (spec.id, spec)
+        for name, value in {**HOME, **{n: 0.0 for n in desc.PASSIVE_JOINTS}}.items():
+            self._call(p.resetJointState, self.crane, self.joint_index[name], value)
+        for name in desc.TONG_JOINTS:
+            self._call(p.resetJointState, self.crane, self.joint_index[name], 0.0)
+        self.set_joint_targets(HOME)
+        self.set_grapple(GRAPPLE_HOLD)
+        self.step(int(round(self.settings.settle_s * self.settings.physics_hz)))
+
+    def close(self) -> None:
+        if self.client is not None:
+            p.disconnect(self.client)
+            self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # --- actuation --------------------------------------------------------------------------
+    def set_joint_targets(self, targets: dict[str, float],
+                          velocities: dict[str, float] | None = None) -> None:
+        """PD position targets for actuated joints (clamped to Table 4.2); others keep theirs."""
+        s = self.settings
+        for name, value in targets.items():
+            if name not in desc.ACTUATED_JOINTS:
+                raise KeyError(f"{name!r} is not an actuated joint {desc.ACTUATED_JOINTS}")
+            value = desc.clamp_to_limits(name, float(value))
+            self._targets[name] = value
+            self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
+                       p.POSITION_CONTROL, targetPosition=value,
+                       targetVelocity=float((velocities or {}).get(name, 0.0)),
+                       positionGain=s.position_gain, velocityGain=s.velocity_gain,
+                       force=desc.MAX_EFFORT[name], maxVelocity=desc.MAX_VELOCITY[name])
+
+    def set_grapple(self, command: int) -> None:
+        """0 open, 1 close, 2 hold: the tongs move at their speed until blocked, with full force."""
+        if command not in (GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD):
+            raise ValueError(f"grapple command must be 0 open, 1 close or 2 hold, got {command!r}")
+        self.grapple_command = command
+        speed = {GRAPPLE_OPEN: 1.0, GRAPPLE_CLOSE: -1.0, GRAPPLE_HOLD: 0.0}[command]
+        for name in desc.TONG_JOINTS:
+            self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
+                       p.VELOCITY_CONTROL, targetVelocity=speed * desc.MAX_VELOCITY[name],
+                       force=desc.MAX_EFFORT[name])
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self._call(p.stepSimulation)
+        self.steps += n
+        self.time = self.steps * self.dt
+
+    def move_joints(self, targets: dict[str, float], duration_s: float,
+                    settle_s: float = 0.0) -> None:
+        """Feed setpoints along a smooth (cosine) path from the current targets over duration_s,
+        then hold for settle_s: what the trajectory service does, for in-process use."""
+        start = {k: self._targets.get(k, self.joint_positions()[k]) for k in targets}
+        steps = max(1, int(round(duration_s / self.dt)))
+        for i in range(1, steps + 1):
+            blend = 0.5 - 0.5 * math.cos(math.pi * i / steps)
+            self.set_joint_targets({k: start[k] + blend * (targets[k] - start[k])
+                                    for k in targets})
+            self.step()
+        self.step(int(round(settle_s / self.dt)))
+
+    # --- measurement ------------------------------------------------------------------------
+    def joint_positions(self, names=desc.ALL_JOINTS) -> dict[str, float]:
+        states = self._call(p.getJointStates, self.crane, [self.joint_index[n] for n in names])
+        return {n: s[0] for n, s in zip(names, states)}
+
+    def joint_velocities(self, names=desc.ALL_JOINTS) -> dict[str, float]:
+        states = self._call(p.getJointStates, self.crane, [self.joint_index[n] for n in names])
+        return {n: s[1] for n, s in zip(names, states)}
+
+    def encoder_joints(self) -> dict[str, float]:
+        """What the encoders measure: the actuated joints only."""
+        return self.joint_positions(desc.ACTUATED_JOINTS)
+
+    def logs(self) -> list[LogState]:
+        out = []
+        for body, (log_id, spec) in self._logs.items():
+            pos, quat = self._call(p.getBasePositionAndOrientation, body)
+            body_rot = np.array(self._call(p.getMatrixFromQuaternion, quat)).reshape(3, 3)
+            out.append(LogState(log_id, spec.length, spec.diameter, np.array(pos),
+                                body_rot @ _LOG_TO_BODY.T, spec.pile))
+        return sorted(out, key=lambda log: log.id)
+
+    def log_body(self, log_id: int) -> int:
+        for body, (lid, _) in self._logs.items():
+            if lid == log_id:
+                return body
+        raise KeyError(f"no log {log_id} in the plant")
+
+    def grapple_truth(self) -> GrappleTruth:
+        """True tong opening and the logs held: touching the grapple and clear of the ground."""
+        tongs = self.joint_positions(desc.TONG_JOINTS)
+        opening = 100.0 * sum(desc.GRAPPLE.tip_across(a) for a in tongs.values())
+        held = []
+        for body, (log_id, _) in self._logs.items():
+            touching = any(c[3] in self._grapple_links for c in
+                           self._call(p.getContactPoints, self.crane, body))
+            if touching and not self._call(p.getContactPoints, self.ground, body):
+                held.append(log_id)
+        return GrappleTruth(opening, sorted(held))
+
+    def min_separation(self) -> float:
+        """Smallest signed distance (m) between any two logs or a log and the ground
+        (negative = interpenetration): a check on scene plausibility."""
+        bodies = list(self._logs)
+        worst = math.inf
+        for i, a in enumerate(bodies):
+            for b in bodies[i + 1:] + [self.ground]:
+                for c in self._call(p.getClosestPoints, a, b, 0.01):
+                    worst = min(worst, c[8])
+        return worst
+
+    # --- cameras ----------------------------------------------------------------------------
+    def crane_intrinsics(self) -> cam.Intrinsics:
+        c = self.cameras
+        fx, fy, cx, cy = desc.ZED2I.intrinsics(c.width, c.height)
+        return cam.Intrinsics(c.width, c.height, fx, fy, cx, cy)
+
+    def _render(self, pose: np.ndarray, k: cam.Intrinsics):
+        near, far = 0.1, self.cameras.render_far_m
+        renderer = p.ER_BULLET_HARDWARE_OPENGL if self._egl is not None else p.ER_TINY_RENDERER
+        _, _, rgba, depth, seg = self._call(
+            p.getCameraImage, k.width, k.height, cam.view_matrix(pose),
+            cam.projection_matrix(k, near, far), renderer=renderer, shadow=0,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[:, :, :3].copy()
+        z = cam.metric_depth(np.asarray(depth).reshape(k.height, k.width), near, far,
+                             (desc.ZED2I.near, desc.ZED2I.far))
+        seg = np.asarray(seg, dtype=np.int64).reshape(k.height, k.width)
+        objects = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+        links = np.where(seg >= 0, (seg >> 24) - 1, -2)
+        return rgb, z, objects, links
+
+    def camera_pose(self) -> np.ndarray:
+        return self.kinematics.camera_pose(self.encoder_joints())
+
+    def render_crane_camera(self) -> CameraFrame:
+        """The crane ZED 2i frame; segmentation holds log ids, CRANE_ID, BUNK_ID or -1."""
+        pose, k = self.camera_pose(), self.crane_intrinsics()
+        rgb, depth, objects, links = self._render(pose, k)
+        ids = np.full(objects.shape, BACKGROUND_ID, dtype=np.int32)
+        ids[objects == self.crane] = CRANE_ID
+        ids[(objects == self.crane) & (links == self._bunk_link)] = BUNK_ID
+        for body, (log_id, _) in self._logs.items():
+            ids[objects == body] = log_id
+        return CameraFrame(rgb, depth, ids, k, pose, self.time)
+
+    def grapple_window(self) -> tuple[float, float, float] | None:
+        """Crop of the crane frame around the grapple centre known from encoder FK (plumb)."""
+        pose, k = self.camera_pose(), self.crane_intrinsics()
+        centre = self.kinematics.grapple_centre(self.encoder_joints())
+        # Centre the crop between the rotator and the tong tips, where the load hangs.
+        centre = centre + np.array([0.0, 0.0, 0.35])
+        point_cam = pose[:3, :3].T @ (centre - pose[:3, 3])
+        return cam.crop_window(k, point_cam, self.cameras.grapple_window_m)
+
+    def render_grapple_camera(self) -> CameraFrame | None:
+        """The grapple view: classes 0 background, 1 grapple, 2 held logs. None when the
+        grapple is behind the camera."""
+        window = self.grapple_window()
+        if window is None:
+            return None
+        pose = self.camera_pose()
+        k = cam.cropped_intrinsics(self.crane_intrinsics(), window, self.cameras.grapple_size)
+        rgb, depth, objects, links = self._render(pose, k)
+        classes = np.zeros(objects.shape, dtype=np.int32)
+        grapple = (objects == self.crane) & np.isin(links, list(self._grapple_links))
+        classes[grapple] = GRAPPLE_CLASS
+        held = self.grapple_truth().held_ids
+        for body, (log_id, _) in self._logs.items():
+            if log_id in held:
+                classes[objects == body] = HELD_LOG_CLASS
+        return CameraFrame(rgb, depth, classes, k, pose, self.time, window)
+
+
+def _rx(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])

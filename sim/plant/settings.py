@@ -1,0 +1,41 @@
+"""Settings of the plant ([plant] and [cameras] in config/sim.toml); defaults documented here."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    physics_hz: float = 240.0         # pybullet step rate
+    speed: float = 1.0                # 1.0 real time, 2.0 twice as fast, 0 = as fast as possible
+    seed: int = 0                     # makes a run repeatable (scene randomisation, colours)
+    scene: str = "single_log"         # scene file, committed scene name, Table 4.3 config, random:<seed>
+    settle_s: float = 1.5             # physics time given to a new scene to settle, crane at home
+    direct: bool = False              # run without CAN: joints follow sim_truth-free Python API only
+    clock_hz: float = 100.0           # loader/sim/clock rate (sim time)
+    truth_hz: float = 5.0             # sim_truth_logs / _grapple rate (sim time)
+    joints_truth_hz: float = 50.0     # sim_truth_joints rate (sim time)
+    can_update_hz: float = 240.0      # how often the encoders get the measured joints
+    # Logs: dry red pine, 420-500 kg/m^3 (thesis 4.1.3).
+    log_density: float = 450.0
+    # Coulomb friction: wood on wood/asphalt about 0.5-0.7; the tong jaws are serrated steel.
+    log_friction: float = 0.6
+    ground_friction: float = 0.7
+    tong_friction: float = 1.0
+    rolling_friction: float = 0.02   # m: bark and uneven ground stop a log rolling away
+    solver_iterations: int = 60
+    # PD gains of pybullet's position motors (normalised), for the actuated joints.
+    position_gain: float = 0.3
+    velocity_gain: float = 1.0
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    crane_rate_hz: float = 5.0        # crane ZED 2i frames per second of sim time (0 = off)
+    width: int = 640                  # crane camera resolution; the real ZED 2i runs 1280x720
+    height: int = 360
+    grapple_rate_hz: float = 5.0      # grapple view frames per second of sim time (0 = off)
+    grapple_size: int = 128           # grapple view is grapple_size x grapple_size pixels
+    grapple_window_m: float = 2.2     # metric width of the crop around the grapple centre
+    renderer: str = "tiny"            # "tiny" (CPU TinyRenderer) or "egl" (pybullet EGL plugin)
+    render_far_m: float = 40.0        # far clip plane of the renderer

@@ -1,0 +1,118 @@
+"""The pybullet plant in-process: friction grasps, passive swing, scene plausibility, cameras."""
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from crane import description as desc
+from crane.kinematics import solve_grasp_ik
+from sim.plant.plant import (BUNK_ID, CRANE_ID, GRAPPLE_CLASS, GRAPPLE_CLOSE, GRAPPLE_OPEN,
+                             HELD_LOG_CLASS, Plant)
+from sim.plant.settings import CameraSettings, PlantSettings
+from sim.scenes import Scene, table43_scene
+
+CAMERAS = CameraSettings(width=320, height=180)
+
+
+def grasp_and_lift(plant, point, yaw):
+    """The grasp sequence the trajectory service runs: above, open, descend, close, lift."""
+    above = solve_grasp_ik(np.add(point, (0, 0, 1.2)), yaw)
+    plant.set_grapple(GRAPPLE_OPEN)
+    plant.move_joints(above.actuated(), 4.0, 1.0)
+    down = solve_grasp_ik(point, yaw, plant.joint_positions()["rotator"])
+    plant.move_joints(down.actuated(), 2.5, 0.5)
+    plant.set_grapple(GRAPPLE_CLOSE)
+    plant.step(int(2.0 * plant.settings.physics_hz))
+    plant.move_joints(above.actuated(), 3.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def single_log_plant():
+    plant = Plant(PlantSettings(), CAMERAS, table43_scene(1, 0, 0))
+    yield plant
+    plant.close()
+
+
+def test_friction_grasp_lifts_the_log(single_log_plant):
+    plant = single_log_plant
+    plant.reset(table43_scene(1, 0, 0))
+    log = plant.logs()[0]
+    grasp_and_lift(plant, log.position, log.rpy[2])
+    lifted = plant.logs()[0]
+    assert lifted.position[2] > 0.9, "the log is off the ground"
+    truth = plant.grapple_truth()
+    assert truth.held_ids == [log.id]
+    assert -72.8 < truth.opening_cm < 146.2
+    # Held by friction: the only constraint in the world is the tongs' synchroniser.
+    assert p.getNumConstraints(physicsClientId=plant.client) == 1
+    view = plant.render_grapple_camera()
+    assert (view.segmentation == GRAPPLE_CLASS).sum() > 50
+    assert (view.segmentation == HELD_LOG_CLASS).sum() > 50
+
+
+def test_missed_grasp_leaves_the_log_on_the_ground(single_log_plant):
+    plant = single_log_plant
+    plant.reset(table43_scene(1, 0, 0))
+    log = plant.logs()[0]
+    yaw = log.rpy[2]
+    beside = log.position + 1.2 * np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    grasp_and_lift(plant, beside, yaw)
+    assert plant.logs()[0].position[2] < log.position[2] + 0.05
+    assert plant.grapple_truth().held_ids == []
+    assert plant.grapple_truth().opening_cm == pytest.approx(-72.8, abs=1.0)   # closed on nothing
+
+
+def test_grapple_swings_free_and_settles(single_log_plant):
+    plant = single_log_plant
+    plant.reset(None)
+    plumb = plant.joint_positions()["main_boom"] + plant.joint_positions()["outer_boom"]
+    index = plant.joint_index["grapple_pitch"]
+    p.resetJointState(plant.crane, index, plumb + 0.3, physicsClientId=plant.client)
+    plant.step(int(0.5 * plant.settings.physics_hz))
+    assert abs(plant.joint_positions()["grapple_pitch"] - plumb) < 0.3   # it swung back
+    plant.step(int(10 * plant.settings.physics_hz))
+    assert plant.joint_positions()["grapple_pitch"] == pytest.approx(plumb, abs=0.03)
+
+
+@pytest.mark.parametrize("config", range(1, 13))
+def test_table43_scenes_start_resting_and_settle(single_log_plant, config):
+    plant = single_log_plant
+    scene = table43_scene(config, 1, 5)
+    plant.settings = PlantSettings(settle_s=0.0)
+    plant.reset(scene)
+    assert plant.min_separation() > -0.003, "logs start interpenetrating"
+    plant.step(int(3.0 * plant.settings.physics_hz))
+    for log, spec in zip(plant.logs(), sorted(scene.logs, key=lambda s: s.id)):
+        assert np.linalg.norm(log.position - np.array(spec.position)) < 0.08, f"log {log.id} moved"
+    plant.settings = PlantSettings()
+
+
+def test_crane_camera_depth_of_ground_matches_geometry(single_log_plant):
+    plant = single_log_plant
+    plant.reset(table43_scene(1, 0, 0))
+    frame = plant.render_crane_camera()
+    k, pose = frame.intrinsics, frame.pose
+    assert frame.rgb.shape == (180, 320, 3) and frame.depth.dtype == np.float32
+    v, u = np.nonzero((frame.segmentation == -1) & np.isfinite(frame.depth))
+    assert len(u) > 0.3 * frame.depth.size
+    rays = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u, float)], axis=1)
+    expected = -pose[2, 3] / (rays @ pose[:3, :3].T)[:, 2]       # planar depth to z = 0
+    error = np.abs(frame.depth[v, u] - expected)
+    assert np.median(error) < 0.01 and np.percentile(error, 99) < 0.05
+    assert np.isnan(frame.depth[0]).all(), "the sky gives no return"
+    # The log lands where the pinhole model puts it, with its scene id.
+    log = plant.logs()[0]
+    centre = pose[:3, :3].T @ (log.position - pose[:3, 3])
+    col, row = (int(round(k.fx * centre[0] / centre[2] + k.cx)),
+                int(round(k.fy * centre[1] / centre[2] + k.cy)))
+    assert frame.segmentation[row, col] == log.id
+    assert frame.depth[row, col] == pytest.approx(centre[2], abs=log.diameter)
+    assert CRANE_ID in frame.segmentation
+
+
+def test_bunk_is_segmented_when_slewed_towards_it(single_log_plant):
+    plant = single_log_plant
+    plant.reset(Scene("empty", ()))
+    plant.move_joints({"slew": -1.2}, 3.0, 0.5)
+    assert BUNK_ID in plant.render_crane_camera().segmentation
