@@ -39,7 +39,7 @@ def detect(logs, settings=Settings(), slew=0.0, depth_edit=None):
     depth, labels, position, rotation = render_frame(logs, slew)
     if depth_edit is not None:
         depth = depth_edit(depth.copy(), labels)
-    frame = Frame(None, depth, CAMERA, position, rotation, settings.stride)
+    frame = Frame(None, depth, CAMERA, position, rotation, settings.stride(CAMERA.width))
     return detect_logs(frame, make_mask_source(settings), settings)
 
 
@@ -121,7 +121,15 @@ def test_propped_log_pitch():
 
 
 def test_partial_view_at_the_image_border_is_reported_with_lower_confidence():
-    whole = truth_logs([(4.0, 6.5, 0.12, 0.0, 3.0, 0.24)])
+    # a log centred on the left image border, across it
+    position, rotation = camera_pose(CRANE, 0.0)
+    border = []
+    for v in (CAMERA.height * 0.45, CAMERA.height * 0.55):
+        ray = rotation @ CAMERA.deproject(0.0, v, 1.0)
+        border.append(position + ray * (0.12 - position[2]) / ray[2])
+    along = border[1] - border[0]
+    yaw = math.atan2(along[1], along[0]) + math.pi / 2
+    whole = truth_logs([(border[0][0], border[0][1], 0.12, yaw, 3.0, 0.24)])
     frame_depth, labels, *_ = render_frame(whole)
     assert (labels[:, 0] == 0).sum() > 20   # the log runs out of the frame on the left
     found = detect(whole)

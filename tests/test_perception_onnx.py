@@ -60,7 +60,7 @@ def test_onnx_masks_drive_the_log_fit(tmp_path):
     rgb[labels == 1] = (20, 20, 230)
     settings = Settings(mask_source="onnx", onnx_model=str(model))
     source = OnnxSegmenter(model, settings.onnx_score_threshold)   # the model's masks as they are
-    frame = Frame(rgb, depth, CAMERA, position, rotation, settings.stride)
+    frame = Frame(rgb, depth, CAMERA, position, rotation, settings.stride(CAMERA.width))
     found = detect_logs(frame, source, settings)
     assert len(found) == 2
     for i in range(2):
@@ -69,7 +69,7 @@ def test_onnx_masks_drive_the_log_fit(tmp_path):
     # both logs painted one colour: one model instance covers both; the geometric refinement
     # still splits it along the fold between them, and without it no single cylinder fits
     rgb[labels == 1] = (230, 20, 20)
-    one_colour = Frame(rgb, depth, CAMERA, position, rotation, settings.stride)
+    one_colour = Frame(rgb, depth, CAMERA, position, rotation, settings.stride(CAMERA.width))
     refined = detect_logs(one_colour, OnnxSegmenter(model, refine=make_mask_source(Settings())), settings)
     assert len(refined) == 2
     for i in range(2):

@@ -10,34 +10,44 @@ from schemas import codec
 
 
 class JointHistory:
-    """Recent slew encoder readings, so a frame gets the pose of the instant it was taken."""
+    """Recent encoder readings, so a frame gets the camera pose of the instant it was taken."""
 
     def __init__(self, horizon_s: float = 2.0):
         self.horizon_s = horizon_s
         self._times: list[float] = []
         self._slew: list[float] = []
+        self._joints: list[dict[str, float]] = []
         self._lock = threading.Lock()
 
     def add(self, joint_state) -> None:
         names = list(joint_state.name)
         if "slew" not in names:
             return
-        i = names.index("slew")
-        if i >= len(joint_state.position):
-            raise ValueError("joint_states: fewer positions than names")
-        value = float(joint_state.position[i])
-        if not np.isfinite(value):
-            raise ValueError("joint_states: slew position is not finite")
+        if len(joint_state.position) != len(names):
+            raise ValueError("joint_states: positions and names differ in count")
+        joints = {n: float(v) for n, v in zip(names, joint_state.position)}
+        if not all(np.isfinite(v) for v in joints.values()):
+            raise ValueError("joint_states: a position is not finite")
         t = codec.seconds(joint_state.header.stamp)
         with self._lock:
             if self._times and t < self._times[-1]:   # a reset plant goes back in time
                 self._times.clear()
                 self._slew.clear()
+                self._joints.clear()
             self._times.append(t)
-            self._slew.append(value)
+            self._slew.append(joints["slew"])
+            self._joints.append(joints)
             while self._times and self._times[0] < t - self.horizon_s:
                 self._times.pop(0)
                 self._slew.pop(0)
+                self._joints.pop(0)
+
+    def joints_near(self, t: float) -> dict[str, float]:
+        """The reading nearest time t (all joints), {} when there is none."""
+        with self._lock:
+            if not self._times:
+                return {}
+            return dict(self._joints[min(range(len(self._times)), key=lambda j: abs(self._times[j] - t))])
 
     def slew_at(self, t: float, max_gap_s: float) -> float | None:
         """Slew interpolated at time t; None when no reading lies within max_gap_s of t."""

@@ -69,7 +69,7 @@ def _coverage(t: np.ndarray, t_min: float, t_max: float, slice_m: float = 0.05) 
     return float(len(np.unique(idx)) / n)
 
 
-def fit_cylinder(points: np.ndarray, *, max_points: int = 1500, inlier_tolerance: float = 0.02,
+def fit_cylinder(points: np.ndarray, *, max_points: int = 800, inlier_tolerance: float = 0.02,
                  seed: int = 0, radius_hint: tuple[float, float] = (0.03, 0.4),
                  end_zone: float = 0.15) -> CylinderFit | None:
     """Fit one cylinder to (N, 3) surface points; None when there are too few points to fit.
@@ -131,7 +131,7 @@ def fit_cylinder(points: np.ndarray, *, max_points: int = 1500, inlier_tolerance
 
     start = np.array([centre2[0], centre2[1], 0.0, 0.0, r0])
     result = least_squares(residuals, start, jac=jacobian, loss="cauchy", f_scale=inlier_tolerance / 4,
-                           x_scale=np.array([0.05, 0.05, 0.02, 0.02, 0.05]), max_nfev=60)
+                           x_scale=np.array([0.05, 0.05, 0.02, 0.02, 0.05]), max_nfev=40)
     u, v, alpha, beta, radius = result.x
     radius = abs(float(radius))
     axis = axis0 + alpha * b1 + beta * b2

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -183,9 +184,17 @@ def estimate(fit: CylinderFit, frame: Frame, s: Settings) -> LogEstimate:
                        confidence=float(np.clip(confidence, 0.0, 1.0)))
 
 
-def detect_logs(frame: Frame, source: MaskSource, s: Settings) -> list[LogEstimate]:
-    """Every log found in one frame, in the base frame, nearest the camera first."""
+def detect_logs(frame: Frame, source: MaskSource, s: Settings,
+                not_logs: Callable[[np.ndarray], np.ndarray] | None = None) -> list[LogEstimate]:
+    """Every log found in one frame, in the base frame, nearest the camera first.
+
+    not_logs: (N, 3) base-frame points -> (N,) bool, True for points known not to be logs (the
+    crane's own body, see crane_body.py).
+    """
     candidate = candidate_pixels(frame, s)
+    if not_logs is not None:
+        idx = np.flatnonzero(candidate.ravel())
+        candidate.ravel()[idx[not_logs(frame.points.reshape(-1, 3)[idx])]] = False
     labels = source.segment(frame, candidate)
     points = frame.points.reshape(-1, 3).astype(np.float64)
     groups, fits = [], []

@@ -43,11 +43,16 @@ def frame_from_message(rgbd, camera_position, camera_rotation, settings: Setting
         if rgb.shape[:2] != depth.shape:
             raise ValueError("rgb and depth sizes differ")
     return Frame(rgb, depth, camera, np.asarray(camera_position, float),
-                 np.asarray(camera_rotation, float), settings.stride)
+                 np.asarray(camera_rotation, float), settings.stride(camera.width))
 
 
-def perceive(rgbd, camera_position, camera_rotation, source: MaskSource, settings: Settings):
-    """RgbdFrame + optical-frame pose in the base frame -> LogArray (stamped like the frame)."""
+def perceive(rgbd, camera_position, camera_rotation, source: MaskSource, settings: Settings,
+             not_logs=None):
+    """RgbdFrame + optical-frame pose in the base frame -> LogArray (stamped like the frame).
+
+    not_logs: optional test of base-frame points that are known not to be logs (the crane body).
+    """
     frame = frame_from_message(rgbd, camera_position, camera_rotation, settings)
-    estimates = [e for e in detect_logs(frame, source, settings) if e.confidence >= settings.min_confidence]
+    estimates = [e for e in detect_logs(frame, source, settings, not_logs)
+                 if e.confidence >= settings.min_confidence]
     return log_array_message(estimates, rgbd.header)

@@ -30,21 +30,9 @@ class GeometricParams:
     min_pixels: int = 30
 
 
-def _pairs(a: np.ndarray, axis: int, k: int):
-    """Views of a[p] and a[p + k] along an axis (the overlapping part)."""
-    return (a[:-k], a[k:]) if axis == 0 else (a[:, :-k], a[:, k:])
-
-
-def surface_normals(points: np.ndarray) -> np.ndarray:
-    """Unit normals of an organised (h, w, 3) cloud from central differences; NaN where undefined."""
-    du = np.full_like(points, np.nan)
-    dv = np.full_like(points, np.nan)
-    du[:, 1:-1] = points[:, 2:] - points[:, :-2]
-    dv[1:-1] = points[2:] - points[:-2]
-    n = np.cross(du, dv)
+def _unit(v: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    return n
+        return v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
 
 
 class GeometricSegmenter:
@@ -53,37 +41,52 @@ class GeometricSegmenter:
     def __init__(self, params: GeometricParams = GeometricParams()):
         self.params = params
 
-    def cut_edges(self, frame: Frame) -> np.ndarray:
-        """Pixels beside an occlusion edge or a concave fold (h, w bool)."""
-        p = self.params
-        pts = frame.points
-        depth = frame.grid_depth
-        footprint = depth / np.float32(frame.grid_camera.fx)
-        normals = surface_normals(pts)
-        toward_camera = np.asarray(frame.camera_position, dtype=np.float32) - pts
-        normals[np.einsum("hwc,hwc->hw", normals, toward_camera) < 0] *= -1
+    def cut_edges(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:
+        """Candidate pixels beside an occlusion edge or a concave fold with another candidate.
 
-        cut = np.zeros(depth.shape, dtype=bool)
-        for axis in (0, 1):
-            # k = 1 sees sharp folds and jumps; k = 2 folds that the central differences blur
-            for k in (1, 2):
-                d0, d1 = _pairs(depth, axis, k)
-                f0, _ = _pairs(footprint, axis, k)
-                p0, p1 = _pairs(pts, axis, k)
-                n0, n1 = _pairs(normals, axis, k)
-                delta = p1 - p0
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    bad = (np.abs(d1 - d0) > k * p.jump_factor * f0 + p.jump_abs) | (
-                        np.einsum("hwc,hwc->hw", n1 - n0, delta) / np.linalg.norm(delta, axis=-1)
-                        < -p.concave_threshold)
-                c0, c1 = _pairs(cut, axis, k)
-                c0 |= bad
-                c1 |= bad
-        return cut
+        Only candidate pixels are visited (the ground is most of the image)."""
+        p = self.params
+        h, w = candidate.shape
+        flat = candidate.ravel()
+        idx = np.flatnonzero(flat)
+        cut = np.zeros(h * w, dtype=bool)
+        if len(idx) == 0:
+            return cut.reshape(h, w)
+        points = frame.points.reshape(-1, 3)
+        depth = frame.grid_depth.ravel()
+        rows, cols = np.divmod(idx, w)
+        # normals from central differences (NaN at the border or next to a pixel without return)
+        inner = (cols > 0) & (cols < w - 1) & (rows > 0) & (rows < h - 1)
+        safe = np.where(inner, idx, w + 1 if h > 2 and w > 2 else 0)
+        du = points[safe + 1] - points[safe - 1]
+        dv = points[safe + w] - points[safe - w]
+        normals = np.full((h * w, 3), np.nan, dtype=np.float32)
+        n = _unit(np.cross(du, dv))
+        n[~inner] = np.nan
+        toward_camera = np.asarray(frame.camera_position, dtype=np.float32) - points[idx]
+        n[np.einsum("ij,ij->i", n, toward_camera) < 0] *= -1
+        normals[idx] = n
+        footprint = depth[idx] / np.float32(frame.grid_camera.fx)
+        # k = 1 sees sharp folds and jumps; k = 2 folds that the central differences blur
+        for offset, k, fits in ((1, 1, cols + 1 < w), (2, 2, cols + 2 < w),
+                                (w, 1, rows + 1 < h), (2 * w, 2, rows + 2 < h)):
+            sel = np.flatnonzero(fits)
+            sel = sel[flat[idx[sel] + offset]]
+            a = idx[sel]
+            b = a + offset
+            delta = points[b] - points[a]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                jump = np.abs(depth[b] - depth[a]) > k * p.jump_factor * footprint[sel] + p.jump_abs
+                fold = (np.einsum("ij,ij->i", normals[b] - normals[a], delta)
+                        / np.sqrt(np.einsum("ij,ij->i", delta, delta))) < -p.concave_threshold
+            bad = jump | fold
+            cut[a[bad]] = True
+            cut[b[bad]] = True
+        return cut.reshape(h, w)
 
     def segment(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:
         """Labels of the surface pieces among the candidate (above-ground) pixels."""
-        cores = candidate & ~self.cut_edges(frame)
+        cores = candidate & ~self.cut_edges(frame, candidate)
         count, labels, stats, _ = cv2.connectedComponentsWithStats(cores.astype(np.uint8), connectivity=4)
         keep = stats[:, cv2.CC_STAT_AREA] >= self.params.min_pixels
         keep[0] = False   # component 0 is the background

@@ -6,6 +6,7 @@ from runtime import MalformedMessage, Service
 from schemas import codec
 
 from .camera_pose import JointHistory, camera_pose
+from .crane_body import CraneBody
 from .pipeline import make_mask_source, perceive
 from .settings import Settings
 
@@ -14,24 +15,29 @@ def main(argv=None):
     svc = Service("perception", Settings, argv)
     source = make_mask_source(svc.settings)
     crane = CraneModel()
-    joints = JointHistory()
+    body = CraneBody(crane) if svc.settings.mask_crane_body else None
+    history = JointHistory()
     out = svc.publisher("logs")
 
     def on_joints(msg):
         try:
-            joints.add(msg)
+            history.add(msg)
         except ValueError as exc:
             raise MalformedMessage(str(exc)) from None
 
     def on_frame(rgbd):
         stamp = codec.seconds(rgbd.header.stamp)
-        slew = joints.slew_at(stamp, svc.settings.max_joint_gap_s)
+        slew = history.slew_at(stamp, svc.settings.max_joint_gap_s)
         if slew is None:
             raise MalformedMessage(f"no slew encoder reading within {svc.settings.max_joint_gap_s} s "
                                    f"of the frame at t={stamp:.3f}: camera pose unknown")
         position, rotation = camera_pose(crane, slew)
+        not_logs = None
+        if body is not None:
+            joints = history.joints_near(stamp)
+            not_logs = lambda points: body.inside(points, joints)
         try:
-            logs = perceive(rgbd, position, rotation, source, svc.settings)
+            logs = perceive(rgbd, position, rotation, source, svc.settings, not_logs)
         except (ValueError, codec.DecodeError) as exc:
             raise MalformedMessage(str(exc)) from None
         out.put(logs)

@@ -16,10 +16,13 @@ class Settings:
     # Split each model instance along the geometric segmenter's cuts (one mask over two touching
     # logs still gives two logs; the pieces of one log are joined again after the fit).
     onnx_refine_with_geometry: bool = True
-    # Process every stride-th pixel in both directions (2: a 1280x720 frame becomes 640x360).
-    stride: int = 2
+    # Frames are processed on a grid about this wide: every stride-th pixel, stride =
+    # round(width / grid_width), at least 1 (a 1280x720 frame becomes 640x360).
+    grid_width: int = 640
     # Ground: the known plane z = 0 of the base frame, or a RANSAC plane fitted to each frame.
     ground: Literal["known", "ransac"] = "known"
+    # Leave out the crane's own body and the bunk (URDF boxes placed by encoder FK).
+    mask_crane_body: bool = True
     # Log candidates: returns this far above the ground (m) ...
     min_height: float = 0.03
     # ... and below this (the boom and grapple are higher when the crane is parked).
@@ -54,9 +57,12 @@ class Settings:
     # Publish logs of at least this confidence (0: every plausible log, however little was seen).
     min_confidence: float = 0.0
 
+    def stride(self, width: int) -> int:
+        return max(1, round(width / self.grid_width))
+
     def __post_init__(self):
-        if self.stride < 1:
-            raise ValueError(f"stride must be at least 1, got {self.stride}")
+        if self.grid_width < 32:
+            raise ValueError(f"grid_width must be at least 32, got {self.grid_width}")
         if self.mask_source == "onnx" and not self.onnx_model:
             raise ValueError("mask_source = 'onnx' needs onnx_model (path of the .onnx file)")
         if not 0 < self.min_height < self.max_height:
