@@ -100,7 +100,8 @@ def test_crane_camera_depth_of_ground_matches_geometry(single_log_plant):
     expected = -pose[2, 3] / (rays @ pose[:3, :3].T)[:, 2]       # planar depth to z = 0
     error = np.abs(frame.depth[v, u] - expected)
     assert np.median(error) < 0.01 and np.percentile(error, 99) < 0.05
-    assert np.isnan(frame.depth[0]).all(), "the sky gives no return"
+    sky = frame.segmentation[0] == -1
+    assert sky.sum() > 100 and np.isnan(frame.depth[0][sky]).all(), "the sky gives no return"
     # The log lands where the pinhole model puts it, with its scene id.
     log = plant.logs()[0]
     centre = pose[:3, :3].T @ (log.position - pose[:3, 3])

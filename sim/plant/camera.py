@@ -51,6 +51,16 @@ def projection_matrix(k: Intrinsics, near: float, far: float) -> list[float]:
     return proj.T.reshape(-1).tolist()
 
 
+def tiny_renderer_intrinsics(k: Intrinsics) -> Intrinsics:
+    """Intrinsics to hand the projection so pybullet's TinyRenderer images obey `k`.
+
+    TinyRenderer samples pixel (u, v) at the window corner, half a pixel left of and below the
+    pixel centre (measured against ground-plane depth, tests/test_plant_physics.py); shifting
+    the principal point by that half pixel puts every sample on its pixel centre.
+    """
+    return Intrinsics(k.width, k.height, k.fx, k.fy, k.cx - 0.5, k.cy + 0.5)
+
+
 def metric_depth(buffer: np.ndarray, near: float, far: float, valid: tuple[float, float]
                  ) -> np.ndarray:
     """Planar depth (m, float32) from the OpenGL depth buffer; NaN outside the sensor's range."""

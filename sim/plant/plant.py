@@ -297,10 +297,13 @@ class Plant:
 
     def _render(self, pose: np.ndarray, k: cam.Intrinsics):
         near, far = 0.1, self.cameras.render_far_m
-        renderer = p.ER_BULLET_HARDWARE_OPENGL if self._egl is not None else p.ER_TINY_RENDERER
+        if self._egl is not None:
+            renderer, k_render = p.ER_BULLET_HARDWARE_OPENGL, k
+        else:
+            renderer, k_render = p.ER_TINY_RENDERER, cam.tiny_renderer_intrinsics(k)
         _, _, rgba, depth, seg = self._call(
             p.getCameraImage, k.width, k.height, cam.view_matrix(pose),
-            cam.projection_matrix(k, near, far), renderer=renderer, shadow=0,
+            cam.projection_matrix(k_render, near, far), renderer=renderer, shadow=0,
             flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[:, :, :3].copy()
         z = cam.metric_depth(np.asarray(depth).reshape(k.height, k.width), near, far,
