@@ -22,6 +22,9 @@ from .timing import joint_trajectory_points
 JOINTS = desc.ACTUATED_JOINTS
 # A motion starts from the measured joints only if they are this fresh, s (service clock).
 JOINT_STATE_MAX_AGE_S = 1.0
+# Idle and the crane this far from the held setpoint (rad or m): something else moved it (a
+# plant reset, a manual override); hold where it is rather than drive it back.
+RESYNC_DEVIATION = 0.25
 
 
 def trajectory_message(steps: list[Step], t: float, dt: float):
@@ -138,6 +141,10 @@ def main(argv=None):
                 hold = state["hold"]
                 if hold is None:
                     return            # nothing measured yet: nothing to hold
+                if measured is not None and np.max(np.abs(measured - hold)) > RESYNC_DEVIATION:
+                    svc.log.warning("crane moved while idle: holding the measured position",
+                                    extra={"held": hold.round(3).tolist(), "measured": measured.round(3).tolist()})
+                    hold = state["hold"] = measured.copy()
                 position, velocity, tick = hold, np.zeros(len(JOINTS)), None
             else:
                 tick = executor.tick(now, measured)

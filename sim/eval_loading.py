@@ -1,0 +1,597 @@
+"""Grasping evaluations of thesis chapter 4 through the real multi-process stack.
+
+    python -m sim.eval_loading table44 [--attempts 5] [--configs 1-12] [--seed 0]
+    python -m sim.eval_loading table411 [--logs 60] [--seed 0]
+
+table44 (Tables 4.4/4.5 protocol, 4.3): for each of the 12 Table 4.3 configurations, 5 attempts on
+freshly randomised scenes; the whole stack runs (plant --speed 0 on the sim clock, CAN bridge,
+perception, clustering, rendering, grasp, trajectory, coordinator in pick mode) and each attempt
+is perceive -> plan -> move to the grasp -> close -> lift. Judged from the simulator's truth by the
+rules below. table411 (4.5.2): 60 random single logs rendered by the rendering service with the
+virtual camera at yaw 0 and aligned (log yaw - camera yaw = 0.79 rad), each grasp plan classed
+O / NI / F. Writes sim/results/loading/<table>.{md,json,png}.
+
+Rules (ground truth = the plant's log poses before the grasp, its held-log ids after the lift):
+- success: at least one log held and no held log's lowest point within GROUND_CONTACT_M of the
+  ground.
+- a success is optimal unless NI (the grasp point is nearer an end of the grasped log than its
+  centre, |along| > L/4, or a grasped log lay under a log that was not grasped) or MA (grapple
+  yaw more than 30 deg from the grasped log's axis); such a grasp is put down to SE instead when
+  the grasped logs' estimates were off: no estimate within SE_MATCH_M, or centroid error >
+  SE_CENTROID_M, yaw error > SE_YAW_DEG, length error > SE_LENGTH_M.
+- 4.11: O (|along| <= L/4 and angle <= 30 deg), NI (NI-L: |along| > L/4; NI-A: 30-60 deg),
+  F (F-L: the grasp point off the log, lateral > radius + F_LATERAL_SLACK_M or |along| > L/2;
+  F-A: angle > 60 deg).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import queue
+import sys
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from runtime.launcher import Stack
+from schemas import codec, keys
+from sim.main_job import run_config
+from sim.scenes import scene_to_json, table43_scene
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "sim" / "results" / "loading"
+T = codec.msgtype
+
+GROUND_CONTACT_M = 0.03
+MA_DEG = 30.0
+SE_MATCH_M = 0.6
+SE_CENTROID_M = 0.25
+SE_YAW_DEG = 15.0
+SE_LENGTH_M = 0.5
+F_LATERAL_SLACK_M = 0.05
+
+# Thesis Table 4.4 (simulation) and 4.5 (real crane): successes, optimal, sub-optimal labels.
+THESIS_44 = {1: (5, 5, ""), 2: (5, 3, "SE, NI"), 3: (5, 4, "NI"), 4: (5, 5, ""), 5: (4, 3, "SE"),
+             6: (5, 4, "NI"), 7: (5, 3, "SE, SE"), 8: (5, 5, ""), 9: (5, 4, "NI"),
+             10: (5, 2, "SE, SE, SE"), 11: (5, 5, ""), 12: (5, 5, "")}
+THESIS_45 = {1: (5, 5, ""), 2: (5, 5, ""), 3: (5, 4, "NI"), 4: (5, 3, "NI, NI"), 5: (5, 3, "MA, SE"),
+             6: (5, 5, ""), 7: (5, 5, ""), 8: (5, 5, ""), 9: (5, 4, "NI"), 10: (4, 4, ""),
+             11: (4, 4, ""), 12: (5, 4, "MA")}
+THESIS_411 = {"unaligned": {"O": 35, "NI": 22, "F": 3}, "aligned": {"O": 57, "NI": 3, "F": 0}}
+
+
+# --- geometry of the judgement (pure) ----------------------------------------------------------
+
+@dataclass(frozen=True)
+class TrueLog:
+    id: int
+    centre: tuple[float, float, float]
+    yaw: float
+    pitch: float
+    length: float
+    diameter: float
+
+    @property
+    def axis(self) -> np.ndarray:
+        return np.array([math.cos(self.yaw) * math.cos(self.pitch),
+                         math.sin(self.yaw) * math.cos(self.pitch), -math.sin(self.pitch)])
+
+    def ends(self) -> np.ndarray:
+        c = np.asarray(self.centre)
+        return np.stack([c - 0.5 * self.length * self.axis, c + 0.5 * self.length * self.axis])
+
+
+def true_log_from_msg(log) -> TrueLog:
+    p = log.pose.position
+    return TrueLog(int(log.id), (p.x, p.y, p.z), float(log.yaw), float(log.pitch), float(log.length),
+                   float(log.diameter))
+
+
+def axis_angle_deg(a: float, b: float) -> float:
+    """Angle between two undirected axes given by their yaws, 0..90 degrees."""
+    return abs(math.degrees(math.remainder(a - b, math.pi)))
+
+
+def grasp_offsets(log: TrueLog, point) -> tuple[float, float]:
+    """(along, lateral): the grasp point relative to the log's centre in the ground plane, m."""
+    axis = np.array([math.cos(log.yaw), math.sin(log.yaw)])
+    d = np.asarray(point[:2], float) - np.asarray(log.centre[:2])
+    along = float(d @ axis)
+    return along, float(abs(d[0] * axis[1] - d[1] * axis[0]))
+
+
+def lowest_point(log: TrueLog) -> float:
+    """Height of a log's lowest surface point, m."""
+    horizontal = math.sqrt(max(0.0, 1.0 - log.axis[2] ** 2))
+    return float(np.min(log.ends()[:, 2]) - 0.5 * log.diameter * horizontal)
+
+
+def _segment_closest(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of segments p0-p1 and q0-q1 (clamped, sampled finely enough here)."""
+    ts = np.linspace(0.0, 1.0, 41)
+    ps = p0 + ts[:, None] * (p1 - p0)
+    qs = q0 + ts[:, None] * (q1 - q0)
+    d = np.linalg.norm(ps[:, None, :] - qs[None, :, :], axis=2)
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    return ps[i], qs[j]
+
+
+def lies_under(log: TrueLog, other: TrueLog, slack: float = 0.04) -> bool:
+    """Whether `other` rests on `log` (touching, and above it where they touch)."""
+    a, b = _segment_closest(*log.ends(), *other.ends())
+    touching = np.linalg.norm(a - b) <= 0.5 * (log.diameter + other.diameter) + slack
+    return bool(touching and b[2] > a[2] + 0.25 * min(log.diameter, other.diameter))
+
+
+def estimate_errors(truth: TrueLog, estimates: list[TrueLog]) -> list[str]:
+    """Why the estimate of a true log is off (empty when within tolerance)."""
+    if not estimates:
+        return [f"log {truth.id} missed"]
+    dist = [float(np.linalg.norm(np.subtract(e.centre[:2], truth.centre[:2]))) for e in estimates]
+    best = estimates[int(np.argmin(dist))]
+    if min(dist) > SE_MATCH_M:
+        return [f"log {truth.id} missed (nearest estimate {min(dist):.2f} m)"]
+    errors = []
+    if min(dist) > SE_CENTROID_M:
+        errors.append(f"log {truth.id} centroid off {min(dist):.2f} m")
+    if axis_angle_deg(best.yaw, truth.yaw) > SE_YAW_DEG:
+        errors.append(f"log {truth.id} yaw off {axis_angle_deg(best.yaw, truth.yaw):.0f} deg")
+    if abs(best.length - truth.length) > SE_LENGTH_M:
+        errors.append(f"log {truth.id} length off {best.length - truth.length:+.2f} m")
+    return errors
+
+
+@dataclass
+class Verdict:
+    success: bool
+    category: str            # O | NI | SE | MA | F
+    reasons: list[str] = field(default_factory=list)
+
+
+def judge_attempt(before: list[TrueLog], after: list[TrueLog], held_ids: list[int],
+                  grasp_point, grasp_yaw: float, estimates: list[TrueLog]) -> Verdict:
+    """Thesis 4.3 success and optimal / sub-optimal category of one attempt (rules in __doc__)."""
+    after_by_id = {l.id: l for l in after}
+    held = [after_by_id[i] for i in held_ids if i in after_by_id]
+    if not held:
+        return Verdict(False, "F", ["no log held after the lift"])
+    low = min(lowest_point(l) for l in held)
+    if low <= GROUND_CONTACT_M:
+        return Verdict(False, "F", [f"a held log touches the ground (lowest point {low:.2f} m)"])
+    before_by_id = {l.id: l for l in before}
+    grasped = [before_by_id[i] for i in held_ids if i in before_by_id]
+    reference = min(grasped, key=lambda l: math.hypot(*grasp_offsets(l, grasp_point)))
+    along, _ = grasp_offsets(reference, grasp_point)
+    reasons = []
+    if abs(along) > 0.25 * reference.length:
+        reasons.append(f"NI: grasp {abs(along):.2f} m from the centre of log {reference.id} "
+                       f"(length {reference.length:.2f} m), nearer an end")
+    for g in grasped:
+        for other in before:
+            if other.id not in held_ids and lies_under(g, other):
+                reasons.append(f"NI: grasped log {g.id} lay under log {other.id}")
+    angle = axis_angle_deg(grasp_yaw, reference.yaw)
+    if angle > MA_DEG:
+        reasons.append(f"MA: grapple yaw {angle:.0f} deg from log {reference.id}'s axis")
+    if not reasons:
+        return Verdict(True, "O", [])
+    se = [e for g in grasped for e in estimate_errors(g, estimates)]
+    if se:
+        return Verdict(True, "SE", se + reasons)
+    return Verdict(True, "NI" if any(r.startswith("NI") for r in reasons) else "MA", reasons)
+
+
+def classify_plan(log: TrueLog, grasp_point, grasp_yaw: float) -> tuple[str, str]:
+    """Table 4.11 class (O / NI / F) and the 4.5.2 sub-case of one grasp plan on a single log."""
+    along, lateral = grasp_offsets(log, grasp_point)
+    angle = axis_angle_deg(grasp_yaw, log.yaw)
+    if lateral > 0.5 * log.diameter + F_LATERAL_SLACK_M or abs(along) > 0.5 * log.length:
+        return "F", "F-L"
+    if angle > 60.0:
+        return "F", "F-A"
+    if abs(along) > 0.25 * log.length:
+        return "NI", "NI-L"
+    if angle > 30.0:
+        return "NI", "NI-A"
+    return "O", "O"
+
+
+# --- talking to the stack ----------------------------------------------------------------------
+
+class Listener:
+    """Latest message per key and queues of chosen keys, over the stack's session."""
+
+    def __init__(self, zsession, latest=(), queued=()):
+        self.latest: dict[str, object] = {}
+        self.queues = {name: queue.Queue() for name in queued}
+        self.lock = threading.Lock()
+        self._subs = []
+        for name in set(latest) | set(queued):
+            key = keys.lookup(name)
+            self._subs.append(zsession.declare_subscriber(key.expr, self._handler(name, key.msgtype)))
+        self._pubs = {}
+        self._zs = zsession
+
+    def _handler(self, name, msgtype):
+        def handle(sample):
+            msg = codec.decode(sample.payload.to_bytes(), msgtype)
+            with self.lock:
+                self.latest[name] = msg
+            if name in self.queues:
+                self.queues[name].put(msg)
+        return handle
+
+    def put(self, name, msg) -> None:
+        if name not in self._pubs:
+            self._pubs[name] = self._zs.declare_publisher(keys.lookup(name).expr)
+        self._pubs[name].put(codec.encode(msg).obj)
+
+    def get(self, name):
+        with self.lock:
+            return self.latest.get(name)
+
+    def drain(self, name) -> None:
+        q = self.queues[name]
+        while not q.empty():
+            q.get_nowait()
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        for p in self._pubs.values():
+            p.undeclare()
+
+
+def sim_time(listener: Listener) -> float:
+    clock = listener.get("sim_clock")
+    return codec.seconds(clock.clock) if clock else 0.0
+
+
+def wait_sim(listener: Listener, dt: float, wall_limit: float = 30.0) -> None:
+    end = sim_time(listener) + dt
+    deadline = time.monotonic() + wall_limit
+    while sim_time(listener) < end and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def truth_logs_after(listener: Listener, t: float, wall_limit: float = 20.0):
+    deadline = time.monotonic() + wall_limit
+    while time.monotonic() < deadline:
+        msg = listener.get("sim_truth_logs")
+        if msg is not None and codec.seconds(msg.header.stamp) >= t:
+            return msg
+        time.sleep(0.02)
+    raise TimeoutError("no sim truth after the reset")
+
+
+def reset_scene(listener: Listener, scene, seed: int) -> None:
+    """Reset the plant to `scene` and wait until its truth shows the new logs, settled."""
+    t = sim_time(listener)
+    listener.put("sim_command", T("loader_msgs/msg/SimCommand")(
+        header=codec.header(t), command="reset", scene=scene_to_json(scene), seed=seed))
+    want = {l.id: np.array(l.position[:2]) for l in scene.logs}
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        msg = truth_logs_after(listener, t)
+        got = {int(l.id): np.array([l.pose.position.x, l.pose.position.y]) for l in msg.logs}
+        if set(got) == set(want) and all(np.linalg.norm(got[i] - want[i]) < 0.5 for i in want):
+            return
+        t = codec.seconds(msg.header.stamp) + 1e-3
+    raise TimeoutError(f"plant did not reset to {scene.name}")
+
+
+# --- Table 4.4 -----------------------------------------------------------------------------------
+
+def run_table44(args) -> dict:
+    out = RESULTS
+    out.mkdir(parents=True, exist_ok=True)
+    config = run_config(out / "table44_config.toml", {
+        "plant": {"speed": 0.0, "seed": args.seed},
+        "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1},
+        "rendering": {"render_on_target": False},
+    })
+    namespace = f"eval44-{uuid.uuid4().hex[:8]}"
+    attempts = []
+    started = time.monotonic()
+    configs = parse_range(args.configs)
+    with Stack(config=str(config), env={"LOADER_ZENOH_NAMESPACE": namespace},
+               exclude=[s for s in ("recorder", "foxglove_bridge", "counting")],
+               log_dir=out / "logs44", echo=lambda *_: None) as stack:
+        listener = Listener(stack.session,
+                            latest=("sim_clock", "sim_truth_logs", "sim_truth_grapple"),
+                            queued=("cycle_events", "grasp", "render_request"))
+        try:
+            progress = tqdm(total=len(configs) * args.attempts, desc="table 4.4", unit="attempt")
+            for number in configs:
+                for attempt in range(args.attempts):
+                    record = one_attempt(listener, number, attempt, args)
+                    record["wall_s"] = round(time.monotonic() - started, 1)
+                    attempts.append(record)
+                    progress.update(1)
+                    progress.set_postfix(ok=sum(a["success"] for a in attempts),
+                                         optimal=sum(a["category"] == "O" for a in attempts))
+            progress.close()
+        finally:
+            listener.close()
+    wall = time.monotonic() - started
+    return {"attempts": attempts, "wall_s": round(wall, 1), "seed": args.seed}
+
+
+def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
+    scene = table43_scene(number, attempt, args.seed)
+    record = {"config": number, "attempt": attempt, "scene": scene.name, "logs": len(scene.logs)}
+    try:
+        reset_scene(listener, scene, args.seed * 1000 + number * 10 + attempt)
+    except TimeoutError as exc:
+        record.update(success=False, category="F", reasons=[f"reset: {exc}"])
+        return record
+    before_msg = truth_logs_after(listener, sim_time(listener))
+    before = [true_log_from_msg(l) for l in before_msg.logs]
+    for name in ("cycle_events", "grasp", "render_request"):
+        listener.drain(name)
+    t0 = sim_time(listener)
+    wall0 = time.monotonic()
+    listener.put("cycle_control", T("loader_msgs/msg/CycleCommand")(
+        header=codec.header(t0), command="start", cycle=0))
+    done, events = None, []
+    while time.monotonic() - wall0 < args.attempt_timeout_s:
+        try:
+            ev = listener.queues["cycle_events"].get(timeout=0.5)
+        except queue.Empty:
+            continue
+        events.append(f"{ev.kind}: {ev.from_state}->{ev.to_state} {ev.reason}")
+        if ev.kind == "done":
+            done = ev
+            break
+    grasps = drain_list(listener.queues["grasp"])
+    renders = drain_list(listener.queues["render_request"])
+    record.update(events=events, sim_s=round(sim_time(listener) - t0, 2),
+                  attempt_wall_s=round(time.monotonic() - wall0, 1))
+    if done is None:
+        listener.put("cycle_control", T("loader_msgs/msg/CycleCommand")(
+            header=codec.header(sim_time(listener)), command="stop", cycle=0))
+        record.update(success=False, category="F", reasons=["attempt timed out"])
+        return record
+    if not done.reason.startswith("picked"):
+        record.update(success=False, category="F", reasons=[done.reason])
+        return record
+    wait_sim(listener, 1.0)      # let the load hang still before judging
+    after = [true_log_from_msg(l) for l in truth_logs_after(listener, sim_time(listener)).logs]
+    grapple = listener.get("sim_truth_grapple")
+    held_ids = held_log_ids(before, after)
+    record["plant_held_count"] = int(grapple.log_count) if grapple is not None else None
+    grasp = grasps[-1] if grasps else None
+    estimates = [true_log_from_msg(l) for l in renders[-1].cluster.logs] if renders else []
+    point = (grasp.position.x, grasp.position.y, grasp.position.z) if grasp else (0.0, 0.0, 0.0)
+    verdict = judge_attempt(before, after, held_ids, point, float(grasp.yaw) if grasp else 0.0, estimates)
+    record.update(asdict(verdict), held=held_ids, grasp=[round(v, 3) for v in point] + [round(float(grasp.yaw), 3)] if grasp else None)
+    return record
+
+
+def held_log_ids(before: list[TrueLog], after: list[TrueLog], rise_m: float = 0.5) -> list[int]:
+    """Logs lifted with the grapple: their centroid rose more than rise_m since before the grasp
+    (the lift takes the grasp centre to 2 m and more; a log knocked onto another rises far less)."""
+    before_z = {l.id: l.centre[2] for l in before}
+    return [l.id for l in after if l.id in before_z and l.centre[2] - before_z[l.id] > rise_m]
+
+
+def drain_list(q: queue.Queue) -> list:
+    items = []
+    while not q.empty():
+        items.append(q.get_nowait())
+    return items
+
+
+def parse_range(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            out += list(range(int(a), int(b) + 1))
+        else:
+            out.append(int(part))
+    return out
+
+
+def table44_markdown(result: dict) -> str:
+    attempts = result["attempts"]
+    rows = []
+    lines = ["## Table 4.4 protocol in simulation: ours beside the thesis", "",
+             "| Log config. | " + " | ".join(str(c) for c in range(1, 13)) + " | total |",
+             "|---|" + "---|" * 13]
+    per = {c: [a for a in attempts if a["config"] == c] for c in range(1, 13)}
+    succ = [sum(a["success"] for a in per[c]) for c in range(1, 13)]
+    opt = [sum(a["category"] == "O" for a in per[c]) for c in range(1, 13)]
+    sub = [", ".join(a["category"] for a in per[c] if a["success"] and a["category"] != "O") or "n/a"
+           for c in range(1, 13)]
+    n = [len(per[c]) for c in range(1, 13)]
+    rows.append("| Grasp success (ours) | " + " | ".join(f"{s}/{k}" if k else "-" for s, k in zip(succ, n))
+                + f" | **{sum(succ)}/{sum(n)}** |")
+    rows.append("| ↳ Optimal (ours) | " + " | ".join(str(o) for o in opt) + f" | **{sum(opt)}** |")
+    rows.append("| ↳ Sub-optimal (ours) | " + " | ".join(sub) + " | |")
+    for label, table in (("thesis sim. (4.4)", THESIS_44), ("thesis crane (4.5)", THESIS_45)):
+        rows.append(f"| Grasp success, {label} | " + " | ".join(str(table[c][0]) for c in range(1, 13))
+                    + f" | {sum(t[0] for t in table.values())} |")
+        rows.append(f"| ↳ Optimal, {label} | " + " | ".join(str(table[c][1]) for c in range(1, 13))
+                    + f" | {sum(t[1] for t in table.values())} |")
+        rows.append(f"| ↳ Sub-optimal, {label} | " + " | ".join(table[c][2] or "n/a" for c in range(1, 13)) + " | |")
+    cats = {k: sum(a["category"] == k for a in attempts if a["success"]) for k in ("NI", "SE", "MA")}
+    failures = [f"- config {a['config']} attempt {a['attempt']}: {'; '.join(a.get('reasons', []))}"
+                for a in attempts if not a["success"]]
+    return "\n".join(lines + rows + [
+        "", f"Sub-optimal: NI {cats['NI']}, SE {cats['SE']}, MA {cats['MA']}. "
+            f"Wall time {result['wall_s']:.0f} s for {len(attempts)} attempts "
+            f"(floors: >= 58/60 successes, >= 51/60 optimal, <= 900 s).",
+        "", "Failures:" if failures else "No failures.", *failures, ""])
+
+
+def table44_plot(result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    attempts = result["attempts"]
+    configs = np.arange(1, 13)
+    ours_s = [sum(a["success"] for a in attempts if a["config"] == c) for c in configs]
+    ours_o = [sum(a["category"] == "O" for a in attempts if a["config"] == c) for c in configs]
+    fig, ax = plt.subplots(figsize=(10, 4))
+    w = 0.2
+    ax.bar(configs - 1.5 * w, ours_s, w, label="success (ours)", color="tab:green")
+    ax.bar(configs - 0.5 * w, ours_o, w, label="optimal (ours)", color="tab:olive")
+    ax.bar(configs + 0.5 * w, [THESIS_44[c][0] for c in configs], w, label="success (thesis 4.4)", color="tab:blue")
+    ax.bar(configs + 1.5 * w, [THESIS_44[c][1] for c in configs], w, label="optimal (thesis 4.4)", color="tab:cyan")
+    ax.set_xticks(configs)
+    ax.set_xlabel("Table 4.3 log configuration")
+    ax.set_ylabel("attempts of 5")
+    ax.set_ylim(0, 5.8)
+    ax.legend(ncol=4, fontsize=8, loc="upper center")
+    ax.set_title("Grasp outcomes per configuration: ours vs thesis Table 4.4")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --- Table 4.11 --------------------------------------------------------------------------------
+
+def random_single_logs(n: int, seed: int) -> list[TrueLog]:
+    """Thesis 4.5.2: lengths 1.5-3.5 m, diameters 0.15-0.3 m, random orientation, on the ground."""
+    rng = np.random.default_rng([seed, 411])
+    logs = []
+    for i in range(n):
+        r, b = rng.uniform(3.5, 5.5), rng.uniform(-0.5, 0.5)
+        d = float(rng.uniform(0.15, 0.3))
+        logs.append(TrueLog(i, (r * math.cos(b), r * math.sin(b), 0.5 * d), float(rng.uniform(-math.pi / 2, math.pi / 2)),
+                            0.0, float(rng.uniform(1.5, 3.5)), d))
+    return logs
+
+
+def cluster_of(log: TrueLog):
+    quat = (0.0, 0.0, math.sin(0.5 * log.yaw), math.cos(0.5 * log.yaw))
+    msg = T("loader_msgs/msg/Log")(id=log.id, pose=codec.pose(log.centre, quat), roll=0.0, pitch=0.0,
+                                   yaw=log.yaw, length=log.length, diameter=log.diameter,
+                                   confidence=1.0, visible_fraction=1.0)
+    Point = T("geometry_msgs/msg/Point")
+    return T("loader_msgs/msg/LogCluster")(id=log.id, centre=Point(x=log.centre[0], y=log.centre[1], z=log.centre[2]),
+                                           distance_to_base=float(np.hypot(*log.centre[:2])), logs=[msg])
+
+
+def run_table411(args) -> dict:
+    out = RESULTS
+    out.mkdir(parents=True, exist_ok=True)
+    logs = random_single_logs(args.logs, args.seed)
+    result = {"seed": args.seed, "cases": {}}
+    started = time.monotonic()
+    for case, align in (("unaligned", False), ("aligned", True)):
+        config = run_config(out / f"table411_{case}.toml", {
+            "clock": {"source": "wall"},
+            "rendering": {"align_yaw": align, "render_on_target": False, "view_yaw_offsets": [0.0]},
+        })
+        namespace = f"eval411-{uuid.uuid4().hex[:8]}"
+        plans = []
+        with Stack(config=str(config), env={"LOADER_ZENOH_NAMESPACE": namespace},
+                   only=["rendering", "grasp"], log_dir=out / f"logs411_{case}", echo=lambda *_: None) as stack:
+            listener = Listener(stack.session, queued=("grasp",))
+            try:
+                time.sleep(1.0)
+                for log in tqdm(logs, desc=f"table 4.11 {case}", unit="log"):
+                    rid = 411_000 + (1000 if align else 0) + log.id
+                    listener.put("render_request", T("loader_msgs/msg/RenderRequest")(
+                        header=codec.header(time.time(), "base_link"), request_id=rid, cluster=cluster_of(log)))
+                    grasp = None
+                    deadline = time.monotonic() + 20.0
+                    while time.monotonic() < deadline:
+                        try:
+                            g = listener.queues["grasp"].get(timeout=0.5)
+                        except queue.Empty:
+                            continue
+                        if g.request_id == rid:
+                            grasp = g
+                            break
+                    if grasp is None:
+                        plans.append({"log": asdict(log), "class": "F", "case": "no grasp", "grasp": None})
+                        continue
+                    point = (grasp.position.x, grasp.position.y, grasp.position.z)
+                    cls, sub = classify_plan(log, point, float(grasp.yaw))
+                    plans.append({"log": asdict(log), "class": cls, "case": sub,
+                                  "grasp": [round(v, 3) for v in point] + [round(float(grasp.yaw), 3)]})
+            finally:
+                listener.close()
+        counts = {k: sum(p["class"] == k for p in plans) for k in ("O", "NI", "F")}
+        result["cases"][case] = {"counts": counts, "plans": plans}
+    result["wall_s"] = round(time.monotonic() - started, 1)
+    return result
+
+
+def table411_markdown(result: dict) -> str:
+    u, a = result["cases"]["unaligned"]["counts"], result["cases"]["aligned"]["counts"]
+    tu, ta = THESIS_411["unaligned"], THESIS_411["aligned"]
+    n = sum(u.values())
+    lines = ["## Table 4.11 protocol: grasp plans on single logs by virtual camera orientation", "",
+             "| | θ_camera = 0 (ours) | θ_log − θ_camera = 0.79 rad (ours) | θ_camera = 0 (thesis) | 0.79 rad (thesis) |",
+             "|---|---|---|---|---|"]
+    for k, label in (("O", "Optimal"), ("NI", "Non Intuitive"), ("F", "Failure")):
+        lines.append(f"| {label} | {u[k]} | {a[k]} | {tu[k]} | {ta[k]} |")
+    lines += ["", f"{n} logs per case; floor: >= 57/60 optimal aligned. Wall time {result['wall_s']:.0f} s.", ""]
+    return "\n".join(lines)
+
+
+def table411_plot(result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    classes = ["O", "NI", "F"]
+    x = np.arange(len(classes))
+    w = 0.2
+    for k, (label, counts, colour) in enumerate((
+            ("yaw 0 (ours)", result["cases"]["unaligned"]["counts"], "tab:orange"),
+            ("aligned 0.79 (ours)", result["cases"]["aligned"]["counts"], "tab:green"),
+            ("yaw 0 (thesis)", THESIS_411["unaligned"], "navajowhite"),
+            ("aligned 0.79 (thesis)", THESIS_411["aligned"], "lightgreen"))):
+        ax.bar(x + (k - 1.5) * w, [counts[c] for c in classes], w, label=label, color=colour)
+    ax.set_xticks(x, ["Optimal", "Non intuitive", "Failure"])
+    ax.set_ylabel("grasp plans of 60")
+    ax.legend(fontsize=8)
+    ax.set_title("Table 4.11: virtual camera orientation and grasp plans")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="table", required=True)
+    t44 = sub.add_parser("table44", help="Tables 4.4/4.5 protocol through the whole stack")
+    t44.add_argument("--attempts", type=int, default=5)
+    t44.add_argument("--configs", default="1-12")
+    t44.add_argument("--seed", type=int, default=0)
+    t44.add_argument("--attempt-timeout-s", type=float, default=90.0, help="wall limit per attempt")
+    t411 = sub.add_parser("table411", help="Table 4.11 protocol through rendering and grasp")
+    t411.add_argument("--logs", type=int, default=60)
+    t411.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    if args.table == "table44":
+        result = run_table44(args)
+        text = table44_markdown(result)
+        table44_plot(result, RESULTS / "table44.png")
+        name = "table44"
+    else:
+        result = run_table411(args)
+        text = table411_markdown(result)
+        table411_plot(result, RESULTS / "table411.png")
+        name = "table411"
+    (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=1))
+    (RESULTS / f"{name}.md").write_text(text)
+    print(text)
+    print(f"results: {RESULTS / name}.md, .json, .png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
