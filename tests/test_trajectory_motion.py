@@ -122,7 +122,13 @@ def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
     assert [s.phase for s in steps] == ["above_target", "descend", "close", "lift"]
     assert steps[0].grapple == OPEN and steps[2].grapple == CLOSE
     at = steps[1].end
-    np.testing.assert_allclose(planner.centre(at), target, atol=1e-6)
+    sink = planner.settings.grasp_sink_m
+    np.testing.assert_allclose(planner.centre(at)[:2], target[:2], atol=1e-6)
+    # near the ground the tongs are kept sweeping above it, so the centre may stay higher
+    assert planner.centre(at)[2] >= target[2] - sink - 1e-6
+    high = (4.2, -0.8, 1.0)   # on top of a pile: exactly a sink below the surface point
+    np.testing.assert_allclose(planner.centre(planner.grasp(planner.home_joints, high, yaw)[1].end),
+                               np.subtract(high, (0, 0, sink)), atol=1e-6)
     # yaw is the tong hinge direction (the log direction), modulo pi
     assert abs(math.remainder(grapple_yaw(joints(at)) - yaw, math.pi)) < 1e-6
     above = steps[0].end

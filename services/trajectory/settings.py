@@ -38,8 +38,10 @@ class Settings:
     home: dict[str, float] = field(default_factory=_default_home)
     # Above-target pose: the grasp centre this high above the grasp point, m.
     approach_height_m: float = 1.2
-    # The grasp centre goes this far below the grasp point (negative: stays above), m.
-    grasp_sink_m: float = 0.0
+    # The grasp point is on the top surface of the logs (the grasp service reads it from the
+    # virtual depth image); the grasp centre goes this far below it, to about a log's axis, m.
+    # (crane.kinematics keeps the closing tongs off the ground whatever this is.)
+    grasp_sink_m: float = 0.1
     # After the lift the grasp centre is at least this high above the ground, m.
     lift_height_m: float = 2.2
     # Over the bunk: the grasp centre this high above the bed for the transfer, then lowered to
