@@ -4,6 +4,11 @@
     python -m runtime.recording recover IN.mcap OUT.mcap      # after a kill -9: up to the last chunk
     python -m runtime.recording replay REC [--speed 1.0 | --fast] [--keys 'loader/perception/**' ...]
 
+    python -m runtime.recording check recordings/<case>           # run a process-replay case
+    python -m runtime.recording make-case recordings/<case> --service services.x --from REC \
+        --inputs logs --outputs clusters target_cluster [--mode response|paced] [--limit N]
+    python -m runtime.recording make-case recordings/<case>       # regenerate from its own file
+
 REC is one .mcap file or a directory of rotated files.
 """
 from __future__ import annotations
@@ -57,6 +62,48 @@ def _replay(args) -> int:
     return 0
 
 
+def _check(args) -> int:
+    from .process_replay import load_case, run_case
+    result = run_case(load_case(args.case))
+    for line in result.differences:
+        print(f"  {line}")
+    print(f"{args.case}: {'OK' if not result.differences else f'{len(result.differences)} differences'} "
+          f"({len(result.run.inputs)} inputs, {len(result.run.produced)} outputs)")
+    return 0 if not result.differences else 1
+
+
+def _make_case(args) -> int:
+    import dataclasses
+    from pathlib import Path
+    from .process_replay import Case, load_case, write_case
+    directory = Path(args.case)
+    if args.service is None:        # regenerate: same inputs, outputs of the service as it is now
+        case = load_case(directory)
+        source = directory / (case.recording + ".source")
+        case.recording_path.replace(source)
+        try:
+            toml, n_in, n_out, diffs = write_case(case, source, directory)
+        except Exception:
+            source.replace(case.recording_path)
+            raise
+        source.unlink()
+    else:
+        if not (args.source and args.inputs and args.outputs):
+            raise ValueError("a new case needs --from, --inputs and --outputs")
+        case = Case(service=args.service, service_name=args.service_name or "",
+                    recording=args.recording or f"{directory.name}.mcap", inputs=args.inputs,
+                    outputs=args.outputs, mode=args.mode)
+        if args.quiet is not None:
+            case = dataclasses.replace(case, quiet_s=args.quiet)
+        toml, n_in, n_out, diffs = write_case(case, args.source, directory, args.limit)
+    print(f"wrote {toml} and {case.recording}: {n_in} inputs, {n_out} outputs")
+    if diffs:
+        print("note: the service's outputs now differ from those in the source recording:")
+        for line in diffs:
+            print(f"  {line}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m runtime.recording", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -78,10 +125,25 @@ def main(argv=None) -> int:
     p.add_argument("--wait", type=float, default=2.0, help="seconds to wait for subscribers")
     p.add_argument("--config", help="deployment file for the Zenoh settings")
     p.set_defaults(run=_replay)
+    p = sub.add_parser("check", help="run a process-replay case")
+    p.add_argument("case", help="case directory (with case.toml)")
+    p.set_defaults(run=_check)
+    p = sub.add_parser("make-case", help="create or regenerate a process-replay case")
+    p.add_argument("case", help="case directory, e.g. recordings/clustering")
+    p.add_argument("--service", help="module run as python -m (new case)")
+    p.add_argument("--service-name", help="its liveliness name (default: last part of the module)")
+    p.add_argument("--from", dest="source", help="recording to take the inputs from")
+    p.add_argument("--inputs", nargs="+", help="input key names")
+    p.add_argument("--outputs", nargs="+", help="output key names")
+    p.add_argument("--mode", choices=["response", "paced"], default="response")
+    p.add_argument("--recording", help="file name of the case MCAP (default <case>.mcap)")
+    p.add_argument("--limit", type=int, help="use only the first N input messages")
+    p.add_argument("--quiet", type=float, help="seconds to listen for outputs after each input")
+    p.set_defaults(run=_make_case)
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (FileNotFoundError, ValueError, cfg.ConfigError) as exc:
+    except (FileNotFoundError, ValueError, RuntimeError, TimeoutError, cfg.ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,370 @@
+"""Process replay (openpilot style): one service, fed the inputs of a recording, diffed against the
+outputs in the same recording.
+
+A case is a directory with a case.toml and its MCAP (see recordings/README.md):
+
+    service = "tests.echo_service"     # run as python -m <service>
+    service_name = "echo"              # its liveliness name (default: last part of the module)
+    recording = "echo.mcap"
+    inputs = ["cycle_command"]         # key names fed to the service, in recorded order
+    outputs = ["cycle_events"]         # key names captured and compared, per key in order
+    mode = "response"                  # response: one input at a time, wait for its outputs
+                                       # paced: inputs at recorded timing, outputs collected
+    ignore = ["header.stamp"]          # field paths not compared (fnmatch, list items as .N.)
+    rtol = 1e-6                        # float tolerances (numpy isclose, NaN == NaN)
+    atol = 1e-9
+
+The service runs as a real process in a Zenoh namespace of its own, with config/sim.toml on the wall
+clock (or the case's `config` file, relative to the case directory).
+"""
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from runtime import config as cfg
+from runtime.session import open_session
+from schemas import codec, keys
+
+from .mcapfile import McapWriter
+from .reading import Recorded, read
+from .replay import replay, wait_for_subscribers
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+
+
+@dataclass(frozen=True)
+class Case:
+    service: str
+    recording: str
+    inputs: list[str]
+    outputs: list[str]
+    service_name: str = ""
+    mode: Literal["response", "paced"] = "response"
+    ignore: list[str] = field(default_factory=lambda: ["header.stamp"])
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    timeout_s: float = 10.0     # the longest wait for one input's outputs (or, paced, for all)
+    quiet_s: float = 0.3        # how long to listen for outputs nobody expected
+    config: str = ""
+    args: list[str] = field(default_factory=list)
+    directory: Path = Path(".")
+
+    @property
+    def name(self) -> str:
+        return self.service_name or self.service.rsplit(".", 1)[-1]
+
+    @property
+    def recording_path(self) -> Path:
+        return self.directory / self.recording
+
+
+def load_case(path: str | os.PathLike) -> Case:
+    """A case.toml (or its directory); unknown or mistyped settings are refused with their name."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "case.toml"
+    doc = cfg.load_file(path)
+    fields_ = {f.name for f in dataclasses.fields(Case)} - {"directory"}
+    values = {k: v for k, v in doc.items()}
+    unknown = sorted(set(values) - fields_)
+    if unknown:
+        raise cfg.ConfigError(f"{path}: unknown setting {unknown[0]!r} (known: {', '.join(sorted(fields_))})")
+    case = cfg.build(Case, values, str(path))
+    for name in case.inputs + case.outputs:
+        keys.lookup(name)
+    return dataclasses.replace(case, directory=path.parent)
+
+
+def find_cases(root: str | os.PathLike = ROOT / "recordings") -> list[Path]:
+    return sorted(Path(root).glob("**/case.toml"))
+
+
+# --- comparing decoded messages
+
+def plain(value: Any) -> Any:
+    """A decoded message as nested dicts, lists and numpy arrays."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    return value
+
+
+def _ignored(path: str, patterns: list[str]) -> bool:
+    return any(path == p or path.startswith(p + ".") or fnmatch.fnmatchcase(path, p) for p in patterns)
+
+
+def differences(expected: Any, actual: Any, *, ignore: list[str] = (), rtol: float = 1e-6,
+                atol: float = 1e-9, path: str = "") -> list[str]:
+    """Every difference between two plain() messages, as 'path: expected != actual'."""
+    ignore = list(ignore)
+    if path and _ignored(path, ignore):
+        return []
+    where = path or "<message>"
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        out = []
+        for name in expected.keys() | actual.keys():
+            sub = f"{path}.{name}" if path else name
+            if name not in expected or name not in actual:
+                out.append(f"{sub}: present in only one message")
+            else:
+                out += differences(expected[name], actual[name], ignore=ignore, rtol=rtol, atol=atol, path=sub)
+        return sorted(out)
+    if isinstance(expected, list) and isinstance(actual, list):
+        if len(expected) != len(actual):
+            return [f"{where}: {len(expected)} items != {len(actual)} items"]
+        out = []
+        for i, (e, a) in enumerate(zip(expected, actual)):
+            out += differences(e, a, ignore=ignore, rtol=rtol, atol=atol, path=f"{path}.{i}" if path else str(i))
+        return out
+    if isinstance(expected, np.ndarray) or isinstance(actual, np.ndarray):
+        e, a = np.asarray(expected), np.asarray(actual)
+        if e.shape != a.shape:
+            return [f"{where}: shape {e.shape} != {a.shape}"]
+        if e.dtype.kind == "f" or a.dtype.kind == "f":
+            bad = ~np.isclose(e, a, rtol=rtol, atol=atol, equal_nan=True)
+        else:
+            bad = e != a
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            return [f"{where}: {int(bad.sum())} of {e.size} elements differ, first [{i}]: "
+                    f"{e.reshape(-1)[i].item()!r} != {a.reshape(-1)[i].item()!r}"]
+        return []
+    if isinstance(expected, float) or isinstance(actual, float):
+        if not (isinstance(expected, (int, float)) and isinstance(actual, (int, float))):
+            return [f"{where}: {expected!r} != {actual!r}"]
+        same = np.isclose(expected, actual, rtol=rtol, atol=atol, equal_nan=True)
+        return [] if same else [f"{where}: {expected!r} != {actual!r}"]
+    return [] if expected == actual else [f"{where}: {expected!r} != {actual!r}"]
+
+
+def compare(case: Case, expected: list[Recorded], produced: list[Recorded]) -> list[str]:
+    """Per output key, the produced messages against the recorded ones, in order."""
+    out = []
+    for name in case.outputs:
+        key = keys.lookup(name)
+        want = [m for m in expected if m.topic == key.expr]
+        got = [m for m in produced if m.topic == key.expr]
+        if len(want) != len(got):
+            out.append(f"{name}: recorded {len(want)} messages, the service produced {len(got)}")
+        for i, (w, g) in enumerate(zip(want, got)):
+            try:
+                decoded = codec.decode(g.data, key.msgtype)
+            except codec.DecodeError as exc:
+                out.append(f"{name}[{i}]: {exc}")
+                continue
+            out += [f"{name}[{i}].{d}" for d in differences(
+                plain(codec.decode(w.data, key.msgtype)), plain(decoded),
+                ignore=case.ignore, rtol=case.rtol, atol=case.atol)]
+    return out
+
+
+# --- running a service on recorded inputs
+
+@dataclass
+class Run:
+    produced: list[Recorded]          # outputs, log_time placed so that they group with their input
+    inputs: list[Recorded]
+    returncode: int | None
+    service_output: str
+
+
+def _config_file(case: Case, override: Path | None) -> Path:
+    if override is not None:
+        return override
+    if case.config:
+        return case.directory / case.config
+    text = (ROOT / "config" / "sim.toml").read_text().replace('source = "sim"', 'source = "wall"')
+    path = Path(tempfile.mkdtemp(prefix="process-replay-")) / "wall.toml"
+    path.write_text(text)
+    return path
+
+
+def _wait_alive(session, name: str, proc, timeout: float = 30.0) -> None:
+    expr = keys.lookup("alive").format(service=name)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"{name} exited with {proc.returncode} before it was live")
+        if any(r.ok is not None for r in session.liveliness().get(expr, timeout=0.5)):
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"{name} was not live within {timeout} s")
+
+
+def expected_counts(case: Case, inputs: list[Recorded], expected: list[Recorded]) -> list[int]:
+    """How many recorded outputs follow each input before the next one (response mode)."""
+    times = [m.log_time for m in inputs] + [float("inf")]
+    return [sum(1 for o in expected if times[i] <= o.log_time < times[i + 1]) for i in range(len(inputs))]
+
+
+def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: Path | None = None) -> Run:
+    """Start the case's service in a fresh namespace, feed it `inputs`, capture its outputs.
+
+    counts: outputs expected after each input (response mode waits for them, up to timeout_s, or
+    listens quiet_s when none is expected); paced mode waits for their sum after the last input.
+    """
+    namespace = f"replay-{uuid.uuid4().hex[:10]}"
+    config_path = _config_file(case, config)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", LOADER_ZENOH_NAMESPACE=namespace,
+               LOADER_CONFIG=str(config_path))
+    log = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen([sys.executable, "-m", case.service, "--config", str(config_path), *case.args],
+                            cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    settings = cfg.zenoh_settings(cfg.load_file(config_path), str(config_path))
+    session = open_session(dataclasses.replace(settings, namespace=namespace))
+    captured: list[tuple[str, bytes, int]] = []
+    arrived = threading.Condition()
+
+    def on_output(sample):
+        with arrived:
+            captured.append((str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns()))
+            arrived.notify_all()
+
+    def wait_count(n: int, timeout: float) -> None:
+        with arrived:
+            arrived.wait_for(lambda: len(captured) >= n, timeout)
+
+    produced: list[Recorded] = []
+    try:
+        _wait_alive(session, case.name, proc)
+        subs = [session.declare_subscriber(keys.lookup(n).expr, on_output) for n in case.outputs]
+        pubs = {keys.lookup(n).expr: session.declare_publisher(keys.lookup(n).expr) for n in case.inputs}
+        if not wait_for_subscribers(pubs.values(), 10.0):
+            raise TimeoutError(f"{case.name} did not subscribe to every input key {sorted(pubs)}")
+        if case.mode == "response":
+            for m, count in zip(inputs, counts):
+                before = len(captured)
+                pubs[m.topic].put(m.data)
+                if count:
+                    wait_count(before + count, case.timeout_s)
+                else:
+                    time.sleep(case.quiet_s)
+                with arrived:
+                    new = captured[before:]
+                # place each output just after its input so that a regenerated case groups alike
+                produced += [Recorded(t, keys.by_expr(t).msgtype, m.log_time + k + 1, m.log_time + k + 1, d)
+                             for k, (t, d, _) in enumerate(new)]
+            time.sleep(case.quiet_s)
+            with arrived:
+                late = captured[len(produced):]
+            last = inputs[-1].log_time if inputs else 0
+            produced += [Recorded(t, keys.by_expr(t).msgtype, last + len(produced) + k + 1, last, d)
+                         for k, (t, d, _) in enumerate(late)]
+        else:
+            first = inputs[0].log_time if inputs else 0
+            started = time.monotonic_ns()
+            for m in inputs:
+                delay = (started + m.log_time - first - time.monotonic_ns()) / 1e9
+                if delay > 0:
+                    time.sleep(delay)
+                pubs[m.topic].put(m.data)
+            wait_count(sum(counts), case.timeout_s)
+            time.sleep(case.quiet_s)
+            with arrived:
+                produced = [Recorded(t, keys.by_expr(t).msgtype, first + at - started, first + at - started, d)
+                            for t, d, at in captured]
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        session.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        log.seek(0)
+        output = log.read()
+        log.close()
+    return Run(produced, inputs, proc.returncode, output)
+
+
+@dataclass
+class Result:
+    case: Case
+    differences: list[str]
+    run: Run
+
+
+def run_case(case: Case, config: Path | None = None) -> Result:
+    """Feed the service the case's recorded inputs and diff its outputs against the recorded ones."""
+    input_exprs = {keys.lookup(n).expr for n in case.inputs}
+    output_exprs = {keys.lookup(n).expr for n in case.outputs}
+    messages = list(read(case.recording_path, input_exprs | output_exprs))
+    inputs = [m for m in messages if m.topic in input_exprs]
+    expected = [m for m in messages if m.topic in output_exprs]
+    run = run_service(case, inputs, expected_counts(case, inputs, expected), config)
+    diffs = compare(case, expected, run.produced)
+    if run.returncode not in (0, None):
+        diffs.append(f"{case.service} exited with {run.returncode}")
+    return Result(case, diffs, run)
+
+
+def write_case(case: Case, source: str | os.PathLike, directory: str | os.PathLike,
+               limit: int | None = None) -> tuple[Path, int, int, list[str]]:
+    """(Re)generate a case: take the input keys from `source` (any recording: a live stack run or
+    the case's own file), run the service on them now, and write inputs plus the outputs it produced
+    as the case's reference MCAP with its case.toml. Returns (case.toml, inputs, outputs, and how
+    the outputs differ from those in `source`, if it has any)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    input_exprs = {keys.lookup(n).expr for n in case.inputs}
+    output_exprs = {keys.lookup(n).expr for n in case.outputs}
+    messages = list(read(source, input_exprs | output_exprs))
+    all_inputs = [m for m in messages if m.topic in input_exprs]
+    inputs = all_inputs[:limit]
+    cut = all_inputs[len(inputs)].log_time if len(inputs) < len(all_inputs) else float("inf")
+    source_outputs = [m for m in messages if m.topic in output_exprs and m.log_time < cut]
+    case = dataclasses.replace(case, directory=directory)
+    # nothing is expected yet: after each input (response) or after the last (paced) the harness
+    # listens quiet_s, so quiet_s must exceed the service's response time
+    run = run_service(case, inputs, [0] * len(inputs))
+    if run.returncode not in (0, None):
+        raise RuntimeError(f"{case.service} exited with {run.returncode}:\n{run.service_output[-2000:]}")
+    target = directory / case.recording
+    scratch = target.with_suffix(".tmp")
+    scratch.unlink(missing_ok=True)
+    writer = McapWriter(scratch)
+    for m in sorted(inputs + run.produced, key=lambda m: m.log_time):
+        key = keys.by_expr(m.topic)
+        writer.add_message(writer.key_channel(key, m.topic), m.log_time, m.publish_time, m.data)
+    writer.finish()
+    scratch.replace(target)
+    toml = directory / "case.toml"
+    toml.write_text(_case_toml(case))
+    against_source = compare(case, source_outputs, run.produced) if source_outputs else []
+    return toml, len(inputs), len(run.produced), against_source
+
+
+def _case_toml(case: Case) -> str:
+    def value(v):
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+    lines = ["# Process-replay case (runtime/recording/process_replay.py; how-to in recordings/README.md)."]
+    defaults = Case(service="", recording="", inputs=[], outputs=[])
+    for f in dataclasses.fields(Case):
+        if f.name == "directory":
+            continue
+        v = getattr(case, f.name)
+        if f.name in ("service", "recording", "inputs", "outputs") or v != getattr(defaults, f.name):
+            lines.append(f"{f.name} = {value(v)}")
+    return "\n".join(lines) + "\n"

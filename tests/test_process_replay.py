@@ -1,0 +1,48 @@
+"""Process replay: every case under recordings/ runs its service on the recorded inputs and must
+reproduce the recorded outputs; the harness itself must notice a changed output."""
+import numpy as np
+import pytest
+
+from runtime.recording.process_replay import differences, find_cases, load_case, plain, run_case
+from schemas import codec
+from tests.procs import ROOT
+from tests.recording_helpers import config_with
+
+CASES = find_cases()
+
+
+def test_there_is_at_least_the_harness_case():
+    assert any(p.parent.name == "echo" for p in CASES)
+
+
+@pytest.mark.parametrize("case_file", CASES, ids=[str(p.parent.relative_to(p.parents[1])) for p in CASES])
+def test_case_reproduces_its_recorded_outputs(case_file):
+    result = run_case(load_case(case_file))
+    assert not result.differences, "\n".join(result.differences[:40]) + "\n" + result.run.service_output[-2000:]
+    assert result.run.produced, "the case compares no outputs"
+
+
+def test_harness_reports_a_changed_output(wall_config, tmp_path):
+    changed = config_with(wall_config, tmp_path / "changed.toml", "echo", prefix="changed")
+    result = run_case(load_case(ROOT / "recordings" / "echo"), config=changed)
+    assert result.differences
+    assert all(".to_state: 'echo:" in d and "!= 'changed:" in d for d in result.differences)
+
+
+def log(x, stamp=1.0, length=3.0):
+    """A decoded-like message with a header (a cycle event carries one; Log does not)."""
+    return codec.msgtype("geometry_msgs/msg/PoseStamped")(
+        header=codec.header(stamp, "base"), pose=codec.pose([x, 0, length], [0, 0, 0, 1]))
+
+
+def test_differences_tolerance_ignore_and_arrays():
+    a, b = plain(log(1.0)), plain(log(1.0 + 1e-9, stamp=2.0))
+    assert differences(a, b, ignore=["header.stamp"]) == []
+    assert differences(a, b) == ["header.stamp.sec: 1 != 2"]
+    assert differences(plain(log(1.0)), plain(log(1.1)), ignore=["header"]) == ["pose.position.x: 1.0 != 1.1"]
+    assert differences(a, plain(log(1.0, length=4.0)), ignore=["header.*"]) == ["pose.position.z: 3.0 != 4.0"]
+    x = np.array([1.0, np.nan, 3.0])
+    assert differences({"d": x}, {"d": x.copy()}) == []
+    assert differences({"d": x}, {"d": x + [0, 0, 1e-3]}) == ["d: 1 of 3 elements differ, first [2]: 3.0 != 3.001"]
+    assert differences({"l": [1, 2]}, {"l": [1]}) == ["l: 2 items != 1 items"]
+    assert differences({"l": [{"v": 1}]}, {"l": [{"v": 2}]}, ignore=["l.*.v"]) == []
