@@ -20,7 +20,7 @@ from cameras import d435_depth
 from .dataset import MAX_RECTS, SCENE_KINDS, make_sample, pad_rects
 
 
-def generate(out: Path, count: int, seed: int, size: int = 300, noise: bool = True) -> None:
+def generate(out: Path, count: int, seed: int, size: int = 300, clean_fraction: float = 0.3) -> None:
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     camera = d435_depth(size, size)
@@ -30,14 +30,15 @@ def generate(out: Path, count: int, seed: int, size: int = 300, noise: bool = Tr
     heights = np.zeros(count, np.float32)
     yaws = np.zeros(count, np.float32)
     for i in tqdm(range(count), desc="scenes", unit="img"):
-        s = make_sample(rng, camera, noise=noise)
+        # the rendering service sends clean depth; the noisy rest keeps the network robust
+        s = make_sample(rng, camera, noise=rng.random() >= clean_fraction)
         depth[i] = s.depth
         rects[i] = pad_rects(s.rects)
         kinds[i], heights[i], yaws[i] = SCENE_KINDS.index(s.kind), s.camera_height, s.camera_yaw
     depth.flush()
     np.save(out / "rects.npy", rects)
     np.savez(out / "meta.npz", kinds=kinds, heights=heights, yaws=yaws, kind_names=np.array(SCENE_KINDS))
-    (out / "info.json").write_text(json.dumps({"count": count, "seed": seed, "size": size, "noise": noise,
+    (out / "info.json").write_text(json.dumps({"count": count, "seed": seed, "size": size, "clean_fraction": clean_fraction,
                                                "camera": "d435_depth", "fx": camera.fx}, indent=1))
 
 
@@ -47,9 +48,10 @@ def main(argv=None) -> None:
     ap.add_argument("--count", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--size", type=int, default=300)
-    ap.add_argument("--no-noise", action="store_true", help="ideal depth (no D435 noise or holes)")
+    ap.add_argument("--clean-fraction", type=float, default=0.3,
+                    help="share of images without D435 noise and holes (1: all ideal, as the rendering service sends)")
     args = ap.parse_args(argv)
-    generate(args.out, args.count, args.seed, args.size, noise=not args.no_noise)
+    generate(args.out, args.count, args.seed, args.size, clean_fraction=args.clean_fraction)
 
 
 if __name__ == "__main__":
