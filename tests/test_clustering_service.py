@@ -1,0 +1,35 @@
+"""The clustering service as a real process over real Zenoh."""
+import time
+
+import pytest
+
+from schemas import codec
+from tests import procs
+from tests.test_clustering_piles import log_array, make_log
+
+
+@pytest.mark.slow
+def test_clustering_service_publishes_piles_and_target(zenoh_ns, wall_config):
+    z = procs.session()
+    try:
+        clusters_sub, clusters = procs.typed_sub(z, "clusters")
+        target_sub, targets = procs.typed_sub(z, "target_cluster")
+        send = procs.typed_pub(z, "logs")
+        with procs.running("services.clustering", "--config", str(wall_config), zsession=z) as proc:
+            bad = log_array([make_log(float("nan"), 0.0)])
+            send(bad)
+            time.sleep(0.5)   # the service keeps only the newest logs message: let it see this one
+            send(log_array([make_log(8.0, 0.0, ident=0), make_log(8.5, 0.5, ident=1),
+                            make_log(3.0, 3.0, ident=2), make_log(3.4, 2.0, ident=3)]))
+            msg = clusters.get(timeout=10)
+            assert len(msg.clusters) == 2 and msg.target_index == 0
+            target = targets.get(timeout=5)
+            assert sorted(log.id for log in target.logs) == [2, 3] and target.id == 0
+            send(log_array([]))                       # nothing seen: clusters, but no target
+            assert clusters.get(timeout=5).target_index == -1
+            time.sleep(0.3)
+            assert targets.empty()
+            health = procs.query_health(z, "clustering")
+            assert health.malformed == 1 and health.errors == 0 and proc.poll() is None
+    finally:
+        z.close()

@@ -1,0 +1,50 @@
+"""The perception service as a real process over real Zenoh: joint states + an RGB-D frame in, logs out."""
+import time
+
+import numpy as np
+import pytest
+
+from schemas import codec
+from tests import procs
+from tests.test_perception_logs import render_frame, rgbd_message, truth_logs
+
+
+def joint_state(t, slew):
+    names = ["slew", "main_boom", "outer_boom", "telescope", "rotator"]
+    return codec.msgtype("sensor_msgs/msg/JointState")(
+        header=codec.header(t), name=names, position=np.array([slew, 1.1, -1.6, 0.13, 0.0]),
+        velocity=np.zeros(5), effort=np.zeros(0))
+
+
+@pytest.mark.slow
+def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_config):
+    logs = truth_logs([(4.5, 0.4, 0.12, 0.6, 2.6, 0.24), (4.0, -1.2, 0.13, -0.4, 2.2, 0.26)])
+    depth, *_ = render_frame(logs, slew=0.0)
+    z = procs.session()
+    try:
+        logs_sub, found = procs.typed_sub(z, "logs")
+        send_frame = procs.typed_pub(z, "crane_camera")
+        send_joints = procs.typed_pub(z, "joint_states")
+        with procs.running("services.perception", "--config", str(wall_config), zsession=z, timeout=60) as proc:
+            send_frame(rgbd_message(depth, t=1.0))          # no encoder reading yet: pose unknown
+            time.sleep(0.5)
+            for k in range(5):
+                send_joints(joint_state(9.8 + 0.1 * k, 0.0))
+            time.sleep(0.3)
+            bad = rgbd_message(depth, t=10.0)
+            bad.info.width = 640
+            send_frame(bad)                                   # CameraInfo does not fit the image
+            time.sleep(0.5)
+            send_frame(rgbd_message(depth, t=10.0))
+            out = found.get(timeout=20)
+            assert out.header.stamp.sec == 10 and len(out.logs) == 2
+            for i, centre in enumerate(logs.centres):
+                nearest = min(out.logs, key=lambda l: np.hypot(l.pose.position.x - centre[0],
+                                                              l.pose.position.y - centre[1]))
+                assert np.hypot(nearest.pose.position.x - centre[0], nearest.pose.position.y - centre[1]) < 0.03
+                assert abs(nearest.diameter - logs.diameters[i]) < 0.015
+            assert found.empty()
+            health = procs.query_health(z, "perception")
+            assert health.malformed == 2 and health.errors == 0 and proc.poll() is None
+    finally:
+        z.close()
