@@ -43,6 +43,7 @@ import canopen
 
 from schemas.canopen import GRAPPLE_HOLD, CanBusSettings, bus_settings, load_network, open_network
 from schemas.canopen import network as netmap
+from schemas.canopen.bus import run_realtime
 
 NMT_RESET_NODE, NMT_ENTER_PRE_OPERATIONAL = 0x81, 0x80
 
@@ -77,6 +78,7 @@ class SimulatedCraneDevices:
         self._deadline_hold = False
         self.stats = {"received_sets": 0, "missed_cycles": 0, "deadline_holds": 0}
         self.commit_intervals: deque[float] = deque(maxlen=200_000)
+        self.gap_times: deque[float] = deque(maxlen=10_000)  # wall time of each cycle-counter gap
 
         self.network = open_network(bus_settings(bus))
         self._encoders: dict[str, _Encoder] = {}
@@ -183,7 +185,10 @@ class SimulatedCraneDevices:
         now = time.monotonic()
         with self._lock:
             if self._last_counter is not None:
-                self.stats["missed_cycles"] += (counter - self._last_counter - 1) % 256
+                gap = (counter - self._last_counter - 1) % 256
+                if gap:
+                    self.stats["missed_cycles"] += gap
+                    self.gap_times.append(time.time())
                 self.commit_intervals.append(now - self._last_commit)
             self._last_counter = counter
             self._last_commit = now
@@ -250,11 +255,14 @@ def main(argv=None) -> None:
     parser.add_argument("--rate", type=float, default=240.0, help="joint model rate, Hz")
     parser.add_argument("--initial", default="telescope=0.5", help="initial positions, joint=value,...")
     parser.add_argument("--stats-out", help="write the PLC's reception statistics here (JSON) on exit")
+    parser.add_argument("--realtime-priority", type=int, default=0, help="SCHED_FIFO priority for this process (0: off)")
     args = parser.parse_args(argv)
 
     doc = cfg.load_file(args.config)
     bus = cfg.section(doc, "can_bridge.bus", CanBusSettings, str(cfg.config_path(args.config)))
     devices = SimulatedCraneDevices(bus)
+    if args.realtime_priority:
+        run_realtime(args.realtime_priority)
     positions = {j: 0.0 for j in devices.map.joints}
     for item in filter(None, args.initial.split(",")):
         joint, value = item.split("=")
@@ -280,7 +288,8 @@ def main(argv=None) -> None:
         stop.wait(max(0.0, next_t - time.monotonic()))
     if args.stats_out:
         intervals = sorted(devices.commit_intervals)
-        Path(args.stats_out).write_text(json.dumps({**devices.stats, "commit_intervals_s": intervals}))
+        Path(args.stats_out).write_text(json.dumps(
+            {**devices.stats, "commit_intervals_s": intervals, "gap_times": list(devices.gap_times)}))
     devices.close()
 
 

@@ -5,6 +5,9 @@ follow the service clock (sim or wall). Safety decisions are the pure `safety.st
 """
 from __future__ import annotations
 
+import gc
+import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -13,6 +16,7 @@ from crane.description import ACTUATED_JOINTS, ALL_JOINTS, JOINT_LIMITS
 from runtime import MalformedMessage, Service
 from schemas import codec
 from schemas.canopen import GRAPPLE_HOLD, load_network, open_network
+from schemas.canopen.bus import run_realtime
 
 from . import safety
 from .master import CraneMaster
@@ -36,11 +40,21 @@ class CycleStats:
     late: int = 0
     missed: int = 0
     max_lateness_s: float = 0.0
+    max_cycle_s: float = 0.0   # the longest a cycle's own work took
+
+
+def _run_realtime(priority: int, log, thread_id: int | None = None) -> None:
+    try:
+        run_realtime(priority, thread_id)
+    except OSError as exc:
+        log.warning("real-time scheduling refused; running at normal priority", extra={"error": str(exc)})
 
 
 def main(argv=None):
     svc = Service("can_bridge", Settings, argv)
     settings: Settings = svc.settings
+    if settings.realtime_priority > 0:
+        _run_realtime(settings.realtime_priority, svc.log)
     crane = load_network(settings.network_map) if settings.network_map else load_network()
     if set(crane.joints) != set(ACTUATED_JOINTS):
         raise SystemExit(f"network map joints {crane.joints} are not the crane's actuated joints {ACTUATED_JOINTS}")
@@ -110,6 +124,8 @@ def main(argv=None):
             svc.log.info("mode", extra={"from": previous, "to": command.mode})
 
     def control_loop() -> None:
+        if settings.realtime_priority > 0:  # one above the process's other threads: it preempts them
+            _run_realtime(settings.realtime_priority + 1, svc.log, threading.get_native_id())
         period = 1.0 / settings.control_rate_hz
         late_after = settings.late_fraction * period
         slot = 0
@@ -131,11 +147,13 @@ def main(argv=None):
                 stats.late += 1
             stats.max_lateness_s = max(stats.max_lateness_s, lateness)
             stats.cycles += 1
+            began = time.monotonic()
             try:
                 cycle(slot)
             except Exception:
                 svc.counters.errors += 1
                 svc.log.exception("control cycle failed")
+            stats.max_cycle_s = max(stats.max_cycle_s, time.monotonic() - began)
 
     def supervisor() -> None:
         """Sets up nodes that boot or appear (SDO + NMT start), off the control thread."""
@@ -156,9 +174,15 @@ def main(argv=None):
                         reported[name] = error
                         faults_out.put(fault(svc.clock.now(), "config_mismatch", error, True))
 
+    # the control thread waits for the GIL at most this long when another thread holds it (default 5 ms)
+    sys.setswitchinterval(0.0005)
     # build the typestore and encoders now, not in the first control cycle
     codec.encode(joint_state(0.0, {j: 0.0 for j in crane.joints}, {}))
     codec.encode(fault(0.0, "", "", False))
+    # a full collection over everything imported so far takes ~35 ms on this host: a missed cycle
+    # every time it runs. Frozen objects are never scanned again; the loop's garbage still is.
+    gc.collect()
+    gc.freeze()
     svc.thread(control_loop, name="control")
     svc.thread(supervisor, name="nmt-supervisor")
     svc.log.info("bus", extra={"interface": bus.interface, "channel": bus.channel, "port": bus.port,

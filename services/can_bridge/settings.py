@@ -28,6 +28,9 @@ class Settings:
     feedback_timeout_s: float = 0.1
     # A cycle that starts later than this fraction of a period after its slot counts as late.
     late_fraction: float = 0.5
+    # SCHED_FIFO priority of the bridge's threads (1-99; 0 = normal scheduling). Needs CAP_SYS_NICE;
+    # without it the bridge logs a warning and runs at normal priority.
+    realtime_priority: int = 0
 
     def __post_init__(self):
         if self.control_rate_hz <= 0 or self.setpoint_timeout_s <= 0:
