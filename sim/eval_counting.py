@@ -1,0 +1,230 @@
+"""Evaluation of the counting pipeline in the plant (thesis 5.4.1, Tables 5.1 and 5.2).
+
+    python -m sim.eval_counting table51      # 600 grapple positions: opening RMSE/MAE, count accuracy
+    python -m sim.eval_counting table52      # 5 plant-driven loading cycles: true vs counted logs
+
+table51 follows the thesis protocol (300 empty with random openings, 100 each with 1, 2, 3 logs,
+grapple facing the camera, still), on plant samples drawn with seeds the training set never used;
+it also runs the same protocol with the grapple turned away and swinging (the 6.2 future work)
+and the depth-only U-Net. table52 is run in-process (the loading stack of issue 6 is not used):
+each cycle is a random 3-pile scene; the plant grasps the topmost remaining log along its axis,
+lifts, carries the load to the bunk, turns the grapple to face the camera there, and the
+pipeline counts the load just before the tongs open; the truth is the plant's held-log count.
+Results: sim/results/counting/table51.{md,json}, table52.{md,json}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from crane import description as desc
+from crane.kinematics import UnreachableError, solve_grasp_ik, solve_ik
+from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
+from sim.grapple_dataset import generate
+from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, Plant
+from sim.plant.settings import CameraSettings, PlantSettings
+from sim.scenes import random_scene
+
+RESULTS = Path(__file__).parent / "results" / "counting"
+DATA = Path(__file__).resolve().parent.parent / "data" / "counting"
+THESIS_51 = {0: (4.8, 3.1, 99), 1: (7.7, 6.1, 89), 2: (8.4, 6.4, 80), 3: (9.3, 7.5, 86)}
+DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131))
+THESIS_52 = [(9, 10), (12, 13), (10, 10), (9, 9), (10, 10)]
+
+
+def evaluate(pipe: CountingPipeline, data: dict) -> dict:
+    """Per count: opening RMSE/MAE (cm), counting accuracy; plus confusion and confidence checks."""
+    n = len(data["count"])
+    pred_open, pred_count, open_conf = np.zeros(n), np.zeros(n, int), np.zeros(n)
+    for i in tqdm(range(n), desc="estimating", leave=False):
+        est = pipe.estimate(data["rgb"][i], data["depth"][i])
+        pred_open[i], pred_count[i], open_conf[i] = est.opening_cm, est.log_count, est.opening_confidence
+    truth_open, truth_count = data["opening_cm"].astype(float), data["count"].astype(int)
+    err = pred_open - truth_open
+    rows = {}
+    for k in range(4):
+        sel = truth_count == k
+        rows[k] = {"n": int(sel.sum()), "opening_rmse_cm": float(np.sqrt(np.mean(err[sel] ** 2))),
+                   "opening_mae_cm": float(np.mean(np.abs(err[sel]))),
+                   "count_accuracy_pct": float(100 * np.mean(pred_count[sel] == k))}
+    confusion = np.zeros((4, 4), int)
+    np.add.at(confusion, (truth_count, pred_count), 1)
+    high = open_conf >= np.median(open_conf)
+    return {"per_count": rows, "confusion_truth_rows": confusion.tolist(),
+            "opening_abs_err_cm_high_conf_half": float(np.mean(np.abs(err[high]))),
+            "opening_abs_err_cm_low_conf_half": float(np.mean(np.abs(err[~high]))),
+            "overall_count_accuracy_pct": float(100 * np.mean(pred_count == truth_count))}
+
+
+def protocol_set(name: str, seed: int, **kwargs) -> dict:
+    path = DATA / f"{name}.npz"
+    if not path.exists():
+        generate(600, seed, path, balanced=True, **kwargs)
+    return dict(np.load(path))
+
+
+def table51(args) -> None:
+    torch.set_num_threads(args.threads)
+    rgbd = CountingPipeline.load(args.weights)
+    depth_only = CountingPipeline.load(args.weights, "unet_depth.pt")
+    facing = protocol_set("table51_facing", 51, facing_only=True, still=True)
+    turned = protocol_set("table51_turned_swinging", 52, facing_fraction=0.0, swinging_fraction=1.0)
+    results = {"facing_still_rgbd": evaluate(rgbd, facing),
+               "facing_still_depth_only_unet": evaluate(depth_only, facing),
+               "turned_away_swinging_rgbd": evaluate(rgbd, turned)}
+    lines = ["# Table 5.1 in the plant: grapple opening and log counting (600 positions each)", "",
+             "Protocol: 300 empty grapples with random openings, 100 each with 1, 2, 3 held logs, at",
+             "random reachable positions; `python -m sim.eval_counting table51`. Thesis figures are",
+             "Isaac Sim (Table 5.1).", ""]
+    titles = {"facing_still_rgbd": "Grapple facing the camera, still (the thesis protocol), RGB-D U-Net",
+              "facing_still_depth_only_unet": "Same frames, depth-only U-Net (thesis 6.2)",
+              "turned_away_swinging_rgbd": "Grapple turned away from the camera (>= 20 deg) and swinging, RGB-D U-Net"}
+    for key, res in results.items():
+        lines += [f"## {titles[key]}", "",
+                  "| logs | n | opening RMSE (cm) ours / thesis | opening MAE (cm) ours / thesis | counting accuracy % ours / thesis |",
+                  "|---|---|---|---|---|"]
+        for k, row in res["per_count"].items():
+            t = THESIS_51[k]
+            lines.append(f"| {k} | {row['n']} | {row['opening_rmse_cm']:.1f} / {t[0]} | "
+                         f"{row['opening_mae_cm']:.1f} / {t[1]} | {row['count_accuracy_pct']:.1f} / {t[2]} |")
+        lines += ["", f"Confusion (rows true 0..3, columns counted 0..3): {res['confusion_truth_rows']}; "
+                  f"opening MAE in the more confident half {res['opening_abs_err_cm_high_conf_half']:.1f} cm, "
+                  f"in the less confident half {res['opening_abs_err_cm_low_conf_half']:.1f} cm.", ""]
+    write("table51", results, lines)
+
+
+def write(name: str, results: dict, lines: list[str]) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"{name}.json").write_text(json.dumps(results, indent=1))
+    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+# --- Table 5.2: plant-driven loading cycles ------------------------------------------------------
+
+class Loader:
+    """Drives the plant through grasp, lift, carry, count, drop (in-process, no services)."""
+
+    def __init__(self, plant: Plant, pipe: CountingPipeline):
+        self.plant, self.pipe = plant, pipe
+
+    def move(self, point, yaw, seconds, settle=0.0, rotator_hint=0.0):
+        sol = solve_ik(point, yaw, rotator_hint)
+        self.plant.move_joints(sol.actuated(), seconds, settle)
+        return sol
+
+    def facing_yaw(self, point) -> float:
+        slew = solve_ik(point, 0.0).joints["slew"]
+        cam = self.plant.kinematics.camera_pose({"slew": slew})[:3, 3]
+        return math.atan2(point[1] - cam[1], point[0] - cam[0])
+
+    def attempt(self, log) -> dict:
+        plant = self.plant
+        roll, pitch, yaw = log.rpy
+        grasp = solve_grasp_ik(log.position, yaw).joints
+        # The tong tips sweep 1.19 m below frame 7 half-way through closing (crane.description
+        # GRAPPLE.tip_depth at 0.7 rad), deeper than grasp_depth: keep them clear of the ground.
+        low = max(log.position[2] + desc.GRAPPLE.grasp_depth, DEEPEST_TIP_M + 0.03)
+        above = (log.position[0], log.position[1], low + 1.0)
+        self.move(above, yaw, 3.0, rotator_hint=grasp["rotator"])
+        plant.set_grapple(GRAPPLE_OPEN)
+        plant.step(int(1.4 / plant.dt))
+        self.move((above[0], above[1], above[2] - 1.0), yaw, 2.0, 0.5, rotator_hint=grasp["rotator"])
+        plant.set_grapple(GRAPPLE_CLOSE)
+        plant.step(int(1.5 / plant.dt))
+        plant.set_grapple(GRAPPLE_HOLD)
+        self.move((above[0], above[1], 2.8), yaw, 2.5, rotator_hint=grasp["rotator"])
+        drop = desc.BUNK.load_point()
+        count_at = (drop[0], drop[1], drop[2] + 0.8)
+        face = self.facing_yaw(count_at)
+        self.move(count_at, face, 4.0, 2.0)
+        truth = plant.grapple_truth().count
+        frame = plant.render_grapple_camera()
+        est = self.pipe.estimate(frame.rgb, frame.depth)
+        self.move(count_at, 0.0, 1.5, 0.5)   # logs along the bunk, then let go
+        plant.set_grapple(GRAPPLE_OPEN)
+        plant.step(int(2.0 / plant.dt))
+        plant.set_grapple(GRAPPLE_HOLD)
+        return {"log": log.id, "true": truth, "counted": est.log_count,
+                "count_confidence": round(est.count_confidence, 3),
+                "opening_true_cm": round(plant.grapple_truth().opening_cm, 1),
+                "opening_estimated_cm": round(est.opening_cm, 1)}
+
+
+def on_the_ground(plant: Plant) -> list:
+    bx, by = desc.BUNK.centre
+    return [log for log in plant.logs()
+            if math.hypot(log.position[0] - bx, log.position[1] - by) > 2.0 and log.position[2] < 0.8]
+
+
+def cycle(plant: Plant, pipe: CountingPipeline, scene, max_attempts: int) -> dict:
+    plant.reset(scene)
+    loader, attempts, skipped = Loader(plant, pipe), [], set()
+    for _ in tqdm(range(max_attempts), desc=scene.name, leave=False):
+        logs = [log for log in on_the_ground(plant) if log.id not in skipped]
+        if not logs:
+            break
+        target = max(logs, key=lambda log: log.position[2])
+        try:
+            attempts.append(loader.attempt(target))
+        except UnreachableError:
+            skipped.add(target.id)
+            continue
+        if attempts[-1]["true"] == 0:
+            skipped.add(target.id)   # missed it; try the others before coming back
+    return {"scene": scene.name, "logs_in_scene": len(scene.logs), "attempts": attempts,
+            "true": sum(a["true"] for a in attempts), "counted": sum(a["counted"] for a in attempts)}
+
+
+def table52(args) -> None:
+    torch.set_num_threads(args.threads)
+    pipe = CountingPipeline.load(args.weights)
+    plant = Plant(PlantSettings(seed=52), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    scenes, seed = [], 0
+    while len(scenes) < 5:   # the first five 3-pile scenes with at least 8 logs (thesis: 9-12)
+        try:
+            scene = random_scene(seed, piles=(3, 3), min_gap=0.6)
+            if len(scene.logs) >= 8:
+                scenes.append(scene)
+        except Exception:
+            pass
+        seed += 1
+    try:
+        cycles = [cycle(plant, pipe, s, args.max_attempts) for s in tqdm(scenes, desc="cycles")]
+    finally:
+        plant.close()
+    true, counted = sum(c["true"] for c in cycles), sum(c["counted"] for c in cycles)
+    error_pct = 100.0 * abs(counted - true) / max(true, 1)
+    lines = ["# Table 5.2 in the plant: log inventory counting over 5 loading cycles", "",
+             "In-process plant-driven cycles (`python -m sim.eval_counting table52`): grasp the topmost",
+             "log, carry to the bunk, face the camera, count the load just before dropping it.",
+             "Thesis figures are Isaac Sim (Table 5.2).", "",
+             "| cycle | scene | attempts | true logs | counted logs | thesis true / counted |", "|---|---|---|---|---|---|"]
+    for i, (c, t) in enumerate(zip(cycles, THESIS_52), 1):
+        lines.append(f"| {i} | {c['scene']} ({c['logs_in_scene']} logs) | {len(c['attempts'])} | "
+                     f"{c['true']} | {c['counted']} | {t[0]} / {t[1]} |")
+    lines += [f"| total | | {sum(len(c['attempts']) for c in cycles)} | {true} | {counted} | 50 / 52 |", "",
+              f"Total count error {error_pct:.1f} % (thesis 4 %); loads counted right: "
+              f"{sum(a['true'] == a['counted'] for c in cycles for a in c['attempts'])} of "
+              f"{sum(len(c['attempts']) for c in cycles)}."]
+    write("table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct}, lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("table", choices=("table51", "table52"))
+    ap.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--max-attempts", type=int, default=20)
+    args = ap.parse_args(argv)
+    {"table51": table51, "table52": table52}[args.table](args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+"""The plant-driven grapple dataset generator: labels agree with the plant's truth."""
+import numpy as np
+import pytest
+
+from crane import description as desc
+from sim.grapple_dataset import bundle, generate
+
+
+def test_bundle_packs_logs_in_the_bowl():
+    rng = np.random.default_rng(0)
+    for n in range(4):
+        logs = bundle(n, rng)
+        assert len(logs) == n
+        for across, depth, along, diameter in logs:
+            assert 0.1 <= diameter <= 0.3 and abs(across) < 0.3 and 0.3 < depth < 0.8
+
+
+@pytest.mark.slow
+def test_generated_samples_hold_what_they_say(tmp_path):
+    out = tmp_path / "g.npz"
+    data = generate(8, 11, out, size=64, balanced=True)
+    assert out.exists()
+    assert data["rgb"].shape == (8, 64, 64, 3) and data["depth"].dtype == np.float32
+    assert list(data["count"]) == [0, 0, 0, 0, 1, 2, 3, 0]
+    for labels, count, opening in zip(data["labels"], data["count"], data["opening_cm"]):
+        assert set(np.unique(labels)) <= {0, 1, 2}
+        assert (labels == 1).sum() > 20                      # the grapple is in view
+        assert ((labels == 2).sum() > 0) == (count > 0)      # held logs labelled only when held
+        assert desc.GRAPPLE.opening_min_cm - 1 <= opening <= desc.GRAPPLE.opening_max_cm + 1
+    # Grapple pixels have depth (the renderer saw them), and empty openings spread over the range.
+    assert all(np.isfinite(d[l == 1]).all() for d, l in zip(data["depth"], data["labels"]))
+    assert np.ptp(data["opening_cm"][data["count"] == 0]) > 40
