@@ -88,13 +88,17 @@ def one_rate(svc: Service, frames: list[bytearray], rate: float, duration: float
             stamp_now(frame)
             pub.put_raw(frame)
         sent_for = time.monotonic() - started
-        # let the writer drain, then SIGTERM: it finishes the file
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
+        # let the writer drain (until every frame is written or dropped, or nothing moves for
+        # 5 s: a frame lost before the recorder saw it never shows up), then SIGTERM
+        progress, moved = -1, time.monotonic()
+        while time.monotonic() - moved < 5:
             replies = svc.query("health", service="recorder")
             detail = dict(x.split("=", 1) for x in replies[0].detail.split()) if replies else {}
-            if detail and int(detail["written"]) + int(detail["dropped"]) >= count:
+            done = int(detail["written"]) + int(detail["dropped"]) if detail else 0
+            if done >= count:
                 break
+            if done != progress:
+                progress, moved = done, time.monotonic()
             time.sleep(0.2)
         drained_for = time.monotonic() - started
         cpu = cpu_seconds(recorder.pid) - cpu0
@@ -131,7 +135,8 @@ def main() -> None:
             results.append(one_rate(svc, frames, rate, args.duration, config, directory))
             r = results[-1]
             print(f"{r['rate']:5.1f} Hz x {args.duration:g} s: sent {r['sent']}, in the files {r['recorded']}, "
-                  f"recorder dropped {r['dropped']}, publisher late {r['late']}; recorder CPU "
+                  f"recorder dropped {r['dropped']}, lost before the recorder {r['sent'] - r['recorded'] - r['dropped']}, "
+                  f"publisher late {r['late']}; recorder CPU "
                   f"{r['cpu'] * 100:.0f} % of a core; payload {r['raw_mb_s']:.1f} MB/s, to disk "
                   f"{r['disk_mb_s']:.1f} MB/s ({args.compression} {args.level}: ratio {r['ratio']:.2f}), "
                   f"drain after the last frame {r['drain_s']:.1f} s, {r['files']} file(s)", flush=True)

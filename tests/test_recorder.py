@@ -1,6 +1,5 @@
 """The recorder: MCAP that independent readers decode, kill -9 recovery, rotation, bad input."""
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -79,11 +78,12 @@ def test_recover_of_a_complete_file_keeps_everything(tmp_path):
     assert [m.data for m in read(tmp_path / "b.mcap")] == payloads
 
 
-def start_recorder(tmp_path, wall_config, **recorder_settings):
+def start_recorder(tmp_path, wall_config, check_exit=True, **recorder_settings):
     out = tmp_path / "rec"
     config = config_with(wall_config, tmp_path / "rec.toml", "recorder", directory=str(out),
                          **recorder_settings)
-    return out, procs.running("services.recorder", "--config", str(config), service="recorder")
+    return out, procs.running("services.recorder", "--config", str(config), service="recorder",
+                              check_exit=check_exit)
 
 
 def test_recorder_writes_payloads_as_received_and_counts_what_it_ignores(tmp_path, zenoh_ns, wall_config):
@@ -125,9 +125,7 @@ def test_recorder_writes_payloads_as_received_and_counts_what_it_ignores(tmp_pat
 
 
 def test_kill_9_then_recover_keeps_every_chunk_written(tmp_path, zenoh_ns, wall_config):
-    out, recorder = start_recorder(tmp_path, wall_config, chunk_max_age_s=0.2)
-    recorder = procs.running("services.recorder", "--config", str(tmp_path / "rec.toml"),
-                             service="recorder", check_exit=False)
+    out, recorder = start_recorder(tmp_path, wall_config, check_exit=False, chunk_max_age_s=0.2)
     z = procs.session()
     try:
         with recorder as proc:

@@ -41,7 +41,7 @@ from schemas import codec, keys
 
 from .mcapfile import McapWriter
 from .reading import Recorded, read
-from .replay import replay, wait_for_subscribers
+from .replay import wait_for_subscribers
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 
