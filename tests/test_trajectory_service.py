@@ -8,31 +8,31 @@ from __future__ import annotations
 import queue
 import threading
 import time
+import tomllib
 
 import numpy as np
 import pytest
 
 from crane import description as desc
 from schemas import codec
+from sim.main_job import dump_toml
 from tests import procs
 
 T = codec.msgtype
 JOINTS = desc.ACTUATED_JOINTS
-FAST = """
-[trajectory]
-control_rate_hz = 50.0
-settle_s = 0.0
-close_time_s = 0.2
-open_time_s = 0.2
-max_velocity = {slew = 2.0, main_boom = 2.0, outer_boom = 2.0, telescope = 2.0, rotator = 4.0}
-max_acceleration = {slew = 4.0, main_boom = 4.0, outer_boom = 4.0, telescope = 4.0, rotator = 8.0}
-max_jerk = {slew = 30.0, main_boom = 30.0, outer_boom = 30.0, telescope = 30.0, rotator = 60.0}
-"""
+FAST = {   # quick motions so the test takes seconds
+    "control_rate_hz": 50.0, "settle_s": 0.0, "close_time_s": 0.2, "open_time_s": 0.2,
+    "max_velocity": {"slew": 2.0, "main_boom": 2.0, "outer_boom": 2.0, "telescope": 2.0, "rotator": 4.0},
+    "max_acceleration": {"slew": 4.0, "main_boom": 4.0, "outer_boom": 4.0, "telescope": 4.0, "rotator": 8.0},
+    "max_jerk": {"slew": 30.0, "main_boom": 30.0, "outer_boom": 30.0, "telescope": 30.0, "rotator": 60.0},
+}
 
 
 @pytest.fixture
 def fast_config(wall_config):
-    wall_config.write_text(wall_config.read_text() + FAST)
+    doc = tomllib.loads(wall_config.read_text())
+    doc.setdefault("trajectory", {}).update(FAST)
+    wall_config.write_text(dump_toml(doc))
     return wall_config
 
 
@@ -57,9 +57,11 @@ def follow(zs, stop: threading.Event, start):
                 current["q"] = np.array([sp.position[list(sp.name).index(j)] for j in JOINTS])
         except queue.Empty:
             pass
-        publish(T("sensor_msgs/msg/JointState")(header=codec.header(time.time()), name=list(JOINTS),
-                                                position=current["q"], velocity=np.zeros(5),
-                                                effort=np.zeros(0)))
+        # as the CAN bridge may, in two messages of some joints each (merged by name)
+        for part in (slice(0, 2), slice(2, 5)):
+            publish(T("sensor_msgs/msg/JointState")(
+                header=codec.header(time.time()), name=list(JOINTS[part]), position=current["q"][part],
+                velocity=np.zeros(len(JOINTS[part])), effort=np.zeros(0)))
         time.sleep(0.02)
     sub.undeclare()
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .motions import Step
+from .motions import JOINTS, Step
 
 
 @dataclass
@@ -73,8 +73,9 @@ class Executor:
                     if step.track and error > self.tolerance:
                         if elapsed - step.path.duration > self.tracking_timeout_s:
                             self.finished = True
+                            worst = "" if measured is None else JOINTS[int(np.argmax(np.abs(measured - self.hold)))]
                             tick.failure = (f"{step.phase}: joints did not reach the setpoint within "
-                                            f"{self.tracking_timeout_s:.1f} s (error {error:.3f})")
+                                            f"{self.tracking_timeout_s:.1f} s (error {error:.3f} {worst})")
                             return tick
                         return tick
                     self._reached_at = now

@@ -68,14 +68,20 @@ def main(argv=None):
         if st in ("refused", "failed"):
             svc.log.warning("motion " + st, extra={"request": int(request.request_id), "reason": reason})
 
+    known: dict[str, float] = {}
+
     def on_joint_states(msg) -> None:
-        index = {n: i for i, n in enumerate(msg.name)}
-        if any(j not in index for j in JOINTS) or len(msg.position) < len(msg.name):
-            raise MalformedMessage(f"joint_states needs {JOINTS}, got {list(msg.name)}")
-        q = np.array([msg.position[index[j]] for j in JOINTS], float)
-        if not np.all(np.isfinite(q)):
+        # The CAN bridge may report a subset of the joints (one encoder's PDO): merge by name.
+        if len(msg.position) != len(msg.name):
+            raise MalformedMessage(f"joint_states has {len(msg.name)} names, {len(msg.position)} positions")
+        update = {n: float(v) for n, v in zip(msg.name, msg.position) if n in JOINTS}
+        if not all(np.isfinite(v) for v in update.values()):
             raise MalformedMessage("joint_states has non-finite positions")
         with lock:
+            known.update(update)
+            if len(known) < len(JOINTS):
+                return
+            q = np.array([known[j] for j in JOINTS], float)
             state["measured"], state["measured_at"] = q, svc.clock.now()
             if state["hold"] is None:
                 state["hold"] = q.copy()
@@ -166,7 +172,7 @@ def main(argv=None):
         elif tick.done:
             status(request, "done", "done")
 
-    svc.subscribe("joint_states", on_joint_states, latest=True)
+    svc.subscribe("joint_states", on_joint_states)
     svc.subscribe("motion_request", on_request)
     svc.thread(planning_worker, name="planning")
     svc.every(1.0 / s.control_rate_hz, control_tick, name="control")
