@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from runtime.launcher import Stack
 from schemas import codec, keys
-from sim.main_job import run_config
+from sim.main_job import namespace_env, run_config
 from sim.scenes import scene_to_json, table43_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -300,7 +300,7 @@ def run_table44(args) -> dict:
     attempts = []
     started = time.monotonic()
     configs = parse_range(args.configs)
-    with Stack(config=str(config), env={"LOADER_ZENOH_NAMESPACE": namespace},
+    with Stack(config=str(config), env=namespace_env(namespace),
                exclude=[s for s in ("recorder", "foxglove_bridge", "counting")],
                log_dir=out / "logs44", echo=lambda *_: None) as stack:
         listener = Listener(stack.session,
@@ -493,7 +493,7 @@ def run_table411(args) -> dict:
         })
         namespace = f"eval411-{uuid.uuid4().hex[:8]}"
         plans = []
-        with Stack(config=str(config), env={"LOADER_ZENOH_NAMESPACE": namespace},
+        with Stack(config=str(config), env=namespace_env(namespace),
                    only=["rendering", "grasp"], log_dir=out / f"logs411_{case}", echo=lambda *_: None) as stack:
             listener = Listener(stack.session, queued=("grasp",))
             try:

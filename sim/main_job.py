@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import sys
 import time
@@ -72,6 +73,13 @@ def run_config(path: Path, overrides: dict[str, dict]) -> Path:
     return path
 
 
+def namespace_env(namespace: str) -> dict[str, str]:
+    """Run a stack in its own Zenoh namespace: the launcher's own session (which reads this
+    process's environment) and every service it starts."""
+    os.environ["LOADER_ZENOH_NAMESPACE"] = namespace
+    return {"LOADER_ZENOH_NAMESPACE": namespace}
+
+
 # --- scene -------------------------------------------------------------------------------------
 
 def job_scene(seed: int, max_logs: int | None) -> Scene:
@@ -129,7 +137,7 @@ def main(argv=None) -> int:
     latest: dict = {}
     started = time.monotonic()
     summary: dict = {"seed": args.seed, "scene": scene.name, "logs_in_scene": len(scene.logs)}
-    with Stack(config=str(config), env={"LOADER_ZENOH_NAMESPACE": namespace},
+    with Stack(config=str(config), env=namespace_env(namespace),
                log_dir=out / "logs") as stack:
         zs = stack.session
 
