@@ -8,7 +8,7 @@ from schemas import codec
 from services.can_bridge import safety
 from services.can_bridge.messages import setpoint_positions
 
-SETTINGS = safety.SafetySettings(joints=ACTUATED_JOINTS, limits=JOINT_LIMITS, setpoint_timeout_s=0.2, max_jump=0.2)
+SETTINGS = safety.SafetySettings(joints=ACTUATED_JOINTS, limits=JOINT_LIMITS, setpoint_timeout_s=0.2, max_jump=0.3)
 HOME = {"slew": 0.0, "main_boom": 0.2, "outer_boom": -1.0, "telescope": 0.5, "rotator": 0.0}
 
 

@@ -32,7 +32,7 @@ class SafetySettings:
     joints: tuple[str, ...]
     limits: Mapping[str, tuple[float, float]]
     setpoint_timeout_s: float = 0.2
-    max_jump: float = 0.2
+    max_jump: float = 0.3
 
 
 @dataclass(frozen=True)

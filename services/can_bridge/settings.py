@@ -16,8 +16,10 @@ class Settings:
     control_rate_hz: float = 100.0
     # A setpoint older than this (service clock) makes the bridge hold; the thesis-test-bed 200 ms.
     setpoint_timeout_s: float = 0.2
-    # Largest distance (rad or m) from the commanded position a new setpoint may ask for.
-    max_setpoint_jump: float = 0.2
+    # Largest distance (rad or m) from the commanded position a new setpoint may ask for; above it
+    # the bridge holds (setpoint_jump). Keep it above the trajectory service's RESYNC_DEVIATION
+    # (0.25), or a stream held that far from the crane could never resume.
+    max_setpoint_jump: float = 0.3
     # Encoder cyclic TPDO period written to 6200h at start-up, ms.
     encoder_cycle_ms: int = 10
     # Heartbeat producer time written to 1017h of every node, ms.
