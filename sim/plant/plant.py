@@ -168,13 +168,7 @@ class Plant:
         """Put the crane at home with the tongs closed, load `scene`'s logs, let them settle."""
         if seed is not None:
             self.seed = seed
-        rng = np.random.default_rng(self.seed)
-        for body in self._logs:
-            self._call(p.removeBody, body)
-        self._logs = {}
-        self.scene = scene
-        for spec in (scene.logs if scene else ()):
-            self._logs[self._add_log(spec, rng)] = (spec.id, spec)
+        self.load_logs(scene)
         for name, value in {**HOME, **{n: 0.0 for n in desc.PASSIVE_JOINTS}}.items():
             self._call(p.resetJointState, self.crane, self.joint_index[name], value)
         for name in desc.TONG_JOINTS:
@@ -182,6 +176,33 @@ class Plant:
         self.set_joint_targets(HOME)
         self.set_grapple(GRAPPLE_HOLD)
         self.step(int(round(self.settings.settle_s * self.settings.physics_hz)))
+
+    def load_logs(self, scene: Scene | None) -> None:
+        """Replace the logs by `scene`'s, as they are in the scene (no settling)."""
+        rng = np.random.default_rng(self.seed)
+        for body in self._logs:
+            self._call(p.removeBody, body)
+        self._logs = {}
+        self.scene = scene
+        for spec in (scene.logs if scene else ()):
+            self._logs[self._add_log(spec, rng)] = (spec.id, spec)
+
+    def world_state(self) -> tuple[dict[str, float], dict[int, tuple]]:
+        """Every joint angle and every log's (position, quaternion xyzw): enough to mirror the
+        world in another client for rendering (apply_snapshot)."""
+        logs = {log_id: tuple(self._call(p.getBasePositionAndOrientation, body))
+                for body, (log_id, _) in self._logs.items()}
+        return self.joint_positions(), logs
+
+    def apply_snapshot(self, t: float, joints: dict[str, float], logs: dict[int, tuple]) -> None:
+        """Pose the crane and the logs as given (a rendering mirror; no physics)."""
+        self.time = t
+        for name, value in joints.items():
+            self._call(p.resetJointState, self.crane, self.joint_index[name], value)
+        for body, (log_id, _) in self._logs.items():
+            if log_id in logs:
+                position, orientation = logs[log_id]
+                self._call(p.resetBasePositionAndOrientation, body, position, orientation)
 
     def close(self) -> None:
         if self.client is not None:
@@ -338,9 +359,9 @@ class Plant:
         point_cam = pose[:3, :3].T @ (centre - pose[:3, 3])
         return cam.crop_window(k, point_cam, self.cameras.grapple_window_m)
 
-    def render_grapple_camera(self) -> CameraFrame | None:
-        """The grapple view: classes 0 background, 1 grapple, 2 held logs. None when the
-        grapple is behind the camera."""
+    def render_grapple_camera(self, held_ids: list[int] | None = None) -> CameraFrame | None:
+        """The grapple view: classes 0 background, 1 grapple, 2 held logs (`held_ids`, default
+        from the contacts now). None when the grapple is behind the camera."""
         window = self.grapple_window()
         if window is None:
             return None
@@ -350,7 +371,7 @@ class Plant:
         classes = np.zeros(objects.shape, dtype=np.int32)
         grapple = (objects == self.crane) & np.isin(links, list(self._grapple_links))
         classes[grapple] = GRAPPLE_CLASS
-        held = self.grapple_truth().held_ids
+        held = self.grapple_truth().held_ids if held_ids is None else held_ids
         for body, (log_id, _) in self._logs.items():
             if log_id in held:
                 classes[objects == body] = HELD_LOG_CLASS

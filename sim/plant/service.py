@@ -22,6 +22,7 @@ from sim.scenes import Scene, SceneError, load_scene, scene_from_dict
 
 from . import messages
 from .plant import Plant
+from .render_worker import RenderWorker, Snapshot
 from .settings import CameraSettings, PlantSettings
 
 
@@ -77,14 +78,14 @@ def main(argv=None) -> None:
         svc.close()
         raise SystemExit(2) from None
     plant = Plant(settings, cameras, scene)
+    renderer = RenderWorker(cameras, svc.zenoh_settings, plant.scene, plant.seed)
     devices = None
     if not settings.direct:
         from sim.can_devices import SimulatedCraneDevices
         devices = SimulatedCraneDevices(svc.section("can_bridge.bus", CanBusSettings))
 
     pub = {name: svc.publisher(name) for name in (
-        "sim_clock", "crane_camera", "grapple_camera", "sim_truth_logs", "sim_truth_segmentation",
-        "sim_truth_grapple_segmentation", "sim_truth_grapple", "sim_truth_joints")}
+        "sim_clock", "sim_truth_logs", "sim_truth_grapple", "sim_truth_joints")}
     commands: queue.Queue = queue.Queue()
     direct_setpoints: dict = {}
 
@@ -119,12 +120,14 @@ def main(argv=None) -> None:
         paused = False
         wall_start, sim_start = time.monotonic(), plant.time
         last_targets, last_grapple = None, None
+        new_scene_for_renderer = None
         while not svc.stopping.is_set():
             while not commands.empty():
                 command, new_scene, seed = commands.get()
                 if command == "reset":
                     plant.reset(new_scene if new_scene is not None else plant.scene, seed)
                     last_targets, last_grapple = None, None
+                    new_scene_for_renderer = plant.scene
                     svc.log.info("reset", extra={"scene": plant.scene.name if plant.scene else None})
                 paused = command == "pause" or (paused and command == "reset")
                 wall_start, sim_start = time.monotonic(), plant.time
@@ -143,6 +146,15 @@ def main(argv=None) -> None:
                 last_grapple = grapple
             plant.step()
             publish(plant, rates, devices, pub)
+            crane_due, grapple_due = rates["crane"].due(plant.time), rates["grapple"].due(plant.time)
+            if crane_due or grapple_due or new_scene_for_renderer is not None:
+                joints, logs = plant.world_state()
+                sent = renderer.submit(Snapshot(
+                    plant.time, joints, logs, plant.grapple_truth().held_ids, crane_due,
+                    grapple_due, new_scene_for_renderer, plant.seed), wait=settings.speed == 0
+                    or new_scene_for_renderer is not None)
+                if sent:
+                    new_scene_for_renderer = None
             if settings.speed > 0:
                 ahead = (plant.time - sim_start) / settings.speed - (time.monotonic() - wall_start)
                 if ahead > 0:
@@ -154,6 +166,8 @@ def main(argv=None) -> None:
     finally:
         if devices is not None:
             devices.close()
+        svc.log.info("render worker", extra={"dropped_frames": renderer.dropped})
+        renderer.close()
         plant.close()
 
 
@@ -169,12 +183,3 @@ def publish(plant: Plant, rates: dict, devices, pub: dict) -> None:
     if rates["truth"].due(t):
         pub["sim_truth_logs"].put(messages.logs_message(plant.logs(), t))
         pub["sim_truth_grapple"].put(messages.grapple_message(plant.grapple_truth(), t))
-    if rates["crane"].due(t):
-        frame = plant.render_crane_camera()
-        pub["crane_camera"].put(messages.rgbd_message(frame))
-        pub["sim_truth_segmentation"].put(messages.segmentation_message(frame, "32SC1"))
-    if rates["grapple"].due(t):
-        view = plant.render_grapple_camera()
-        if view is not None:
-            pub["grapple_camera"].put(messages.rgbd_message(view))
-            pub["sim_truth_grapple_segmentation"].put(messages.segmentation_message(view, "mono8"))
