@@ -11,7 +11,7 @@ class PlantSettings:
     seed: int = 0                     # makes a run repeatable (scene randomisation, colours)
     scene: str = "single_log"         # scene file, committed scene name, Table 4.3 config, random:<seed>
     settle_s: float = 1.5             # physics time given to a new scene to settle, crane at home
-    direct: bool = False              # run without CAN: joints follow sim_truth-free Python API only
+    direct: bool = False              # no CAN: follow joint_setpoints / grapple_command from Zenoh
     clock_hz: float = 100.0           # loader/sim/clock rate (sim time)
     truth_hz: float = 5.0             # sim_truth_logs / _grapple rate (sim time)
     joints_truth_hz: float = 50.0     # sim_truth_joints rate (sim time)
@@ -22,7 +22,9 @@ class PlantSettings:
     log_friction: float = 0.6
     ground_friction: float = 0.7
     tong_friction: float = 1.0
-    rolling_friction: float = 0.02   # m: bark and uneven ground stop a log rolling away
+    # Rolling resistance (m, pybullet rollingFriction): bark and uneven ground stop a log rolling
+    # away; below 0.02 the bottom logs of 3-log piles roll apart under the top log.
+    rolling_friction: float = 0.02
     solver_iterations: int = 60
     # PD gains of pybullet's position motors (normalised), for the actuated joints.
     position_gain: float = 0.3
