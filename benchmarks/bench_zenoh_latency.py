@@ -159,7 +159,8 @@ def main() -> None:
     latencies = json.loads(result_path.read_text())
     shm = "off" if args.no_shm else "on"
     print(f"one-way latency, source -> sink process, CLOCK_MONOTONIC, shared memory {shm}, "
-          f"{args.count} messages at {args.rate:g} Hz each (+5 warm-up)")
+          f"{args.count} messages at {args.rate:g} Hz each (+5 warm-up); host load average "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     floors = {"crane_camera": 3.0, "cycle_command": 0.3}
     for name, payload in (("crane_camera", frame), ("cycle_command", small)):
         samples = np.array(latencies[name], dtype=float) / 1e6
