@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Callable, Mapping
 
 import canopen
 
@@ -45,6 +45,11 @@ class CraneMaster:
         self._set_up_at: dict[str, float] = {}
         self.setup_errors: dict[str, str] = {}  # node -> why it was not started
         self.nodes: dict[str, canopen.RemoteNode] = {}
+        # called (notifier thread) with the feedback of the expected joints each time all of them
+        # have sent a new TPDO: joint_states go out as soon as a set is complete
+        self.on_feedback_set: Callable[[dict[str, Feedback]], None] | None = None
+        self._expected: tuple[str, ...] = ()
+        self._fresh: set[str] = set()
 
         for ch in crane.encoders:
             node = canopen.RemoteNode(ch.node_id, str(ch.eds))
@@ -79,9 +84,21 @@ class CraneMaster:
         def on_tpdo(pdo_map) -> None:
             position = ch.position_from_counts(pdo_map.map[0].raw)
             velocity = ch.velocity_from_raw(pdo_map.map[1].raw)
+            complete = None
             with self._lock:
                 self._feedback[ch.joint] = Feedback(position, velocity, time.monotonic())
+                self._fresh.add(ch.joint)
+                if self._expected and self._fresh.issuperset(self._expected):
+                    complete = {j: self._feedback[j] for j in self._expected}
+                    self._fresh.clear()
+            if complete and self.on_feedback_set is not None:
+                self.on_feedback_set(complete)
         return on_tpdo
+
+    def expect(self, joints: tuple[str, ...]) -> None:
+        """The joints whose TPDOs make a complete set (the live ones, in publishing order)."""
+        with self._lock:
+            self._expected = tuple(joints)
 
     # --- read by the control loop
     def feedback(self) -> dict[str, Feedback]:

@@ -97,6 +97,17 @@ def main(argv=None):
     svc.subscribe("estop", on_estop, inline=True)
 
     state = safety.SafetyState()
+    period = 1.0 / settings.control_rate_hz
+    last_states = [0.0]  # monotonic time joint_states last went out
+
+    def publish_states(feedback) -> None:
+        states_out.put(joint_state(svc.clock.now(), {j: f.position for j, f in feedback.items()},
+                                   {j: f.velocity for j, f in feedback.items()}))
+        last_states[0] = time.monotonic()
+
+    # joint_states go out when every live encoder has sent a new TPDO (lowest latency); the control
+    # cycle sends them itself only if no complete set came for 1.5 periods
+    master.on_feedback_set = publish_states
 
     def cycle(counter: int) -> None:
         nonlocal state
@@ -105,7 +116,8 @@ def main(argv=None):
         lost = safety.lost_nodes(
             master.heartbeats(), {j: f.received for j, f in feedback.items()}, mono, master.started,
             settings.heartbeat_timeout_s, settings.feedback_timeout_s)
-        live = [j for j in crane.joints if j in feedback and j not in lost]
+        live = tuple(j for j in crane.joints if j in feedback and j not in lost)
+        master.expect(live)
         measured = {j: feedback[j].position for j in live}
         now = svc.clock.now()
         with inbox.lock:
@@ -115,8 +127,8 @@ def main(argv=None):
         state, command, events = safety.step(state, inputs, safety_settings)
         if command.positions is not None:
             master.send(command.positions, command.valves_enabled, command.grapple, counter)
-        if measured:
-            states_out.put(joint_state(now, measured, {j: feedback[j].velocity for j in live}))
+        if live and time.monotonic() - last_states[0] > 1.5 * period:
+            publish_states({j: feedback[j] for j in live})
         for event in events:
             faults_out.put(fault(now, event.code, event.detail, event.active))
             svc.log.warning("fault", extra={"code": event.code, "detail": event.detail, "active": event.active})
@@ -126,7 +138,6 @@ def main(argv=None):
     def control_loop() -> None:
         if settings.realtime_priority > 0:  # one above the process's other threads: it preempts them
             _run_realtime(settings.realtime_priority + 1, svc.log, threading.get_native_id())
-        period = 1.0 / settings.control_rate_hz
         late_after = settings.late_fraction * period
         slot = 0
         next_t = time.monotonic()
