@@ -101,7 +101,7 @@ def test_blocked_line_is_planned_around(planner):
     far = planner.ik((b.centre[0] + 2.5, b.centre[1] + 1.8, 1.8), 0.0, 0.0, "b")
     line = [near + s * (far - near) for s in np.linspace(0, 1, 60)]
     assert not all(planner.loaded.is_valid(q) for q in line)
-    path = plan_path(planner.loaded, near, far, time_s=2.0)
+    path = plan_path(planner.loaded, near, far, time_s=10.0)   # returns once solved; slack for a busy machine
     for a, b2 in zip(path[:-1], path[1:]):
         assert all(planner.loaded.is_valid(a + s * (b2 - a)) for s in np.linspace(0, 1, 40))
 

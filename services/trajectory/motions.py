@@ -54,6 +54,10 @@ class MotionPlanner:
         self.free = CollisionModel(loaded=False, **common)
         self.loaded = CollisionModel(loaded=True, **common)
         self.limits = Limits.from_tables(s.max_velocity, s.max_acceleration, s.max_jerk)
+        k = s.loaded_limit_scale
+        self.loaded_limits = Limits.from_tables(
+            {j: k * v for j, v in s.max_velocity.items()}, {j: k * v for j, v in s.max_acceleration.items()},
+            {j: k * k * v for j, v in s.max_jerk.items()})
         self.home_joints = as_vector(s.home)
 
     # --- geometry helpers
@@ -78,9 +82,9 @@ class MotionPlanner:
         qm = self.ik(target, yaw, qa[4], "straight-line waypoint")
         return self.vertical(qa, qm, depth + 1) + self.vertical(qm, qb, depth + 1)
 
-    def timed(self, waypoints) -> TimedPath:
+    def timed(self, waypoints, loaded: bool = False) -> TimedPath:
         try:
-            return time_path(np.asarray(waypoints), self.limits)
+            return time_path(np.asarray(waypoints), self.loaded_limits if loaded else self.limits)
         except TimingError as exc:
             raise RefusedError(f"cannot time the path: {exc}") from None
 
@@ -98,7 +102,7 @@ class MotionPlanner:
                              resolution=s.edge_resolution)
         except PlanningError as exc:
             raise RefusedError(f"{what}: {exc}") from None
-        return self.timed(lead + list(rest[1:]))
+        return self.timed(lead + list(rest[1:]), loaded=model is self.loaded)
 
     # --- requests
     def grasp(self, current, point, yaw: float) -> list[Step]:
@@ -118,7 +122,7 @@ class MotionPlanner:
                  grapple=OPEN, wait_s=s.settle_s),
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
-            Step("lift", self.timed([at] + self.vertical(at, lifted))),
+            Step("lift", self.timed([at] + self.vertical(at, lifted), loaded=True)),
         ]
 
     def unload(self, current) -> list[Step]:
@@ -131,7 +135,7 @@ class MotionPlanner:
                        s.bunk_yaw, over[4], "bunk drop point")
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer")),
-            Step("transfer", self.timed([over] + self.vertical(over, drop))),
+            Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
             Step("return", self.free_path(over, self.home_joints, self.free, "return home")),

@@ -18,7 +18,7 @@ def _default_acceleration() -> dict[str, float]:
 
 def _default_jerk() -> dict[str, float]:
     # Low jerk keeps the passive grapple from swinging.
-    return {"slew": 1.0, "main_boom": 0.8, "outer_boom": 1.0, "telescope": 1.0, "rotator": 3.0}
+    return {"slew": 2.0, "main_boom": 1.6, "outer_boom": 2.0, "telescope": 2.0, "rotator": 6.0}
 
 
 def _default_home() -> dict[str, float]:
@@ -50,6 +50,9 @@ class Settings:
     bunk_drop_height_m: float = 1.1
     # Logs go into the bunk along its length (base x): grapple yaw there, rad.
     bunk_yaw: float = 0.0
+    # Carrying a load (lift, transfer, drop) the limits are scaled by this: a friction grasp lets
+    # a log slip under hard accelerations.
+    loaded_limit_scale: float = 0.5
     # Tongs: time to close / open fully (open-loop), s.
     close_time_s: float = 2.5
     open_time_s: float = 2.0
@@ -61,7 +64,7 @@ class Settings:
     tracking_timeout_s: float = 8.0
     # Vertical moves (descend, lift, drop) are joint-space lines refined until the grasp centre
     # stays within this of the straight line, m.
-    straight_line_tolerance_m: float = 0.03
+    straight_line_tolerance_m: float = 0.06
     # Collision model: clearance kept between crane links, the bunk and the ground, m.
     collision_margin_m: float = 0.10
     ground_clearance_m: float = 0.25
@@ -93,5 +96,7 @@ class Settings:
         if not self.control_rate_hz >= 10:
             raise ValueError(f"control_rate_hz must be at least 10 (the CAN bridge holds after "
                              f"200 ms), got {self.control_rate_hz}")
+        if not 0 < self.loaded_limit_scale <= 1:
+            raise ValueError(f"loaded_limit_scale must be in (0, 1], got {self.loaded_limit_scale}")
         if not 0 < self.tracking_tolerance < 0.5:
             raise ValueError(f"tracking_tolerance must be in (0, 0.5), got {self.tracking_tolerance}")
