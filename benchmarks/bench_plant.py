@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -30,11 +31,14 @@ def ten_log_scene():
     raise RuntimeError("no random scene with 10 logs")
 
 
-def run(plant: Plant, seconds: float, cameras: bool, encode: bool) -> tuple[float, list[float]]:
+def run(plant: Plant, seconds: float, cameras: bool, encode: bool
+        ) -> tuple[float, float, list[float]]:
+    """Real-time factors (sim seconds per wall second, and per CPU second of this process)
+    and the render times (ms)."""
     hz = plant.settings.physics_hz
     steps = int(seconds * hz)
     render_ms = []
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     for i in range(steps):
         t = plant.time
         if i % int(hz / 100) == 0:     # 100 Hz setpoints
@@ -56,8 +60,8 @@ def run(plant: Plant, seconds: float, cameras: bool, encode: bool) -> tuple[floa
                     if view is not None:
                         codec.encode(messages.rgbd_message(view))
                 render_ms.append((time.perf_counter() - r0) * 1e3)
-    wall = time.perf_counter() - start
-    return seconds / wall, render_ms
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    return seconds / wall, seconds / cpu, render_ms
 
 
 def main(argv=None):
@@ -74,19 +78,22 @@ def main(argv=None):
         results = {}
         for label, cameras, encode in (("physics only (no rendering)", False, False),
                                        ("cameras at 5 Hz, rendered and encoded", True, True)):
-            rtfs, renders = [], []
+            rtfs, cpu_rtfs, renders = [], [], []
             for _ in range(args.repeats):
                 plant.reset(scene)
-                rtf, render_ms = run(plant, args.seconds, cameras, encode)
+                rtf, cpu_rtf, render_ms = run(plant, args.seconds, cameras, encode)
                 rtfs.append(rtf)
+                cpu_rtfs.append(cpu_rtf)
                 renders += render_ms
             results[label] = statistics.median(rtfs)
             extra = (f"; crane {args.width}x{args.height} + grapple 128x128 render+encode "
                      f"median {statistics.median(renders):.1f} ms per pair" if renders else "")
-            print(f"{label}: real-time factor median {results[label]:.2f}x over "
+            print(f"{label}: real-time factor median {results[label]:.2f}x (best "
+                  f"{max(rtfs):.2f}x; per CPU second {statistics.median(cpu_rtfs):.2f}x) over "
                   f"{args.repeats} x {args.seconds:.0f} s sim, 10 logs{extra}")
     floor = results["physics only (no rendering)"]
-    print(f"floor >= 5x without rendering: {'MET' if floor >= 5 else 'NOT MET'} ({floor:.1f}x)")
+    print(f"floor >= 5x without rendering: {'MET' if floor >= 5 else 'NOT MET'} ({floor:.1f}x "
+          f"wall-clock median; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":
