@@ -176,17 +176,18 @@ ENV_OVERRIDES = {
 }
 
 
-def zenoh_settings(doc: dict[str, Any], source: str) -> ZenohSettings:
+def zenoh_settings(doc: dict[str, Any], source: str, environ: dict[str, str] | None = None) -> ZenohSettings:
     """[zenoh] with environment overrides (comma-separated lists), for multi-machine set-ups."""
+    environ = os.environ if environ is None else environ
     values = dict(doc.get("zenoh", {}))
-    password_file = os.environ.get("LOADER_ZENOH_PASSWORD_FILE")
+    password_file = environ.get("LOADER_ZENOH_PASSWORD_FILE")
     if password_file:  # compose secrets: the password never sits in the environment
         try:
             values["password"] = Path(password_file).read_text().strip()
         except OSError as exc:
             raise ConfigError(f"LOADER_ZENOH_PASSWORD_FILE={password_file}: {exc.strerror}") from None
     for env, name in ENV_OVERRIDES.items():
-        if env in os.environ:
-            raw = os.environ[env]
+        if env in environ:
+            raw = environ[env]
             values[name] = [e for e in raw.split(",") if e] if name in ("connect", "listen") else raw
     return build(ZenohSettings, values, f"{source}: [zenoh]")

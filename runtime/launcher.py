@@ -145,7 +145,8 @@ class Stack:
         return command + list(self.extra_args.get(spec.name, []))
 
     def start(self) -> "Stack":
-        settings = cfg.zenoh_settings(cfg.load_file(self.env.get("LOADER_CONFIG")), "launcher")
+        # the launcher's own session sees what its services see (namespace included)
+        settings = cfg.zenoh_settings(cfg.load_file(self.env.get("LOADER_CONFIG")), "launcher", self.env)
         self.session = open_session(settings)
         for spec in self.specs:
             env = dict(self.env, **{k: v for k, v in spec.environment.items() if k != "LOADER_CONFIG" or not self.config})
