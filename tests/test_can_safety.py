@@ -66,6 +66,13 @@ def test_setpoint_exactly_at_the_timeout_is_still_fresh():
     assert safety.setpoint_is_stale(sp(1.0), 1.2001, 0.2, -math.inf)
     assert safety.setpoint_is_stale(None, 1.0, 0.2, -math.inf)
     assert safety.setpoint_is_stale(sp(1.0), 1.01, 0.2, not_before=1.0)
+    assert not safety.setpoint_is_stale(sp(1.0), 0.99, 0.2, -math.inf)  # clock read a tick earlier
+
+
+def test_setpoint_from_before_a_sim_clock_reset_is_stale():
+    state = following(t=100.0, slew=0.1)
+    state, cmd, events = run(state, 0.5, setpoint=sp(99.999, slew=0.1))  # the plant reset to t = 0.5
+    assert cmd.mode == "hold" and codes(events) == [("stale_setpoint", True)]
 
 
 def test_clamp_to_table_4_2():

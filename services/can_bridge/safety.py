@@ -90,10 +90,14 @@ def clamp_setpoint(positions: Mapping[str, float], limits: Mapping[str, tuple[fl
 
 
 def setpoint_is_stale(setpoint: Setpoint | None, now: float, timeout_s: float, not_before: float) -> bool:
-    """No setpoint, one older than timeout_s, or one that came before the current hold began."""
+    """No setpoint, one older than timeout_s, or one that came before the current hold began.
+
+    A setpoint from more than timeout_s in the future is stale too: the sim clock went back (a plant
+    reset), and without this the watchdog would wait for the clock to catch up.
+    """
     if setpoint is None or setpoint.received_at <= not_before:
         return True
-    return now - setpoint.received_at > timeout_s
+    return abs(now - setpoint.received_at) > timeout_s
 
 
 def lost_nodes(last_heartbeat: Mapping[str, float | None], last_feedback: Mapping[str, float | None],
@@ -138,9 +142,11 @@ def step(state: SafetyState, inputs: CycleInputs, settings: SafetySettings
         faults["estop"] = ("engaged", "e-stop engaged")
     if inputs.bad_setpoint:
         faults["bad_setpoint"] = ("refused", f"setpoint refused: {inputs.bad_setpoint}")
-    if inputs.setpoint is not None and inputs.now - inputs.setpoint.received_at > settings.setpoint_timeout_s:
+    if inputs.setpoint is not None and setpoint_is_stale(inputs.setpoint, inputs.now, settings.setpoint_timeout_s,
+                                                         -math.inf):
         age = inputs.now - inputs.setpoint.received_at
-        faults["stale_setpoint"] = ("stale", f"last setpoint {age:.3f} s old (limit {settings.setpoint_timeout_s} s): holding")
+        when = f"{age:.3f} s old" if age >= 0 else f"{-age:.3f} s in the future (the clock went back)"
+        faults["stale_setpoint"] = ("stale", f"last setpoint {when} (limit {settings.setpoint_timeout_s} s): holding")
 
     known = all(j in inputs.measured for j in settings.joints)
     reference = state.last_command or (dict(inputs.measured) if known else None)
