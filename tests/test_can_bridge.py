@@ -243,3 +243,36 @@ def test_bad_setpoint_is_refused_and_the_bridge_keeps_running(rig):
     wait_for(lambda: (t := rig.devices.setpoints()) and abs(t["slew"] - 0.02) < 1e-4, what="following")
     health = procs.query_health(rig.z, "can_bridge")
     assert health.malformed >= 1 and health.errors == 0
+
+
+def test_encoder_whose_scaling_disagrees_with_the_map_is_not_started(request, zenoh_ns, wall_config, can_bus, tmp_path):
+    # the bridge's map says the slew encoder has 4096 steps/rev; the device reports 16384 by SDO (6001h)
+    from schemas.canopen.network import HERE
+    for eds in HERE.glob("*.eds"):
+        (tmp_path / eds.name).write_text(eds.read_text())
+    rotary = tmp_path / "slew_4096.eds"
+    rotary.write_text((HERE / "eam360b_rotary.eds").read_text().replace(
+        "ParameterName=Measuring units per revolution\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=16384",
+        "ParameterName=Measuring units per revolution\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=4096"))
+    text = (HERE / "network.toml").read_text()
+    slew = text.index('joint = "slew"')
+    text = text[:slew] + text[slew:].replace('eds = "eam360b_rotary.eds"', 'eds = "slew_4096.eds"', 1).replace(
+        "steps_per_rev = 16384", "steps_per_rev = 4096", 1)
+    (tmp_path / "network.toml").write_text(text)
+    wall_config.write_text(wall_config.read_text().replace(
+        "[can_bridge]\n", f'[can_bridge]\nnetwork_map = "{tmp_path / "network.toml"}"\n'))
+    devices, _ = _start(request, can_bus, HOME)
+    z = procs.session()
+    _, faults = procs.typed_sub(z, "crane_faults")
+    _, states = procs.typed_sub(z, "joint_states")
+    try:
+        with procs.running("services.can_bridge", zsession=z):
+            inbox = Inbox(faults)
+            mismatch = wait_for(lambda: next((f for f in inbox.drain() if f.code == "config_mismatch"), None),
+                                5.0, "config_mismatch fault")
+            assert "6001h is 16384" in mismatch.detail
+            time.sleep(0.5)
+            assert all("slew" not in m.name for m in Inbox(states).drain())  # never started, never reported
+            assert devices.setpoints() is None  # the bridge commands nothing without every encoder
+    finally:
+        z.close()

@@ -12,6 +12,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import can
+
 from crane.description import ACTUATED_JOINTS, ALL_JOINTS, JOINT_LIMITS
 from runtime import MalformedMessage, Service
 from schemas import codec
@@ -99,6 +101,7 @@ def main(argv=None):
     state = safety.SafetyState()
     period = 1.0 / settings.control_rate_hz
     last_states = [0.0]  # monotonic time joint_states last went out
+    bus_error = [""]     # why the last send failed ("" while sending works)
 
     def publish_states(feedback) -> None:
         states_out.put(joint_state(svc.clock.now(), {j: f.position for j, f in feedback.items()},
@@ -126,7 +129,16 @@ def main(argv=None):
         previous = state.mode
         state, command, events = safety.step(state, inputs, safety_settings)
         if command.positions is not None:
-            master.send(command.positions, command.valves_enabled, command.grapple, counter)
+            try:
+                master.send(command.positions, command.valves_enabled, command.grapple, counter)
+            except can.CanError as exc:
+                if not bus_error[0]:
+                    faults_out.put(fault(now, "bus_error", f"sending to the PLC failed: {exc}", True))
+                bus_error[0] = str(exc) or type(exc).__name__
+            else:
+                if bus_error[0]:
+                    faults_out.put(fault(now, "bus_error", f"cleared: {bus_error[0]}", False))
+                bus_error[0] = ""
         if live and time.monotonic() - last_states[0] > 1.5 * period:
             publish_states({j: feedback[j] for j in live})
         for event in events:
