@@ -209,3 +209,22 @@ def test_joint_history_interpolates_and_refuses_stale_readings():
     with pytest.raises(ValueError):
         history.add(JointState(header=codec.header(1.2), name=["slew"], position=np.array([np.nan]),
                                velocity=np.zeros(0), effort=np.zeros(0)))
+
+
+def test_one_piece_over_two_logs_side_by_side_is_split_in_two():
+    # a thick and a thin log touching: one mask over both (as when the crease between them is
+    # hidden) must still give two logs with their own diameters
+    from services.perception.logs import fit_or_split
+
+    r1, r2 = 0.107, 0.052
+    gap = 2 * math.sqrt(r1 * r2)
+    logs = truth_logs([(4.4, -1.0, r1, 0.1, 2.5, 2 * r1),
+                       (4.4 - gap * math.sin(0.1), -1.0 + gap * math.cos(0.1), r2, 0.1, 2.4, 2 * r2)])
+    depth, labels, position, rotation = render_frame(logs)
+    frame = Frame(None, depth, CAMERA, position, rotation, 2)
+    points = frame.points.reshape(-1, 3).astype(float)
+    both = np.flatnonzero((labels[::2, ::2].ravel() >= 0) & (points[:, 2] > 0.03))
+    parts = fit_or_split(both, points, Settings())
+    assert len(parts) == 2
+    diameters = sorted(2 * fit.radius for _, fit in parts)
+    assert diameters == pytest.approx([2 * r2, 2 * r1], abs=0.01)

@@ -67,14 +67,18 @@ def test_onnx_masks_drive_the_log_fit(tmp_path):
         assert_close(match(found, logs, i), logs, i)
 
     # both logs painted one colour: one model instance covers both; the geometric refinement
-    # still splits it along the fold between them, and without it no single cylinder fits
+    # splits it along the fold between them, and without it the fit splits it (no single
+    # cylinder fits two logs side by side)
     rgb[labels == 1] = (230, 20, 20)
     one_colour = Frame(rgb, depth, CAMERA, position, rotation, settings.stride(CAMERA.width))
     refined = detect_logs(one_colour, OnnxSegmenter(model, refine=make_mask_source(Settings())), settings)
     assert len(refined) == 2
     for i in range(2):
         assert_close(match(refined, logs, i), logs, i)
-    assert detect_logs(one_colour, source, settings) == []
+    unrefined = detect_logs(one_colour, source, settings)
+    assert len(unrefined) == 2
+    for i in range(2):
+        assert_close(match(unrefined, logs, i), logs, i)
 
 
 def test_onnx_contract_is_checked(tmp_path):

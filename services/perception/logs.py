@@ -16,7 +16,7 @@ from cameras import quaternion_from_rotation, rotation_from_rpy
 from schemas import codec
 
 from .cloud import Frame
-from .cylinder import CylinderFit, fit_cylinder, tait_bryan
+from .cylinder import CylinderFit, fit_circle, fit_cylinder, tait_bryan
 from .masks import MaskSource, height_above_ground
 from .settings import Settings
 
@@ -184,6 +184,63 @@ def estimate(fit: CylinderFit, frame: Frame, s: Settings) -> LogEstimate:
                        confidence=float(np.clip(confidence, 0.0, 1.0)))
 
 
+def split_side_by_side(points: np.ndarray, s: Settings) -> np.ndarray | None:
+    """Where parallel logs side by side form one piece (the crease between them hidden or too
+    shallow to cut): seen along their common axis they are two arcs. Try every cut across the
+    axis (2 cm apart), fit a circle to each side, keep the cut whose two circles fit best; the
+    boolean side of each point, or None when no cut gives two plausible, much better circles."""
+    mean = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
+    across = np.cross(vt[0], [0.0, 0.0, 1.0])
+    if np.linalg.norm(across) < 1e-6:
+        return None
+    across /= np.linalg.norm(across)
+    up = np.cross(across, vt[0])
+    rel = points - mean
+    section = np.column_stack([rel @ across, rel @ up])
+
+    def circle_rms(xy):
+        centre, r = fit_circle(xy)
+        return r, float(np.sqrt(np.mean((np.linalg.norm(xy - centre, axis=1) - r) ** 2)))
+
+    _, whole = circle_rms(section)
+    best, best_cut = whole, None
+    for cut in np.arange(section[:, 0].min() + 0.05, section[:, 0].max() - 0.05, 0.02):
+        left = section[:, 0] < cut
+        if left.sum() < 10 or (~left).sum() < 10:
+            continue
+        (r1, e1), (r2, e2) = circle_rms(section[left]), circle_rms(section[~left])
+        if not all(s.min_diameter / 2 <= r <= s.max_log_diameter / 2 for r in (r1, r2)):
+            continue
+        err = math.sqrt((e1 ** 2 * left.sum() + e2 ** 2 * (~left).sum()) / len(section))
+        if err < best:
+            best, best_cut = err, cut
+    if best_cut is None or best > 0.5 * whole:
+        return None
+    return section[:, 0] < best_cut
+
+
+def fit_or_split(idx: np.ndarray, points: np.ndarray, s: Settings, depth: int = 0):
+    """[(pixel indices, fit)] of one mask piece: one cylinder, or, when one does not fit it
+    (too thick, too rough), the pieces of a split between logs lying side by side."""
+    if len(idx) < s.min_pixels:
+        return []
+    fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance)
+    if fit is not None and plausible_shape(fit, s):
+        return [(idx, fit)]
+    side = split_side_by_side(points[idx], s) if depth < 3 else None
+    if side is None:
+        return [(idx, fit)] if fit is not None and 2 * fit.radius <= s.max_diameter else []
+    return fit_or_split(idx[side], points, s, depth + 1) + fit_or_split(idx[~side], points, s, depth + 1)
+
+
+def plausible_shape(fit: CylinderFit, s: Settings) -> bool:
+    """A fit that looks like one log (its extent may still be short: a piece of an occluded log)."""
+    d = 2 * fit.radius
+    return (s.min_diameter <= d <= s.max_log_diameter and fit.rms <= s.max_rms_fraction * fit.radius
+            and fit.centre[2] >= -fit.radius / 2)
+
+
 def detect_logs(frame: Frame, source: MaskSource, s: Settings,
                 not_logs: Callable[[np.ndarray], np.ndarray] | None = None) -> list[LogEstimate]:
     """Every log found in one frame, in the base frame, nearest the camera first.
@@ -199,11 +256,8 @@ def detect_logs(frame: Frame, source: MaskSource, s: Settings,
     points = frame.points.reshape(-1, 3).astype(np.float64)
     groups, fits = [], []
     for idx in _pieces(labels, candidate):
-        if len(idx) < s.min_pixels:
-            continue
-        fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance)
-        if fit is not None and 2 * fit.radius <= s.max_diameter:
-            groups.append(idx)
+        for part, fit in fit_or_split(idx, points, s):
+            groups.append(part)
             fits.append(fit)
     groups, fits = merge_fragments(groups, fits, frame, s, points)
     candidate_idx = np.flatnonzero(candidate.ravel())

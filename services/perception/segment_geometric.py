@@ -79,9 +79,13 @@ class GeometricSegmenter:
                 jump = np.abs(depth[b] - depth[a]) > k * p.jump_factor * footprint[sel] + p.jump_abs
                 fold = (np.einsum("ij,ij->i", normals[b] - normals[a], delta)
                         / np.sqrt(np.einsum("ij,ij->i", delta, delta))) < -p.concave_threshold
-            bad = jump | fold
-            cut[a[bad]] = True
-            cut[b[bad]] = True
+            # Cut one pixel per bad pair, so a cut line is one pixel wide and a log only a few
+            # pixels across survives: the farther pixel of a jump (the hidden surface), the
+            # middle pixel of a two-pixel fold, the farther pixel of a one-pixel fold.
+            far = np.where(depth[b] > depth[a], b, a)
+            cut[far[jump]] = True
+            fold &= ~jump
+            cut[(a + offset // 2)[fold] if k == 2 else far[fold]] = True
         return cut.reshape(h, w)
 
     def segment(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:

@@ -47,6 +47,8 @@ class Settings:
     # Plausible logs (anything else, e.g. a bunk stake, is not reported).
     min_diameter: float = 0.06
     max_diameter: float = 0.8
+    # A piece fitting a thicker cylinder than this is tried as logs side by side first (m).
+    max_log_diameter: float = 0.5
     min_length: float = 0.3
     max_rms_fraction: float = 0.25
     # Confidence: fit RMS (m) that halves it; points for full support.
