@@ -5,13 +5,14 @@ service, with a step on the slew every 0.2 s), the bridge (python -m services.ca
 simulated devices (python -m sim.can_devices --tau 0: joints jump to their target, so the latency is
 the chain's, not a joint model's). The CAN bus is udp_multicast on a group and port of its own.
 
-Latency: from the put of the first setpoint carrying a new slew value to the first JointState
-on Zenoh showing it (Zenoh -> bridge cycle -> RPDO -> PLC -> joint -> encoder TPDO -> bridge cycle
--> Zenoh). Rate: cycles the bridge ran, late (> half a period after the slot) and missed (a whole
+Latency: from the put of the first setpoint carrying a new slew value (at a random phase against
+the bridge's cycle) to the first JointState on Zenoh showing it (Zenoh -> bridge cycle -> RPDO ->
+PLC -> joint -> encoder TPDO -> bridge -> Zenoh). The offset between the bridge's and the encoders'
+free-running 10 ms cycles is fixed within a run, so p50 moves by a few ms from run to run. Rate: cycles the bridge ran, late (> half a period after the slot) and missed (a whole
 slot skipped), from the bridge's log; RPDO sets the PLC received, cycle-counter gaps and the
 intervals between sets, from the devices.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/bench_can_bridge.py [--seconds 30] [--plot out/bench_can_bridge.png]
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_can_bridge.py [--seconds 30] [--no-realtime] [--plot PNG]
 """
 from __future__ import annotations
 
@@ -56,8 +57,9 @@ def main() -> None:
     ap.add_argument("--step-every", type=float, default=0.2, help="seconds between slew steps")
     ap.add_argument("--plot", default=str(ROOT / "out" / "bench_can_bridge.png"))
     ap.add_argument("--bridge-log", help="also write the bridge's log here")
-    ap.add_argument("--realtime", action="store_true",
-                    help="run the devices and this process SCHED_FIFO too (the bridge always is, by config)")
+    ap.add_argument("--no-realtime", dest="realtime", action="store_false",
+                    help="run the devices and this process at normal priority (default: SCHED_FIFO, as the "
+                         "bridge is by config; the devices stand in for hardware that other work cannot starve)")
     args = ap.parse_args()
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_can_"))
@@ -114,7 +116,11 @@ def main() -> None:
                     target[0] = 0.05 if target[0] <= 0 else -0.05
                     target[0] += random.uniform(-0.01, 0.01)
                     next_step += args.step_every
-                    steps.append((time.monotonic(), target[0]))
+                    # a random phase against the bridge's and the encoders' 10 ms cycles, so the
+                    # figures average over phases instead of measuring one fixed alignment
+                    time.sleep(random.uniform(0.0, period))
+                    next_put = time.monotonic()
+                    steps.append((next_put, target[0]))
                 put(JointState(header=codec.header(time.time()), name=names, position=target.copy(),
                                velocity=np.zeros(5), effort=np.zeros(0)))
                 next_put += period
