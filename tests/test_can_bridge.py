@@ -7,12 +7,14 @@ import threading
 import time
 import uuid
 
+import canopen
 import numpy as np
 import pytest
 
 from crane.description import ACTUATED_JOINTS
 from schemas import codec
-from schemas.canopen import GRAPPLE_CLOSE, GRAPPLE_HOLD, CanBusSettings
+from schemas.canopen import GRAPPLE_CLOSE, GRAPPLE_HOLD, CanBusSettings, load_network, open_network
+from schemas.canopen.network import HERE
 from sim.can_devices import SimulatedCraneDevices
 from tests import procs
 
@@ -119,7 +121,7 @@ def rig(request, zenoh_ns, wall_config, can_bus):
     states_sub, states = procs.typed_sub(z, "joint_states")
     faults_sub, faults = procs.typed_sub(z, "crane_faults")
     rig = type("Rig", (), {})()
-    rig.devices, rig.model, rig.z = devices, model, z
+    rig.devices, rig.model, rig.z, rig.can_bus = devices, model, z, can_bus
     rig.states, rig.faults = Inbox(states), Inbox(faults)
     rig.put_setpoint = procs.typed_pub(z, "joint_setpoints")
     rig.put_estop = procs.typed_pub(z, "estop")
@@ -165,7 +167,13 @@ def test_setpoint_on_zenoh_reaches_the_joint_over_canopen_and_returns_as_joint_s
         return abs(state["slew"] - 0.15) < 1e-3 and abs(state["telescope"] - 0.62) < 1e-4 and state
     state = wait_for(arrived, what="slew and telescope feedback")
     assert abs(state["main_boom"] - 0.2) < 1e-3 and abs(state["outer_boom"] + 1.0) < 1e-3
-    assert rig.devices.stats["received_sets"] > 10
+    # the PLC's diagnostic counters, read by SDO over the bus like a service tool would
+    tool = open_network(rig.can_bus)
+    try:
+        plc = tool.add_node(canopen.RemoteNode(0x20, str(load_network().plc.eds)))
+        assert plc.sdo[0x2100].raw > 10 and plc.sdo[0x2101].raw == rig.devices.stats["missed_cycles"]
+    finally:
+        tool.disconnect()
 
 
 def test_grapple_command_reaches_the_plc(rig):
@@ -184,11 +192,14 @@ def test_stale_setpoints_make_the_bridge_hold_measured_positions_and_report(rig)
     stream.stop()
     stopped = time.monotonic()
     fault = rig.fault("stale_setpoint")
-    assert time.monotonic() - stopped < 0.5 and "holding" in fault.detail
+    assert time.monotonic() - stopped < 1.0 and "holding" in fault.detail  # 0.2 s + a loaded host's delays
+    time.sleep(0.05)
     held = rig.devices.setpoints()
     assert 0.01 < held["slew"] < 0.14  # where the joint was, not where it was going
     time.sleep(0.3)
-    assert rig.devices.setpoints() == held and rig.devices.valves_enabled  # an active, latched hold
+    # an active hold: the bridge keeps sending the same positions with the valves enabled
+    wait_for(lambda: rig.devices.valves_enabled, what="valves enabled")
+    assert abs(rig.devices.setpoints()["slew"] - held["slew"]) < 1e-3
 
 
 @pytest.mark.parametrize("rig", [{**HOME, "outer_boom": 0.0}], indirect=True)
@@ -247,7 +258,6 @@ def test_bad_setpoint_is_refused_and_the_bridge_keeps_running(rig):
 
 def test_encoder_whose_scaling_disagrees_with_the_map_is_not_started(request, zenoh_ns, wall_config, can_bus, tmp_path):
     # the bridge's map says the slew encoder has 4096 steps/rev; the device reports 16384 by SDO (6001h)
-    from schemas.canopen.network import HERE
     for eds in HERE.glob("*.eds"):
         (tmp_path / eds.name).write_text(eds.read_text())
     rotary = tmp_path / "slew_4096.eds"

@@ -6,7 +6,6 @@ follow the service clock (sim or wall). Safety decisions are the pure `safety.st
 from __future__ import annotations
 
 import gc
-import os
 import sys
 import threading
 import time
