@@ -21,7 +21,17 @@ Behaviour the plant sees (as a real PLC would do it):
   when the bridge disables the valves (e-stop, faults), when RPDO2 has not arrived within its
   deadline (1401h.5, 100 ms: the bridge died) or when the PLC is not OPERATIONAL.
 - grapple_command() is HOLD (2) whenever setpoints() holds.
-- The CAN bus runs in wall time (device timers are threads), whatever the plant's --speed.
+- The CAN bus runs in wall time (device timers are threads), whatever the plant's --speed: at
+  --speed 5 the bridge still sends 100 sets per wall second (20 per sim second).
+- The constructor applies $LOADER_CAN_CHANNEL / $LOADER_CAN_PORT over the settings given, so tests
+  isolate the plant's bus the same way as the bridge's.
+- Everything here runs on threads of the caller's process: anything that holds the GIL for tens
+  of ms (rendering) delays the heartbeats and TPDOs, and the bridge reports a lost node after
+  0.1 s without feedback.
+
+Note for the plant (unchanged interface): added since the first version are `valves_enabled`,
+`stats` (received_sets, missed_cycles, deadline_holds), and `power_off(joint)` / `power_on(joint)`
+for fault injection.
 
 Run alone (no plant) with a first-order joint model, for tests and benchmarks:
     python -m sim.can_devices --config config/sim.toml --tau 0.1
