@@ -103,6 +103,8 @@ def main(argv=None):
     bus_error = [""]     # why the last send failed ("" while sending works)
 
     def publish_states(feedback) -> None:
+        if svc.stopping.is_set():  # the session closes before the CAN notifier stops
+            return
         states_out.put(joint_state(svc.clock.now(), {j: f.position for j, f in feedback.items()},
                                    {j: f.velocity for j, f in feedback.items()}))
         last_states[0] = time.monotonic()
