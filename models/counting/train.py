@@ -108,6 +108,8 @@ def train_unet(args):
     }
     torch.manual_seed(args.seed)
     net = UNet(in_channels=1 if depth_only else 4)
+    if args.init:
+        warm_start(net, load_network(args.init))
     name = "unet_depth" if depth_only else "unet_rgbd"
 
     def step(net, batch):
@@ -129,9 +131,24 @@ def train_unet(args):
     miou, ious = mean_iou(conf)
     summary = {"network": name, "best_epoch": best["epoch"], "val_loss": best["val_loss"],
                "val_miou": miou, "val_iou_background_grapple_logs": ious,
-               "train_images": len(train_idx), "val_images": len(val_idx), "history": history}
+               "train_images": len(train_idx), "val_images": len(val_idx),
+               "init": str(args.init) if args.init else "random", "history": history}
     finish(summary, name, [("loss", "cross-entropy"), ("miou", "mIoU")],
            f"{name}: U-Net ({'depth only' if depth_only else 'RGB-D'})")
+
+
+def warm_start(net: UNet, source: UNet) -> None:
+    """Copy a trained U-Net's weights; a depth-only source gives the depth input channel its
+    first convolution and the colour channels start at zero (the net starts as the depth one)."""
+    state = source.state_dict()
+    first = "down.0.0.weight"
+    if state[first].shape[1] != net.in_channels:
+        if state[first].shape[1] != 1:
+            raise ValueError("can only widen a depth-only U-Net's input")
+        weight = torch.zeros_like(net.state_dict()[first])
+        weight[:, -1:] = state[first]
+        state = {**state, first: weight}
+    net.load_state_dict(state)
 
 
 def predict_masks(args):
@@ -208,6 +225,7 @@ def main(argv=None):
     p.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
     p.add_argument("--unet", default="unet_rgbd.pt", help="U-Net whose masks the branches train on")
     p.add_argument("--depth-only", action="store_true", help="1-channel U-Net (thesis 6.2)")
+    p.add_argument("--init", type=Path, help="U-Net: start from these weights (depth-only widens to RGB-D)")
     p.add_argument("--true-masks", action="store_true", help="branches on truth masks instead")
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--batch", type=int, default=16)
