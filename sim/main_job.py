@@ -9,6 +9,7 @@ logs (logs/) and the recorder's MCAP files (recordings/).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import queue
@@ -59,9 +60,9 @@ def dump_toml(doc: dict) -> str:
     return "\n".join(lines).lstrip() + "\n"
 
 
-def run_config(path: Path, overrides: dict[str, dict]) -> Path:
-    """config/sim.toml with some settings replaced, written to `path`."""
-    doc = tomllib.loads((ROOT / "config" / "sim.toml").read_text())
+def run_config(path: Path, overrides: dict[str, dict], base: Path = ROOT / "config" / "sim.toml") -> Path:
+    """`base` (config/sim.toml) with some settings replaced, written to `path`."""
+    doc = tomllib.loads(Path(base).read_text())
     for section, values in overrides.items():
         node = doc
         for part in section.split("."):
@@ -74,10 +75,58 @@ def run_config(path: Path, overrides: dict[str, dict]) -> Path:
 
 
 def namespace_env(namespace: str) -> dict[str, str]:
-    """Run a stack in its own Zenoh namespace: the launcher's own session (which reads this
-    process's environment) and every service it starts."""
-    os.environ["LOADER_ZENOH_NAMESPACE"] = namespace
-    return {"LOADER_ZENOH_NAMESPACE": namespace}
+    """Run a stack in its own Zenoh namespace (the launcher's own session reads this process's
+    environment, every service it starts gets it) and on its own simulated CAN bus: udp_multicast
+    is not namespaced, so two stacks on one group and port would drive each other's crane."""
+    seed = int(hashlib.sha1(namespace.encode()).hexdigest(), 16)
+    env = {"LOADER_ZENOH_NAMESPACE": namespace,
+           "LOADER_CAN_CHANNEL": f"239.76.{1 + seed % 254}.{1 + (seed >> 8) % 254}",
+           "LOADER_CAN_PORT": str(30000 + (seed >> 16) % 30000)}
+    os.environ.update(env)
+    return env
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """--set section.key=value (value in TOML syntax, else a string) as run_config overrides."""
+    overrides: dict[str, dict] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        section, dot, key = name.rpartition(".")
+        if not sep or not dot or not key:
+            raise SystemExit(f"--set {item!r}: expected section.key=value")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        overrides.setdefault(section, {})[key] = value
+    return overrides
+
+
+def merge(*tables: dict[str, dict]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for table in tables:
+        for section, values in table.items():
+            out.setdefault(section, {}).update(values)
+    return out
+
+
+COUNTING_WEIGHTS = ("counting.pt", "opening.pt")
+
+
+def verification_plan(doc: dict) -> tuple[dict, list[str], str]:
+    """Overrides and excluded services so a run verifies held logs with what is there: the
+    counting service's grapple_state needs its trained networks; without them the pile is
+    re-perceived instead (the coordinator's "perception" source) and counting is not started."""
+    if doc.get("coordinator", {}).get("verify_source", "grapple_state") != "grapple_state":
+        return {}, ["counting"], ""
+    counting = doc.get("counting", {})
+    weights = ROOT / counting.get("weights_dir", "models/counting/weights")
+    missing = [f for f in (*COUNTING_WEIGHTS, counting.get("unet_file", "unet_rgbd.pt"))
+               if not (weights / f).exists()]
+    if not missing:
+        return {}, [], ""
+    return ({"coordinator": {"verify_source": "perception"}}, ["counting"],
+            f"counting weights {', '.join(missing)} not in {weights}: verifying by re-perception")
 
 
 # --- scene -------------------------------------------------------------------------------------
@@ -117,17 +166,27 @@ def main(argv=None) -> int:
     ap.add_argument("--speed", type=float, default=0.0, help="plant speed (0 = as fast as possible)")
     ap.add_argument("--timeout-s", type=float, default=1800.0, help="wall-clock limit")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a setting of config/sim.toml for this run (repeatable)")
     args = ap.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     scene = job_scene(args.seed, args.logs)
     scene_path = out / "scene.json"
     scene_path.write_text(scene_to_json(scene))
-    config = run_config(out / "config.toml", {
+    config = run_config(out / "config.toml", merge({
         "plant": {"scene": str(scene_path), "speed": args.speed, "seed": args.seed},
         "recorder": {"directory": str(out / "recordings")},
         "coordinator": {"state_file": str(out / "inventory.json"), "mode": "load"},
-    })
+        # the coordinator asks for each render (render_request); renders of every target_cluster
+        # would queue ahead of its request in the grasp service
+        "rendering": {"render_on_target": False},
+    }, parse_overrides(args.set)))
+    fallback, excluded, note = verification_plan(tomllib.loads(config.read_text()))
+    if fallback:
+        config = run_config(config, fallback, base=config)
+    if note:
+        print(f"main job: {note}", flush=True)
     (out / "inventory.json").unlink(missing_ok=True)
     namespace = f"mainjob-{uuid.uuid4().hex[:8]}"
     print(f"main job: seed {args.seed}, scene {scene.name} with {len(scene.logs)} logs, "
@@ -135,9 +194,9 @@ def main(argv=None) -> int:
 
     events: queue.Queue = queue.Queue()
     latest: dict = {}
-    started = time.monotonic()
+    started, started_wall = time.monotonic(), time.time()
     summary: dict = {"seed": args.seed, "scene": scene.name, "logs_in_scene": len(scene.logs)}
-    with Stack(config=str(config), env=namespace_env(namespace),
+    with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
                log_dir=out / "logs") as stack:
         zs = stack.session
 
@@ -182,7 +241,7 @@ def main(argv=None) -> int:
         "sim_time_s": round(codec.seconds(clock.clock), 1) if clock else None,
         "wall_time_s": round(wall, 1),
         "recordings": sorted(str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
-                             for p in (out / "recordings").glob("*.mcap")),
+                             for p in (out / "recordings").glob("*.mcap") if p.stat().st_mtime >= started_wall),
     })
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))

@@ -208,16 +208,50 @@ def test_executor_runs_phases_in_order_and_tracks(planner):
 
 def test_executor_fails_when_the_crane_does_not_follow(planner):
     steps = planner.home(planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)[0].end)
-    ex = Executor(steps, 0.0, steps[0].path.waypoints[0], 0.05, 1.0)
+    ex = Executor(steps, 0.0, steps[0].path.waypoints[0], 0.05, 1.0, lag_slow=0.08, lag_stop=0.2)
     stuck = steps[0].path.waypoints[0]
-    t, tick = 0.0, None
+    t, tick, worst = 0.0, None, 0.0
     while t < steps[0].path.duration + 5.0:
         tick = ex.tick(t, stuck)
+        worst = max(worst, float(np.max(np.abs(tick.position - stuck))))
         if tick.failure:
             break
-        t += 0.05
-    assert "did not reach the setpoint" in tick.failure
-    assert t == pytest.approx(steps[0].path.duration + 1.0, abs=0.1)
+        t += 0.02
+    # the setpoint runs no further ahead of a crane that does not move than lag_stop
+    assert "lags the setpoint" in tick.failure and worst <= 0.2 + 1e-6
+    assert t < steps[0].path.duration
+
+
+def test_executor_neither_runs_ahead_of_a_held_crane_nor_jumps_after_a_stall(planner):
+    steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
+    ex = Executor(steps, 0.0, planner.home_joints, 0.05, 5.0, max_advance_s=0.06)
+    t, last, path = 0.0, planner.home_joints, steps[0].path
+    for _ in range(100):                   # following: 2 s of the path
+        last = ex.tick(t, last).position
+        t += 0.02
+    before = last.copy()
+    for _ in range(100):                   # the bridge holds for 2 s: the setpoint stays put
+        tick = ex.tick(t, before, holding="stale_setpoint")
+        np.testing.assert_allclose(tick.position, before)
+        t += 0.02
+    t += 1.0                               # a 1 s stall of this process: one small step on
+    after = ex.tick(t, before).position
+    step_limit = 0.06 * np.max(path.segments[0].delta) * 10   # far below 1 s of motion
+    assert 0 < np.max(np.abs(after - before)) < step_limit
+    assert not ex.tick(t + 0.02, after).failure
+
+
+def test_executor_fails_when_the_bridge_holds_too_long(planner):
+    steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
+    ex = Executor(steps, 0.0, planner.home_joints, 0.05, 1.0)
+    t, tick = 0.0, None
+    while t < 3.0:
+        tick = ex.tick(t, planner.home_joints, holding="heartbeat_lost slew")
+        if tick.failure:
+            break
+        t += 0.02
+    assert "CAN bridge holds the crane (heartbeat_lost slew)" in tick.failure
+    assert t == pytest.approx(1.0, abs=0.05)
 
 
 def test_executor_wait_only_step():
@@ -225,5 +259,5 @@ def test_executor_wait_only_step():
     ex = Executor([step], 10.0, np.zeros(5), 0.05, 1.0)
     first = ex.tick(10.0, None)
     assert first.grapple == [CLOSE] and first.phases == ["close"] and not first.done
-    assert not ex.tick(10.9, None).done
-    assert ex.tick(11.0, None).done
+    ticks = [ex.tick(10.0 + 0.02 * k, None) for k in range(1, 60)]
+    assert not any(t.done for t in ticks[:44]) and ticks[-1].done   # 1 s of 20 ms ticks

@@ -122,7 +122,7 @@ class MotionPlanner:
                  grapple=OPEN, wait_s=s.settle_s),
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
-            Step("lift", self.timed([at] + self.vertical(at, lifted), loaded=True)),
+            Step("lift", self.timed([at] + self.vertical(at, lifted), loaded=True), wait_s=s.carry_settle_s),
         ]
 
     def unload(self, current) -> list[Step]:
@@ -134,7 +134,7 @@ class MotionPlanner:
         drop = self.ik((b.centre[0], b.centre[1], b.bed_height + s.bunk_drop_height_m),
                        s.bunk_yaw, over[4], "bunk drop point")
         return [
-            Step("transfer", self.free_path(current, over, self.loaded, "transfer")),
+            Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
             Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
@@ -146,6 +146,9 @@ class MotionPlanner:
         return [Step("return", self.free_path(current, self.home_joints, self.free, "return home"))]
 
     def plan(self, action: str, current, point=None, yaw: float = 0.0) -> list[Step]:
+        # Encoders read a hair outside Table 4.2 at an end stop (PD overshoot): start from the
+        # range, or ruckig's range check refuses the first waypoint.
+        current = np.array([desc.clamp_to_limits(j, float(v)) for j, v in zip(JOINTS, current)])
         if action == "grasp":
             return self.grasp(current, point, yaw)
         if action == "unload":

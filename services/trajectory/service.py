@@ -9,10 +9,12 @@ import queue
 import threading
 
 import numpy as np
+import zenoh
 
 from crane import description as desc
 from runtime import MalformedMessage, Service
-from schemas import codec
+from schemas import codec, keys
+from schemas.canopen.bus import run_realtime
 
 from .executor import Executor
 from .motions import MotionPlanner, RefusedError, Step
@@ -25,6 +27,36 @@ JOINT_STATE_MAX_AGE_S = 1.0
 # Idle and the crane this far from the held setpoint (rad or m): something else moved it (a
 # plant reset, a manual override); hold where it is rather than drive it back.
 RESYNC_DEVIATION = 0.25
+# crane_faults codes during which the CAN bridge holds the crane (services/can_bridge/safety.py).
+HOLDING_FAULTS = ("stale_setpoint", "heartbeat_lost", "estop", "setpoint_jump", "bus_error")
+
+
+class BridgeHolds:
+    """Which holding faults the CAN bridge reports active: raised with a detail "<what>: ...",
+    cleared with "cleared: <what>" (heartbeat_lost per node, the others once per code)."""
+
+    def __init__(self):
+        self.active: dict[str, set[str]] = {}
+
+    def update(self, code: str, detail: str, active: bool) -> None:
+        if code not in HOLDING_FAULTS:
+            return
+        if code == "heartbeat_lost":
+            what = detail.removeprefix("cleared: ") if not active else detail.split(":", 1)[0]
+        else:
+            what = code
+        if active:
+            self.active.setdefault(code, set()).add(what)
+        else:
+            self.active.get(code, set()).discard(what)
+
+    def clear(self) -> None:
+        self.active.clear()
+
+    def reason(self) -> str:
+        """"" when the bridge follows; else the active faults."""
+        return ", ".join(f"{code} {', '.join(sorted(w))}" if code == "heartbeat_lost" else code
+                         for code, w in sorted(self.active.items()) if w)
 
 
 def trajectory_message(steps: list[Step], t: float, dt: float):
@@ -48,6 +80,11 @@ def trajectory_message(steps: list[Step], t: float, dt: float):
 def main(argv=None):
     svc = Service("trajectory", Settings, argv)
     s = svc.settings
+    if s.realtime_priority > 0:
+        try:   # every thread, those started later included (they share the GIL)
+            run_realtime(s.realtime_priority)
+        except OSError as exc:
+            svc.log.warning("real-time scheduling refused; running at normal priority", extra={"error": str(exc)})
     planner = MotionPlanner(s)
     setpoints = svc.publisher("joint_setpoints")
     grapple_out = svc.publisher("grapple_command")
@@ -69,6 +106,11 @@ def main(argv=None):
             svc.log.warning("motion " + st, extra={"request": int(request.request_id), "reason": reason})
 
     known: dict[str, float] = {}
+    holds = BridgeHolds()
+
+    def on_fault(msg) -> None:
+        with lock:
+            holds.update(msg.code, msg.detail, bool(msg.active))
 
     def on_joint_states(msg) -> None:
         # The CAN bridge may report a subset of the joints (one encoder's PDO): merge by name.
@@ -120,7 +162,7 @@ def main(argv=None):
         plan_out.put(trajectory_message(steps, svc.clock.now(), 1.0 / s.control_rate_hz))
         with lock:
             state["executor"] = Executor(steps, svc.clock.now(), start, s.tracking_tolerance,
-                                         s.tracking_timeout_s)
+                                         s.tracking_timeout_s, s.max_advance_s, s.lag_slow, s.lag_stop)
             state["request"] = msg
             state["hold"] = start.copy()
         svc.log.info("motion planned", extra={"request": int(msg.request_id), "action": msg.action,
@@ -153,7 +195,7 @@ def main(argv=None):
                     hold = state["hold"] = measured.copy()
                 position, velocity, tick = hold, np.zeros(len(JOINTS)), None
             else:
-                tick = executor.tick(now, measured)
+                tick = executor.tick(now, measured, holds.reason())
                 position, velocity = tick.position, tick.velocity
                 state["hold"] = executor.hold
                 if tick.done or tick.failure:
@@ -174,6 +216,15 @@ def main(argv=None):
 
     svc.subscribe("joint_states", on_joint_states)
     svc.subscribe("motion_request", on_request)
+    svc.subscribe("crane_faults", on_fault)
+
+    def on_bridge_liveliness(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:   # a bridge that died clears nothing itself
+            with lock:
+                holds.clear()
+
+    svc.session.liveliness().declare_subscriber(keys.lookup("alive").format(service="can_bridge"),
+                                                on_bridge_liveliness)
     svc.thread(planning_worker, name="planning")
     svc.every(1.0 / s.control_rate_hz, control_tick, name="control")
     svc.run()

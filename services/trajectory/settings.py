@@ -30,6 +30,10 @@ def _default_home() -> dict[str, float]:
 class Settings:
     # Setpoint stream rate on the service clock, Hz (the CAN bridge holds after 200 ms of silence).
     control_rate_hz: float = 50.0
+    # SCHED_FIFO priority of the service's threads (0 = normal scheduling; needs CAP_SYS_NICE, else
+    # a warning). The setpoint stream must not starve on a busy host: the CAN bridge holds the
+    # crane after setpoint_timeout_s without one, and every hold is an abrupt stop.
+    realtime_priority: int = 0
     # Per-joint limits of the time parameterisation (rad or m, per s, s^2, s^3).
     max_velocity: dict[str, float] = field(default_factory=_default_velocity)
     max_acceleration: dict[str, float] = field(default_factory=_default_acceleration)
@@ -58,10 +62,24 @@ class Settings:
     open_time_s: float = 2.0
     # Wait at the above-target pose for the grapple's swing to settle, s.
     settle_s: float = 1.0
+    # Wait after the lift and again over the bunk, before lowering, for the load to settle in the
+    # tongs and stop swinging (a thin log lies loose in closed tongs and tips out if the crane
+    # slews while it still rocks), s.
+    carry_settle_s: float = 1.0
     # A phase ends when every measured joint is within this of its target (rad or m), or after
     # tracking_timeout_s (then the motion fails with the tracking error as the reason).
     tracking_tolerance: float = 0.05
     tracking_timeout_s: float = 8.0
+    # The motion's clock slows down as the measured joints lag the setpoint by more than
+    # lag_slow and stops at lag_stop (rad or m), and stops while the CAN bridge reports a
+    # holding fault, so a held crane resumes where it stopped; stalled longer than
+    # tracking_timeout_s the motion fails. (Normal following lags by about the stack's
+    # latency times the joint speed: 0.01-0.05.)
+    lag_slow: float = 0.08
+    lag_stop: float = 0.2
+    # A tick advances the motion clock by at most this much (a starved process resumes where it
+    # left off, it does not jump ahead), s.
+    max_advance_s: float = 0.06
     # Vertical moves (descend, lift, drop) are joint-space lines refined until the grasp centre
     # stays within this of the straight line, m.
     straight_line_tolerance_m: float = 0.06
@@ -98,5 +116,9 @@ class Settings:
                              f"200 ms), got {self.control_rate_hz}")
         if not 0 < self.loaded_limit_scale <= 1:
             raise ValueError(f"loaded_limit_scale must be in (0, 1], got {self.loaded_limit_scale}")
+        if not 0 < self.lag_slow < self.lag_stop:
+            raise ValueError(f"need 0 < lag_slow < lag_stop, got {self.lag_slow}, {self.lag_stop}")
+        if not self.max_advance_s >= 1.0 / self.control_rate_hz:
+            raise ValueError(f"max_advance_s must be at least one control period, got {self.max_advance_s}")
         if not 0 < self.tracking_tolerance < 0.5:
             raise ValueError(f"tracking_tolerance must be in (0, 0.5), got {self.tracking_tolerance}")

@@ -22,6 +22,7 @@ from sim.scenes import Scene, SceneError, load_scene, scene_from_dict
 
 from . import messages
 from .plant import Plant
+from .ramp import SetpointFilter
 from .render_worker import RenderWorker, Snapshot
 from .settings import CameraSettings, PlantSettings
 
@@ -120,6 +121,7 @@ def main(argv=None) -> None:
         paused = False
         wall_start, sim_start = time.monotonic(), plant.time
         last_targets, last_grapple = None, None
+        ramp = SetpointFilter()
         new_scene_for_renderer = None
         while not svc.stopping.is_set():
             while not commands.empty():
@@ -127,6 +129,7 @@ def main(argv=None) -> None:
                 if command == "reset":
                     plant.reset(new_scene if new_scene is not None else plant.scene, seed)
                     last_targets, last_grapple = None, None
+                    ramp.reset()
                     new_scene_for_renderer = plant.scene
                     svc.log.info("reset", extra={"scene": plant.scene.name if plant.scene else None})
                 paused = command == "pause" or (paused and command == "reset")
@@ -139,8 +142,10 @@ def main(argv=None) -> None:
             else:
                 targets, grapple = direct_setpoints.get("targets"), direct_setpoints.get("grapple")
             if targets and targets != last_targets:
-                plant.set_joint_targets({k: v for k, v in targets.items() if k in ACTUATED})
+                ramp.update({k: v for k, v in targets.items() if k in ACTUATED}, plant.time)
                 last_targets = targets
+            if last_targets:
+                plant.set_joint_targets(*ramp.sample(plant.time))
             if grapple is not None and grapple != last_grapple:
                 plant.set_grapple(grapple)
                 last_grapple = grapple
