@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from runtime.launcher import Stack
 from schemas import codec, keys
-from sim.main_job import namespace_env, run_config
+from sim.main_job import merge, namespace_env, parse_overrides, run_config
 from sim.scenes import scene_to_json, table43_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -291,11 +291,15 @@ def reset_scene(listener: Listener, scene, seed: int) -> None:
 def run_table44(args) -> dict:
     out = RESULTS
     out.mkdir(parents=True, exist_ok=True)
-    config = run_config(out / "table44_config.toml", {
-        "plant": {"speed": 0.0, "seed": args.seed},
+    config = run_config(out / "table44_config.toml", merge({
+        # The CAN bus runs in wall time (the bridge's 100 Hz cycle): faster than --speed 4 the
+        # crane would get its setpoints at under 25 Hz of simulated time.
+        "plant": {"speed": args.speed, "seed": args.seed},
+        # nothing here reads the grapple view (counting is not started)
+        "cameras": {"grapple_rate_hz": 0.0},
         "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1},
         "rendering": {"render_on_target": False},
-    })
+    }, parse_overrides(args.set)))
     namespace = f"eval44-{uuid.uuid4().hex[:8]}"
     attempts = []
     started = time.monotonic()
@@ -487,10 +491,10 @@ def run_table411(args) -> dict:
     result = {"seed": args.seed, "cases": {}}
     started = time.monotonic()
     for case, align in (("unaligned", False), ("aligned", True)):
-        config = run_config(out / f"table411_{case}.toml", {
+        config = run_config(out / f"table411_{case}.toml", merge({
             "clock": {"source": "wall"},
             "rendering": {"align_yaw": align, "render_on_target": False, "view_yaw_offsets": [0.0]},
-        })
+        }, parse_overrides(args.set)))
         namespace = f"eval411-{uuid.uuid4().hex[:8]}"
         plans = []
         with Stack(config=str(config), env=namespace_env(namespace),
@@ -571,9 +575,13 @@ def main(argv=None) -> int:
     t44.add_argument("--configs", default="1-12")
     t44.add_argument("--seed", type=int, default=0)
     t44.add_argument("--attempt-timeout-s", type=float, default=90.0, help="wall limit per attempt")
+    t44.add_argument("--speed", type=float, default=4.0, help="plant speed (x real time)")
     t411 = sub.add_parser("table411", help="Table 4.11 protocol through rendering and grasp")
     t411.add_argument("--logs", type=int, default=60)
     t411.add_argument("--seed", type=int, default=0)
+    for p in (t44, t411):
+        p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                       help="override a setting of config/sim.toml for this run (repeatable)")
     args = ap.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     if args.table == "table44":

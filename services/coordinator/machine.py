@@ -265,7 +265,7 @@ class CycleMachine:
 
     def on_service_back(self, service: str, now: float) -> list:
         """A service this step depends on came back (restarted): retry the step at once."""
-        if self.state in WAITING_STATES and self.depends_on() == service:
+        if self.state in WAITING_STATES and service in self.depends_on():
             self._retry(now, f"{service} restarted")
         return self._flush()
 
@@ -278,12 +278,15 @@ class CycleMachine:
         return self._flush()
 
     # --- helpers -------------------------------------------------------------------------------
-    def depends_on(self) -> str:
-        verify = {"grapple_state": "counting", "perception": "perception", "none": ""}
-        return {"home": "trajectory", "perceive": "perception", "cluster": "clustering",
-                "render": "rendering", "grasp": "grasp", "execute": "trajectory",
-                "verify": verify[self.settings.verify_source], "unload": "trajectory"
-                }.get(self.state, "")
+    def depends_on(self) -> tuple[str, ...]:
+        """The services the current step waits on (a motion: the trajectory service and the CAN
+        bridge, without whose joint_states it stalls)."""
+        verify = {"grapple_state": ("counting",), "perception": ("perception",), "none": ()}
+        motion = ("trajectory", "can_bridge")
+        return {"home": motion, "perceive": ("perception",), "cluster": ("clustering",),
+                "render": ("rendering",), "grasp": ("grasp",), "execute": motion,
+                "verify": verify[self.settings.verify_source], "unload": motion
+                }.get(self.state, ())
 
     def _logs_left_in_pile(self, log_array) -> int:
         c = self.target.centre

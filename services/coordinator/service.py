@@ -11,6 +11,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import zenoh
 
 from runtime import Service
@@ -84,7 +85,7 @@ def main(argv=None):
                 outs["inventory"].put(T("loader_msgs/msg/Inventory")(
                     header=codec.header(now), cycles=a.cycles, grasps_attempted=a.grasps_attempted,
                     grasps_succeeded=a.grasps_succeeded, logs_loaded=a.logs_loaded,
-                    cycle_times=list(map(float, a.cycle_times))))
+                    cycle_times=np.asarray(a.cycle_times, dtype=np.float64)))
                 save_inventory(s.state_file, a)
 
     def feed(method):

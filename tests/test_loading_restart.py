@@ -1,0 +1,91 @@
+"""Killing any one service during a loading cycle, through the whole stack (the launcher).
+
+The stack runs as real processes (plant on a single-log Table 4.3 scene, CAN bridge, perception,
+clustering, rendering, grasp, trajectory, coordinator in pick mode); one service at a time is
+killed with SIGKILL while the cycle waits on it, the launcher restarts it, and the cycle must then
+either resume to its end (the load picked) or end with a clean abort (a "done" event with the
+reason), never hang; a killed coordinator comes back idle and runs the next cycle.
+"""
+from __future__ import annotations
+
+import queue
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from runtime.launcher import Stack
+from schemas import codec
+from sim.eval_loading import Listener, reset_scene
+from sim.main_job import namespace_env, run_config
+from sim.scenes import table43_scene
+
+T = codec.msgtype
+ROOT = Path(__file__).resolve().parent.parent
+# The cycle states in which each victim is killed (it is what the cycle waits on there).
+VICTIMS = [("perception", "perceive"), ("grasp", "grasp"), ("trajectory", "execute"),
+           ("can_bridge", "execute"), ("coordinator", "execute")]
+CYCLE_WALL_S = 45.0
+
+
+def start_cycle(listener: Listener) -> None:
+    listener.drain("cycle_events")
+    listener.put("cycle_control", T("loader_msgs/msg/CycleCommand")(
+        header=codec.header(0.0), command="start", cycle=0))
+
+
+def next_event(listener: Listener, predicate, wall_s: float):
+    deadline = time.monotonic() + wall_s
+    while time.monotonic() < deadline:
+        try:
+            event = listener.queues["cycle_events"].get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if predicate(event):
+            return event
+    return None
+
+
+@pytest.mark.slow
+def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path, monkeypatch):
+    if not (ROOT / "models" / "grasp" / "weights" / "ours.pt").exists():
+        pytest.skip("the grasp network's weights (models/grasp/weights/ours.pt) are not shipped yet")
+    for name, value in namespace_env(f"test-{uuid.uuid4().hex[:10]}").items():
+        monkeypatch.setenv(name, value)
+    config = run_config(tmp_path / "stack.toml", {
+        "plant": {"speed": 2.0, "scene": "table43_01"},
+        "cameras": {"grapple_rate_hz": 0.0, "width": 320, "height": 180},
+        # sim-time step timeouts long enough for a restart (seconds of wall time at speed 2)
+        "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1,
+                        "timeouts_s": {"home": 60.0, "perceive": 40.0, "cluster": 40.0, "render": 40.0,
+                                       "grasp": 40.0, "execute": 90.0, "verify": 40.0, "unload": 90.0}},
+        "rendering": {"render_on_target": False},
+    })
+    with Stack(config=str(config), exclude=["recorder", "foxglove_bridge", "counting"],
+               log_dir=tmp_path / "logs", echo=lambda *_: None) as stack:
+        listener = Listener(stack.session, latest=("sim_clock", "sim_truth_logs"), queued=("cycle_events",))
+        try:
+            outcomes = {}
+            for victim, state in VICTIMS:
+                reset_scene(listener, table43_scene(1, 0, 0), 0)
+                start_cycle(listener)
+                entered = next_event(listener, lambda e: e.to_state == state and e.kind == "transition",
+                                     CYCLE_WALL_S)
+                assert entered is not None, f"the cycle never reached {state} (before killing {victim})"
+                stack.kill(victim)
+                stack.wait_live(victim, timeout=60.0)
+                if victim == "coordinator":
+                    # back idle: the cycle it was running is gone; the next one runs to its end
+                    time.sleep(1.0)
+                    start_cycle(listener)
+                done = next_event(listener, lambda e: e.kind == "done", CYCLE_WALL_S + 30.0)
+                assert done is not None, f"after killing {victim} in {state} the cycle neither ended nor aborted"
+                assert done.reason.startswith(("picked", "pick failed")), done.reason
+                outcomes[victim] = done.reason
+                # the load comes down for the next round: the next reset puts everything back
+            # the cycle resumed after most restarts (an abort is clean, but it should be rare)
+            resumed = [v for v, reason in outcomes.items() if reason.startswith("picked")]
+            assert len(resumed) >= len(VICTIMS) - 1, outcomes
+        finally:
+            listener.close()
