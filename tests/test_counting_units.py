@@ -47,10 +47,13 @@ def test_branch_input_masks_depth_and_reports_distance():
     mask = np.zeros((H, W), bool)
     mask[10:20, 20:40] = True
     image, distance = branch_input(depth, mask)
-    assert image.shape == (2, H, W)
+    assert image.shape == (3, H, W)
     assert np.array_equal(image[0] > 0, mask)
     assert np.all(image[1][~mask] == 0)
     assert image[1][mask].max() - image[1][mask].min() == pytest.approx(0.4 / 0.5)
+    # The depth step inside the mask is an edge; flat parts and the outside are not.
+    assert image[2][15, 31] == pytest.approx(3.0) and image[2][15, 25] == 0.0
+    assert np.all(image[2][~mask] == 0)
     assert distance == pytest.approx(0.54, abs=0.05)
     empty, d0 = branch_input(depth, np.zeros((H, W), bool))
     assert not empty.any() and d0 == 0.0
@@ -62,8 +65,8 @@ def test_networks_keep_size_and_output_shapes():
     with torch.inference_mode():
         assert unet(torch.zeros(2, 4, H, W)).shape == (2, 3, H, W)
         assert UNet(in_channels=1).eval()(torch.zeros(1, 1, H, W)).shape == (1, 3, H, W)
-        assert counting_branch().eval()(torch.zeros(3, 2, H, W), torch.zeros(3)).shape == (3, COUNT_CLASSES)
-        assert opening_branch().eval()(torch.zeros(3, 2, H, W), torch.zeros(3)).shape == (3, 1)
+        assert counting_branch().eval()(torch.zeros(3, 3, H, W), torch.zeros(3)).shape == (3, COUNT_CLASSES)
+        assert opening_branch().eval()(torch.zeros(3, 3, H, W), torch.zeros(3)).shape == (3, 1)
     bn_after_conv = [m for m in unet.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     convs = [m for m in unet.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
     assert len(bn_after_conv) == len(convs) - 1    # every convolution but the 1x1 head

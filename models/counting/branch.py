@@ -3,9 +3,10 @@
 Both take a masked depth image (the counting branch: the grasped-log mask; the opening branch:
 grapple and logs) and differ only in the last dense layer: 4 class logits (0..3 logs) or one
 opening value in [0, 1] (-72.8..146.2 cm). Input channels (see models.counting.inputs): the mask
-itself and the depth inside it relative to its median, so the branch sees shape and relief; the
-median distance to the camera goes to the dense layers, because the crop's scale in pixels per
-metre depends on it.
+itself, the depth inside it relative to its median (relief) and the depth-gradient magnitude
+inside it (where one log's surface meets the next); the median distance to the camera goes to the
+dense layers, because the crop's scale in pixels per metre depends on it. The last feature map
+(4x4 for a 128x128 frame) is flattened, not pooled: where the tong tips are is the opening.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import torch
 from torch import nn
 
 COUNT_CLASSES = 4
-BRANCH_CHANNELS = 2
+BRANCH_CHANNELS = 3
 
 
 def conv_block(c_in: int, c_out: int) -> nn.Sequential:
@@ -28,13 +29,13 @@ class Branch(nn.Module):
         for w in widths:
             layers.append(conv_block(c, w))
             c = w
-        self.features = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(2), nn.Flatten())
-        self.dense = nn.Sequential(nn.Linear(4 * c + 1, 64), nn.ReLU(inplace=True), nn.Dropout(0.2),
-                                   nn.Linear(64, outputs))
+        self.features = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(4), nn.Flatten())
+        self.dense = nn.Sequential(nn.Linear(16 * c + 1, 128), nn.ReLU(inplace=True), nn.Dropout(0.2),
+                                   nn.Linear(128, outputs))
         self.outputs = outputs
 
     def forward(self, image: torch.Tensor, distance: torch.Tensor) -> torch.Tensor:
-        """image (N, 2, H, W), distance (N,) in normalised units -> (N, outputs) raw outputs."""
+        """image (N, 3, H, W), distance (N,) in normalised units -> (N, outputs) raw outputs."""
         return self.dense(torch.cat([self.features(image), distance[:, None]], dim=1))
 
 

@@ -3,7 +3,8 @@
 Depth is planar metres with NaN where there is no return. The U-Net sees colour in [0, 1] and
 depth relative to the frame's median (the crop is centred on the grapple, so the grapple sits near
 0 whatever its distance); missing depth is 0. The branches see a mask channel and the depth inside
-the mask relative to the mask's median, plus that median distance as a scalar.
+the mask relative to the mask's median, the depth-gradient magnitude inside the mask, plus that
+median distance as a scalar.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ OPENING_MAX_CM = GRAPPLE.opening_max_cm      # 146.2
 DEPTH_SCALE_M = 1.0        # U-Net depth channel: metres from the frame median
 RELIEF_SCALE_M = 0.5       # branch depth channel: metres from the mask median
 DISTANCE_SCALE_M = 10.0    # branch scalar: median mask distance / this
+EDGE_SCALE_M = 0.05        # branch edge channel: depth change per pixel / this, clipped at 3
 
 
 def opening_to_unit(opening_cm):
@@ -48,7 +50,7 @@ def unet_input(rgb: np.ndarray | None, depth: np.ndarray) -> np.ndarray:
 
 
 def branch_input(depth: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
-    """Masked depth for a branch: ((2, H, W) mask + relief, normalised median distance).
+    """Masked depth for a branch: ((3, H, W) mask, relief, edges; normalised median distance).
 
     An empty mask (no logs seen) gives zeros and distance 0: the counting branch must read that
     as 0 logs.
@@ -56,4 +58,9 @@ def branch_input(depth: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float
     mask = mask & np.isfinite(depth)
     relief, median = _relative_depth(depth, mask, RELIEF_SCALE_M, 2.0)
     distance = 0.0 if not np.isfinite(median) else median / DISTANCE_SCALE_M
-    return np.stack([mask.astype(np.float32), relief]), distance
+    # Gradient of the masked depth (missing pixels as the median): steps between touching logs
+    # and between tongs and logs; the mask's own border is left out.
+    filled = np.where(mask, depth, median if np.isfinite(median) else 0.0).astype(np.float32)
+    gy, gx = np.gradient(filled)
+    edges = np.where(mask, np.clip(np.hypot(gx, gy) / EDGE_SCALE_M, 0.0, 3.0), 0.0).astype(np.float32)
+    return np.stack([mask.astype(np.float32), relief, edges]), distance

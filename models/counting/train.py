@@ -64,12 +64,15 @@ def plot(history: list[dict], keys: list[tuple[str, str]], title: str, path: Pat
     plt.close(fig)
 
 
-def fit(net, loaders, step, epochs: int, lr: float, name: str, out: Path, meta: dict):
-    """Generic loop; `step(net, batch)` returns (loss, metrics dict). Keeps the min-val-loss epoch."""
+def fit(net, loaders, step, epochs: int, lr: float, name: str, out: Path, meta: dict,
+        cosine: bool = False):
+    """Generic loop; `step(net, batch)` returns (loss, metrics dict). Keeps the min-val-loss epoch.
+    `cosine`: the learning rate falls from `lr` to 0 over the epochs (a second, fine-tuning stage)."""
     opt = torch.optim.Adam(net.parameters(), lr=lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs) if cosine else None
     history, best = [], None
     for epoch in range(1, epochs + 1):
-        row = {"epoch": epoch}
+        row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"]}
         for split, loader in loaders.items():
             net.train(split == "train")
             totals, n = {}, 0
@@ -85,6 +88,8 @@ def fit(net, loaders, step, epochs: int, lr: float, name: str, out: Path, meta: 
                     for k, v in {"loss": float(loss), **metrics}.items():
                         totals[k] = totals.get(k, 0.0) + v * size
             row.update({f"{split}_{k}": v / n for k, v in totals.items()})
+        if schedule:
+            schedule.step()
         history.append(row)
         mark = ""
         if best is None or row["val_loss"] < best["val_loss"]:
@@ -121,7 +126,8 @@ def train_unet(args):
 
     out = args.weights / f"{name}.pt"
     history, best = fit(net, loaders, step, args.epochs, args.lr, name, out,
-                        {"kind": "unet", "in_channels": net.in_channels, "widths": list(WIDTHS)})
+                        {"kind": "unet", "in_channels": net.in_channels, "widths": list(WIDTHS)},
+                        args.cosine)
     # Per-class IoU of the kept epoch over the whole validation split.
     net = load_network(out)
     conf = np.zeros((CLASSES, CLASSES), np.int64)
@@ -189,6 +195,8 @@ def train_branch(args, target: str):
     }
     torch.manual_seed(args.seed)
     net = counting_branch() if target == "counting" else opening_branch()
+    if args.init:
+        net.load_state_dict(load_network(args.init).state_dict())
     span = OPENING_MAX_CM - OPENING_MIN_CM
 
     def step(net, batch):
@@ -202,11 +210,13 @@ def train_branch(args, target: str):
         return loss, {"rmse_cm": float(loss.detach().sqrt()) * span}
 
     out = args.weights / f"{target}.pt"
-    history, best = fit(net, loaders, step, args.epochs, args.lr, target, out, {"kind": target})
+    history, best = fit(net, loaders, step, args.epochs, args.lr, target, out, {"kind": target},
+                        args.cosine)
     metric = ("accuracy", "accuracy") if target == "counting" else ("rmse_cm", "RMSE (cm)")
     summary = {"network": target, "best_epoch": best["epoch"], "val_loss": best["val_loss"],
                f"val_{metric[0]}": best[f"val_{metric[0]}"],
                "masks": "true" if args.true_masks else f"predicted by {args.unet}",
+               "init": str(args.init) if args.init else "random", "lr": args.lr, "cosine": args.cosine,
                "train_images": len(train_idx), "val_images": len(val_idx), "history": history}
     finish(summary, target, [("loss", "loss"), metric], f"{target} branch")
 
@@ -225,7 +235,8 @@ def main(argv=None):
     p.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
     p.add_argument("--unet", default="unet_rgbd.pt", help="U-Net whose masks the branches train on")
     p.add_argument("--depth-only", action="store_true", help="1-channel U-Net (thesis 6.2)")
-    p.add_argument("--init", type=Path, help="U-Net: start from these weights (depth-only widens to RGB-D)")
+    p.add_argument("--init", type=Path, help="start from these weights (a depth-only U-Net widens to RGB-D)")
+    p.add_argument("--cosine", action="store_true", help="cosine learning-rate decay to 0 over the epochs")
     p.add_argument("--true-masks", action="store_true", help="branches on truth masks instead")
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--batch", type=int, default=16)
