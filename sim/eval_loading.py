@@ -286,6 +286,12 @@ def reset_scene(listener: Listener, scene, seed: int) -> None:
     raise TimeoutError(f"plant did not reset to {scene.name}")
 
 
+def grasp_weights(config: Path) -> str:
+    """The grasp network a run used ("" in [grasp] is the shipped models/grasp/weights/ours.pt)."""
+    import tomllib
+    return tomllib.loads(Path(config).read_text()).get("grasp", {}).get("weights", "") or "models/grasp/weights/ours.pt"
+
+
 # --- Table 4.4 -----------------------------------------------------------------------------------
 
 def run_table44(args) -> dict:
@@ -295,8 +301,9 @@ def run_table44(args) -> dict:
         # The CAN bus runs in wall time (the bridge's 100 Hz cycle): faster than --speed 4 the
         # crane would get its setpoints at under 25 Hz of simulated time.
         "plant": {"speed": args.speed, "seed": args.seed},
-        # nothing here reads the grapple view (counting is not started)
-        "cameras": {"grapple_rate_hz": 0.0},
+        # nothing here reads the grapple view (counting is not started), and the crane camera is
+        # only read while perceiving: 1 frame per sim second keeps the renderer from taking a core
+        "cameras": {"grapple_rate_hz": 0.0, "crane_rate_hz": 1.0},
         "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1},
         "rendering": {"render_on_target": False},
     }, parse_overrides(args.set)))
@@ -305,7 +312,7 @@ def run_table44(args) -> dict:
     started = time.monotonic()
     configs = parse_range(args.configs)
     with Stack(config=str(config), env=namespace_env(namespace),
-               exclude=[s for s in ("recorder", "foxglove_bridge", "counting")],
+               exclude=["recorder", "counting"],
                log_dir=out / "logs44", echo=lambda *_: None) as stack:
         listener = Listener(stack.session,
                             latest=("sim_clock", "sim_truth_logs", "sim_truth_grapple"),
@@ -324,7 +331,8 @@ def run_table44(args) -> dict:
         finally:
             listener.close()
     wall = time.monotonic() - started
-    return {"attempts": attempts, "wall_s": round(wall, 1), "seed": args.seed}
+    return {"attempts": attempts, "wall_s": round(wall, 1), "seed": args.seed,
+            "grasp_weights": grasp_weights(config), "plant_speed": args.speed}
 
 
 def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
@@ -431,7 +439,8 @@ def table44_markdown(result: dict) -> str:
     return "\n".join(lines + rows + [
         "", f"Sub-optimal: NI {cats['NI']}, SE {cats['SE']}, MA {cats['MA']}. "
             f"Wall time {result['wall_s']:.0f} s for {len(attempts)} attempts "
-            f"(floors: >= 58/60 successes, >= 51/60 optimal, <= 900 s).",
+            f"(floors: >= 58/60 successes, >= 51/60 optimal, <= 900 s). Grasp network: "
+            f"{result.get('grasp_weights', '?')}; plant at --speed {result.get('plant_speed', '?')}.",
         "", "Failures:" if failures else "No failures.", *failures, ""])
 
 
@@ -528,6 +537,7 @@ def run_table411(args) -> dict:
         counts = {k: sum(p["class"] == k for p in plans) for k in ("O", "NI", "F")}
         result["cases"][case] = {"counts": counts, "plans": plans}
     result["wall_s"] = round(time.monotonic() - started, 1)
+    result["grasp_weights"] = grasp_weights(config)
     return result
 
 
@@ -540,7 +550,8 @@ def table411_markdown(result: dict) -> str:
              "|---|---|---|---|---|"]
     for k, label in (("O", "Optimal"), ("NI", "Non Intuitive"), ("F", "Failure")):
         lines.append(f"| {label} | {u[k]} | {a[k]} | {tu[k]} | {ta[k]} |")
-    lines += ["", f"{n} logs per case; floor: >= 57/60 optimal aligned. Wall time {result['wall_s']:.0f} s.", ""]
+    lines += ["", f"{n} logs per case; floor: >= 57/60 optimal aligned. Wall time {result['wall_s']:.0f} s. "
+              f"Grasp network: {result.get('grasp_weights', '?')}.", ""]
     return "\n".join(lines)
 
 

@@ -8,6 +8,7 @@ reason), never hang; a killed coordinator comes back idle and runs the next cycl
 """
 from __future__ import annotations
 
+import os
 import queue
 import time
 import uuid
@@ -49,7 +50,9 @@ def next_event(listener: Listener, predicate, wall_s: float):
 
 @pytest.mark.slow
 def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path, monkeypatch):
-    if not (ROOT / "models" / "grasp" / "weights" / "ours.pt").exists():
+    # the shipped grasp weights, or (until they land) a checkpoint named by $LOADER_TEST_GRASP_WEIGHTS
+    weights = os.environ.get("LOADER_TEST_GRASP_WEIGHTS", "")
+    if not weights and not (ROOT / "models" / "grasp" / "weights" / "ours.pt").exists():
         pytest.skip("the grasp network's weights (models/grasp/weights/ours.pt) are not shipped yet")
     for name, value in namespace_env(f"test-{uuid.uuid4().hex[:10]}").items():
         monkeypatch.setenv(name, value)
@@ -61,8 +64,9 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
                         "timeouts_s": {"home": 60.0, "perceive": 40.0, "cluster": 40.0, "render": 40.0,
                                        "grasp": 40.0, "execute": 90.0, "verify": 40.0, "unload": 90.0}},
         "rendering": {"render_on_target": False},
+        **({"grasp": {"weights": weights}} if weights else {}),
     })
-    with Stack(config=str(config), exclude=["recorder", "foxglove_bridge", "counting"],
+    with Stack(config=str(config), exclude=["recorder", "counting"],
                log_dir=tmp_path / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session, latest=("sim_clock", "sim_truth_logs"), queued=("cycle_events",))
         try:
