@@ -1,7 +1,7 @@
 """Perception-to-grasp latency through the real stack, and mean cycle time in simulated seconds.
 
     PYTHONPATH=. python benchmarks/bench_stack.py latency [--frames 40] [--scene crossed_pair]
-    PYTHONPATH=. python benchmarks/bench_stack.py cycle  [--seed 3] [--logs 3]
+    PYTHONPATH=. python benchmarks/bench_stack.py cycle  [--seed 3] [--logs 3] [--speed 2]
 
 latency: plant (real-time speed, so frames arrive as on the crane), perception, clustering,
 rendering (render_on_target) and grasp run as processes; for each grasp, the wall time from the
@@ -26,17 +26,17 @@ import numpy as np
 from runtime.launcher import Stack
 from schemas import codec, keys
 from sim.main_job import main as main_job
-from sim.main_job import namespace_env, run_config
+from sim.main_job import merge, namespace_env, parse_overrides, run_config
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def latency(args) -> None:
     out = ROOT / "out" / "bench_stack"
-    config = run_config(out / "latency.toml", {
+    config = run_config(out / "latency.toml", merge({
         "plant": {"scene": args.scene, "speed": 1.0},
         "rendering": {"render_on_target": True},
-    })
+    }, parse_overrides(args.set)))
     arrivals: dict[float, float] = {}
     latest_logs: list[float] = []
     latencies: list[float] = []
@@ -86,7 +86,8 @@ def latency(args) -> None:
 
 def cycle(args) -> None:
     out = ROOT / "out" / "bench_stack" / "cycle"
-    main_job(["--seed", str(args.seed), "--logs", str(args.logs), "--out", str(out)])
+    main_job(["--seed", str(args.seed), "--logs", str(args.logs), "--speed", str(args.speed), "--out", str(out)]
+             + [a for item in args.set for a in ("--set", item)])
     summary = json.loads((out / "summary.json").read_text())
     print(f"mean cycle time {summary['mean_cycle_time_sim_s']} s simulated over {summary['cycles']} "
           f"cycles ({summary['logs_loaded']} logs loaded, {summary['wall_time_s']} s wall)")
@@ -102,6 +103,10 @@ def main(argv=None) -> None:
     cyc = sub.add_parser("cycle")
     cyc.add_argument("--seed", type=int, default=3)
     cyc.add_argument("--logs", type=int, default=3)
+    cyc.add_argument("--speed", type=float, default=2.0, help="plant speed")
+    for p in (lat, cyc):
+        p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                       help="override a setting of config/sim.toml (repeatable)")
     args = ap.parse_args(argv)
     latency(args) if args.what == "latency" else cycle(args)
 

@@ -1,7 +1,7 @@
 """The main job: the whole stack as local processes, the plant on a random scene, every log it can
 load into the bunk, an MCAP recording, and a summary.
 
-    python -m sim.main_job [--seed N] [--logs K] [--speed S] [--timeout-s T]
+    python -m sim.main_job [--seed N] [--logs K] [--speed S] [--timeout-s T] [--set SECTION.KEY=VALUE]
 
 Writes out/main_job/summary.json (also printed), the scene it ran (scene.json), the services'
 logs (logs/) and the recorder's MCAP files (recordings/).
@@ -163,7 +163,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=int(time.time()) % 10000, help="scene seed (default: random)")
     ap.add_argument("--logs", type=int, default=None, help="at most this many logs in the scene")
-    ap.add_argument("--speed", type=float, default=0.0, help="plant speed (0 = as fast as possible)")
+    ap.add_argument("--speed", type=float, default=2.0,
+                    help="plant speed, x real time (the CAN bus runs in wall time: much faster and the "
+                         "crane gets its setpoints at too few per simulated second)")
     ap.add_argument("--timeout-s", type=float, default=1800.0, help="wall-clock limit")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",

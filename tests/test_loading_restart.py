@@ -24,10 +24,21 @@ from sim.scenes import table43_scene
 
 T = codec.msgtype
 ROOT = Path(__file__).resolve().parent.parent
-# The cycle states in which each victim is killed (it is what the cycle waits on there).
-VICTIMS = [("perception", "perceive"), ("grasp", "grasp"), ("trajectory", "execute"),
-           ("can_bridge", "execute"), ("coordinator", "execute")]
+# Each cycle kills these services in turn, each in a state where the cycle waits on it.
+ROUNDS = [[("perception", "perceive"), ("grasp", "render"), ("trajectory", "execute")],
+          [("can_bridge", "execute")],
+          [("coordinator", "execute")]]
 CYCLE_WALL_S = 45.0
+
+
+def kill_and_wait_back(stack: Stack, victim: str) -> None:
+    restarts = stack.processes[victim].restarts
+    stack.kill(victim)
+    deadline = time.monotonic() + 60.0
+    while stack.processes[victim].restarts == restarts and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert stack.processes[victim].restarts > restarts, f"the launcher did not restart {victim}"
+    stack.wait_live(victim, timeout=60.0)   # the new process's token (the old one went with it)
 
 
 def start_cycle(listener: Listener) -> None:
@@ -57,12 +68,12 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
     for name, value in namespace_env(f"test-{uuid.uuid4().hex[:10]}").items():
         monkeypatch.setenv(name, value)
     config = run_config(tmp_path / "stack.toml", {
-        "plant": {"speed": 2.0, "scene": "table43_01"},
+        "plant": {"speed": 4.0, "scene": "table43_01"},
         "cameras": {"grapple_rate_hz": 0.0, "width": 320, "height": 180},
-        # sim-time step timeouts long enough for a restart (seconds of wall time at speed 2)
+        # sim-time step timeouts long enough for a restart (a quarter of that in wall time at speed 4)
         "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1,
-                        "timeouts_s": {"home": 60.0, "perceive": 40.0, "cluster": 40.0, "render": 40.0,
-                                       "grasp": 40.0, "execute": 90.0, "verify": 40.0, "unload": 90.0}},
+                        "timeouts_s": {"home": 80.0, "perceive": 80.0, "cluster": 80.0, "render": 80.0,
+                                       "grasp": 80.0, "execute": 120.0, "verify": 80.0, "unload": 120.0}},
         "rendering": {"render_on_target": False},
         **({"grasp": {"weights": weights}} if weights else {}),
     })
@@ -71,25 +82,25 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
         listener = Listener(stack.session, latest=("sim_clock", "sim_truth_logs"), queued=("cycle_events",))
         try:
             outcomes = {}
-            for victim, state in VICTIMS:
+            for victims in ROUNDS:
                 reset_scene(listener, table43_scene(1, 0, 0), 0)
                 start_cycle(listener)
-                entered = next_event(listener, lambda e: e.to_state == state and e.kind == "transition",
-                                     CYCLE_WALL_S)
-                assert entered is not None, f"the cycle never reached {state} (before killing {victim})"
-                stack.kill(victim)
-                stack.wait_live(victim, timeout=60.0)
-                if victim == "coordinator":
-                    # back idle: the cycle it was running is gone; the next one runs to its end
-                    time.sleep(1.0)
+                for victim, state in victims:
+                    entered = next_event(listener, lambda e: e.to_state == state and e.kind == "transition",
+                                         CYCLE_WALL_S)
+                    assert entered is not None, f"the cycle never reached {state} (before killing {victim})"
+                    kill_and_wait_back(stack, victim)
+                if victims[-1][0] == "coordinator":
+                    # back idle: the cycle it was running is gone (the trajectory service still
+                    # finishes the lift it was given); a fresh scene's cycle runs to its end
+                    reset_scene(listener, table43_scene(1, 0, 0), 0)
                     start_cycle(listener)
                 done = next_event(listener, lambda e: e.kind == "done", CYCLE_WALL_S + 30.0)
-                assert done is not None, f"after killing {victim} in {state} the cycle neither ended nor aborted"
-                assert done.reason.startswith(("picked", "pick failed")), done.reason
-                outcomes[victim] = done.reason
-                # the load comes down for the next round: the next reset puts everything back
-            # the cycle resumed after most restarts (an abort is clean, but it should be rare)
-            resumed = [v for v, reason in outcomes.items() if reason.startswith("picked")]
-            assert len(resumed) >= len(VICTIMS) - 1, outcomes
+                killed = ", ".join(f"{v} in {st}" for v, st in victims)
+                assert done is not None, f"after killing {killed} the cycle neither ended nor aborted"
+                assert done.reason, f"after killing {killed} the cycle ended without a reason"
+                outcomes[killed] = done.reason
+            # an abort with its reason is clean, but after a restart the cycle should resume
+            assert all(reason.startswith("picked") for reason in outcomes.values()), outcomes
         finally:
             listener.close()
