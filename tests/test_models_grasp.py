@@ -178,7 +178,7 @@ def test_a_few_training_steps_reduce_the_loss_on_a_batch():
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(loss.item())
     assert losses[-1] < 0.5 * losses[0]
 
 

@@ -7,9 +7,11 @@ with `cameras.virtual` (the renderer the virtual rendering service uses) from a 
 3-5 m above the pile, then D435-like noise and missing-depth holes are added.
 
 Labels: every *top* log (no other log rests on it) is graspable; parallel touching top logs at
-the same height form one group and get one rectangle. A rectangle sits at the middle of the
-group's graspable part (the log length less the tong width and 10 %, thesis 3.3), its length
-side along the log axis (the grapple closes across the logs) and its width spanning the group.
+the same height form one group and get one rectangle. The rectangle covers the group's
+graspable part, centred on it: along the log axis the stretch all its logs share once each log
+loses the tong width and 10 % of its length (the shortening of thesis 3.3, which keeps grasps
+off the log ends), across the logs the whole group. Its length side runs along the log axis
+(the grapple closes across the logs), its width spans the group.
 Angle convention: `models.grasp.metrics` (counter-clockwise from image right, image y up); with
 a nadir camera of yaw psi_c (cameras.look_down_pose) a log of world yaw psi has image angle
 psi - psi_c (mod pi), and the grasp service inverts exactly that.
@@ -222,7 +224,7 @@ def world_grasps(scene: Scene) -> list[WorldGrasp]:
         xy = scene.centres[ref][:2] + s_mid * a + lat_mid * n
         top_z = max(_axis_height(scene, i, xy) + scene.diameters[i] / 2 for i in group)
         grasps.append(WorldGrasp(np.array([xy[0], xy[1], top_z]), (yaw + math.pi / 2) % math.pi - math.pi / 2,
-                                 0.5 * (hi - lo), lat_hi - lat_lo, tuple(group)))
+                                 hi - lo, lat_hi - lat_lo, tuple(group)))
     return grasps
 
 

@@ -25,12 +25,27 @@ def build_network(name: str, with_width: bool = False) -> torch.nn.Module:
         raise ValueError(f"unknown network {name!r}; choose from {sorted(NETWORKS)}") from None
 
 
-def load_network(path: Path | str) -> torch.nn.Module:
-    """A network in eval mode from a checkpoint written by models.grasp.train."""
+def load_network(path: Path | str, channels_last: bool = False) -> torch.nn.Module:
+    """A network in eval mode from a checkpoint written by models.grasp.train.
+
+    channels_last: NHWC weights, which oneDNN runs faster on CPU (benchmarks/bench_grasp_inference.py);
+    feed such a model through `maps_for` so the input matches.
+    """
     state = torch.load(Path(path), map_location="cpu", weights_only=True)
     model = build_network(state["network"])
     model.load_state_dict(state["state_dict"])
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
     return model.eval()
+
+
+def maps_for(model: torch.nn.Module, normalised_depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One (H, W) normalised depth image -> the raw quality, cos 2θ and sin 2θ maps."""
+    x = torch.from_numpy(np.ascontiguousarray(normalised_depth, dtype=np.float32))[None, None]
+    x = x.contiguous(memory_format=torch.channels_last)   # a no-op layout for a 1-channel input
+    with torch.no_grad():
+        out = model(x)
+    return tuple(o[0, 0].numpy() for o in out[:3])
 
 
 @dataclass(frozen=True)

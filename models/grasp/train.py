@@ -77,11 +77,17 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
 def train_one(network: str, data: GraspData, train_idx, val_idx, args, out: Path) -> dict:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    model = build_network(network).to(memory_format=torch.channels_last)
+    model = build_network(network)
+    if args.init:
+        state = torch.load(args.init, map_location="cpu", weights_only=True)
+        if state["network"] != network:
+            raise SystemExit(f"--init {args.init} holds a {state['network']} network, not {network}")
+        model.load_state_dict(state["state_dict"])
+    model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     out.mkdir(parents=True, exist_ok=True)
     history, best, started = [], None, time.monotonic()
-    for epoch in range(1, args.epochs + 1):
+    for epoch in range(args.first_epoch, args.epochs + 1):
         order = rng.permutation(train_idx)
         if args.images_per_epoch:
             order = order[: args.images_per_epoch]
@@ -125,6 +131,8 @@ def main(argv=None) -> None:
     ap.add_argument("--folds", type=int, default=0, help="K-fold cross-validation instead of one 90/10 split")
     ap.add_argument("--images-per-epoch", type=int, default=0, help="cap the images seen per epoch (0: all)")
     ap.add_argument("--no-augment", action="store_true")
+    ap.add_argument("--init", type=Path, help="start from this checkpoint's weights (continue a run)")
+    ap.add_argument("--first-epoch", type=int, default=1, help="number of the first epoch (when continuing)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)

@@ -9,7 +9,7 @@ import torch
 from cameras import PinholeCamera
 from crane.description import GRAPPLE
 from models.grasp.dataset import normalise_depth
-from models.grasp.inference import WEIGHTS_DIR, load_network, post_process
+from models.grasp.inference import WEIGHTS_DIR, load_network, maps_for, post_process
 from runtime import MalformedMessage, Service
 from schemas import codec
 
@@ -34,7 +34,7 @@ def main(argv=None):
     s = svc.settings
     torch.set_num_threads(s.threads)
     weights = Path(s.weights) if s.weights else WEIGHTS_DIR / "ours.pt"
-    model = load_network(weights)
+    model = load_network(weights, channels_last=s.channels_last)
     tong_width = s.tong_width or GRAPPLE.tong_width
     averager = ViewAverager(s.view_timeout_s)
     grasp_out = svc.publisher("grasp")
@@ -51,10 +51,7 @@ def main(argv=None):
             view = check_view(depth, camera, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), s.image_size)
         except (ValueError, codec.DecodeError) as exc:
             raise MalformedMessage(f"virtual_depth request {msg.request_id} view {msg.view_index}: {exc}") from None
-        x = torch.from_numpy(normalise_depth(view.depth))[None, None]
-        with torch.no_grad():
-            q, c, sn = (o[0, 0].numpy() for o in model(x))
-        image_grasp = post_process(q, c, sn, s.smoothing_sigma)
+        image_grasp = post_process(*maps_for(model, normalise_depth(view.depth)), s.smoothing_sigma)
         try:
             grasp = to_world(image_grasp, view, s.depth_window, tong_width)
             done = averager.add(msg.request_id, msg.cluster_id, msg.view_index, msg.view_count, grasp, svc.clock.now())

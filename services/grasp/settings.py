@@ -12,8 +12,9 @@ class Settings:
     image_size: int = 300
     # Gaussian smoothing of the quality and angle maps before the argmax (GG-CNN: 2 px).
     smoothing_sigma: float = 2.0
-    # Torch CPU threads for inference.
+    # Torch CPU threads for inference, and NHWC weights (faster with oneDNN on CPU).
     threads: int = 2
+    channels_last: bool = True
     # Depth at the grasp pixel: median of the valid pixels in this square window (odd, px).
     depth_window: int = 5
     # Views of one request (view_count > 1) are averaged once all arrived; a request still
