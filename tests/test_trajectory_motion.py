@@ -261,3 +261,13 @@ def test_executor_wait_only_step():
     assert first.grapple == [CLOSE] and first.phases == ["close"] and not first.done
     ticks = [ex.tick(10.0 + 0.02 * k, None) for k in range(1, 60)]
     assert not any(t.done for t in ticks[:44]) and ticks[-1].done   # 1 s of 20 ms ticks
+
+
+def test_near_the_base_the_lift_comes_down_to_what_the_crane_reaches(planner):
+    # at 2.75 m the boom cannot fold the grasp centre in to 2.2 m up: the lift stops lower, still clear
+    steps = planner.grasp(planner.home_joints, (2.75, 0.70, 0.2), 0.3)
+    lift = next(s for s in steps if s.phase == "lift")
+    top = planner.centre(lift.end)[2]
+    assert 0.2 + planner.settings.min_rise_m - 1e-6 <= top < planner.settings.lift_height_m
+    with pytest.raises(RefusedError, match="unreachable"):
+        planner.grasp(planner.home_joints, (1.0, 0.0, 0.2), 0.3)

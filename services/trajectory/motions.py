@@ -72,6 +72,17 @@ class MotionPlanner:
             p = ", ".join(f"{c:.2f}" for c in point)
             raise RefusedError(f"{what} ({p}) unreachable: {exc}") from None
 
+    def highest(self, xy, top: float, bottom: float, yaw: float, rotator_hint: float, what: str) -> np.ndarray:
+        """IK for the grasp centre above `xy` at height `top`, or as high below it as the crane
+        reaches, down to `bottom` (near the base the boom cannot fold a high point in)."""
+        heights = np.arange(top, bottom - 1e-9, -0.1) if top > bottom else np.array([top])
+        for h in heights:
+            try:
+                return as_vector(solve_grasp_ik((xy[0], xy[1], float(h)), yaw, rotator_hint).actuated())
+            except UnreachableError:
+                continue
+        return self.ik((xy[0], xy[1], top), yaw, rotator_hint, what)   # refused with the reason
+
     def vertical(self, qa, qb, depth: int = 0) -> list[np.ndarray]:
         """Joint waypoints after qa up to qb whose grasp centre stays on the straight line."""
         mid = 0.5 * (qa + qb)
@@ -112,9 +123,10 @@ class MotionPlanner:
         if not all(math.isfinite(v) for v in (x, y, z, yaw)):
             raise RefusedError(f"grasp target is not finite: ({x}, {y}, {z}), yaw {yaw}")
         at = self.ik((x, y, z - s.grasp_sink_m), yaw, current[4], "grasp point")
-        above = self.ik((x, y, z + s.approach_height_m), yaw, at[4], "above-target point")
-        lifted = self.ik((x, y, max(z + s.approach_height_m, s.lift_height_m)), yaw, at[4],
-                         "lift point")
+        above = self.highest((x, y), z + s.approach_height_m, z + s.min_rise_m, yaw, at[4],
+                             "above-target point")
+        lifted = self.highest((x, y), max(z + s.approach_height_m, s.lift_height_m), z + s.min_rise_m,
+                              yaw, at[4], "lift point")
         if not self.free.is_valid(above):
             raise RefusedError("above-target pose in collision: " + "; ".join(self.free.violations(above)))
         return [

@@ -48,6 +48,9 @@ class Settings:
     grasp_sink_m: float = 0.1
     # After the lift the grasp centre is at least this high above the ground, m.
     lift_height_m: float = 2.2
+    # Where the crane cannot reach that high (near the base), the above-target and lift points
+    # come down as far as this above the grasp point, m.
+    min_rise_m: float = 0.7
     # Over the bunk: the grasp centre this high above the bed for the transfer, then lowered to
     # drop_height_m above the bed before opening, m.
     bunk_transfer_height_m: float = 2.4
