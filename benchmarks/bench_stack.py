@@ -3,7 +3,8 @@
     PYTHONPATH=. python benchmarks/bench_stack.py latency [--frames 40] [--scene crossed_pair]
     PYTHONPATH=. python benchmarks/bench_stack.py cycle  [--seed 3] [--logs 3] [--speed 2]
 
-latency: plant (real-time speed, so frames arrive as on the crane), perception, clustering,
+latency: plant (real-time speed, so frames arrive as on the crane), CAN bridge (joint_states
+for the camera pose), perception, clustering,
 rendering (render_on_target) and grasp run as processes; for each grasp, the wall time from the
 arrival on Zenoh of the camera frame behind it to the grasp's arrival. The frame is the one whose
 stamp the latest `logs` message before the grasp carries (perception stamps logs with the frame's
@@ -42,7 +43,7 @@ def latency(args) -> None:
     latencies: list[float] = []
     lock = threading.Lock()
     with Stack(config=str(config), env=namespace_env(f"benchstack-{uuid.uuid4().hex[:6]}"),
-               only=["plant", "perception", "clustering", "rendering", "grasp"],
+               only=["plant", "can_bridge", "perception", "clustering", "rendering", "grasp"],
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         zs = stack.session
 
