@@ -41,3 +41,7 @@ class CameraSettings:
     grapple_window_m: float = 2.2     # metric width of the crop around the grapple centre
     renderer: str = "tiny"            # "tiny" (CPU TinyRenderer) or "egl" (pybullet EGL plugin)
     render_far_m: float = 40.0        # far clip plane of the renderer
+
+
+# the name every service settings module exports (tests/test_config_file.py)
+Settings = PlantSettings
