@@ -201,6 +201,12 @@ def table52(args) -> None:
         plant.close()
     true, counted = sum(c["true"] for c in cycles), sum(c["counted"] for c in cycles)
     error_pct = 100.0 * abs(counted - true) / max(true, 1)
+    # The branch counts 0..3 (thesis 5.2); a bigger load in the plant cannot be counted right.
+    loads = [a for c in cycles for a in c["attempts"]]
+    big = [a for a in loads if a["true"] > 3]
+    true_small = sum(a["true"] for a in loads if a["true"] <= 3)
+    counted_small = sum(a["counted"] for a in loads if a["true"] <= 3)
+    error_small_pct = 100.0 * abs(counted_small - true_small) / max(true_small, 1)
     lines = ["# Table 5.2 in the plant: log inventory counting over 5 loading cycles", "",
              "In-process plant-driven cycles (`python -m sim.eval_counting table52`): grasp the topmost",
              "log, carry to the bunk, face the camera, count the load just before dropping it.",
@@ -212,8 +218,12 @@ def table52(args) -> None:
     lines += [f"| total | | {sum(len(c['attempts']) for c in cycles)} | {true} | {counted} | 50 / 52 |", "",
               f"Total count error {error_pct:.1f} % (thesis 4 %); loads counted right: "
               f"{sum(a['true'] == a['counted'] for c in cycles for a in c['attempts'])} of "
-              f"{sum(len(c['attempts']) for c in cycles)}."]
-    write("table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct}, lines)
+              f"{sum(len(c['attempts']) for c in cycles)}.",
+              f"Loads of more than 3 logs (beyond the network's 0..3 classes): {len(big)} "
+              f"({[a['true'] for a in big]} logs); without them {counted_small} counted for "
+              f"{true_small} true, error {error_small_pct:.1f} %."]
+    write("table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct,
+                      "loads_over_3": len(big), "error_pct_loads_up_to_3": error_small_pct}, lines)
 
 
 def main(argv=None):

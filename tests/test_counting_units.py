@@ -10,7 +10,7 @@ from models.counting.unet import UNet
 from schemas import codec
 from services.counting.frames import frame_arrays, grapple_state
 
-H = W = 64
+H = W = 128   # the branches' flattened 4x4 layout needs the trained size
 
 
 def frame(rgb=None, depth=None, rgb_encoding="rgb8"):
@@ -20,7 +20,7 @@ def frame(rgb=None, depth=None, rgb_encoding="rgb8"):
                else codec.image_from_array(rgb[..., 0], "mono8"))
     return codec.msgtype("loader_msgs/msg/RgbdFrame")(
         header=codec.header(12.5, "camera_optical_frame"), rgb=rgb_img,
-        depth=codec.image_from_array(depth, "32FC1"), info=codec.camera_info(W, H, 50, 50, 31.5, 31.5))
+        depth=codec.image_from_array(depth, "32FC1"), info=codec.camera_info(W, H, 100, 100, (W - 1) / 2, (H - 1) / 2))
 
 
 def test_opening_mapping_matches_thesis_range():
@@ -85,6 +85,20 @@ def test_pipeline_estimate_is_consistent():
     assert -72.8 <= est.opening_cm <= 146.2 and 0.0 <= est.opening_confidence <= 1.0
 
 
+def test_onnx_runtime_gives_the_torch_answers():
+    torch.manual_seed(1)
+    nets = (UNet().eval(), counting_branch().eval(), opening_branch().eval())
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
+    depth = rng.uniform(3, 6, (H, W)).astype(np.float32)
+    fast, slow = CountingPipeline(*nets, backend="onnx"), CountingPipeline(*nets, backend="torch")
+    classes_fast, probs_fast = fast.segment(rgb, depth)
+    classes_slow, probs_slow = slow.segment(rgb, depth)
+    assert np.allclose(probs_fast, probs_slow, atol=1e-4)
+    for a, b in zip(fast.branches(depth, classes_slow), slow.branches(depth, classes_slow)):
+        assert np.allclose(a, b, atol=1e-3)
+
+
 def test_frame_arrays_accepts_a_good_frame():
     depth = np.full((H, W), 5.0, np.float32)
     depth[0, 0] = np.nan
@@ -96,7 +110,7 @@ def test_frame_arrays_accepts_a_good_frame():
     (dict(rgb_encoding="bgr8"), "rgb encoding"),
     (dict(rgb_encoding="mono8"), "rgb encoding"),
     (dict(depth=np.full((H, W), np.nan, np.float32)), "no finite"),
-    (dict(depth=np.full((H, 32), 5.0, np.float32)), "depth is 32x64"),
+    (dict(depth=np.full((H, 32), 5.0, np.float32)), "depth is 32x128"),
 ])
 def test_frame_arrays_refuses_malformed_frames(bad, message):
     with pytest.raises(ValueError, match=message):
@@ -104,8 +118,8 @@ def test_frame_arrays_refuses_malformed_frames(bad, message):
 
 
 def test_frame_arrays_refuses_wrong_size_and_truncated_data():
-    with pytest.raises(ValueError, match="the networks take 128x128"):
-        frame_arrays(frame(), 128, 128)
+    with pytest.raises(ValueError, match="the networks take 64x64"):
+        frame_arrays(frame(), 64, 64)
     f = frame()
     f.depth.data = f.depth.data[:-4]
     with pytest.raises(ValueError, match="do not match"):

@@ -3,10 +3,14 @@
 Used by the counting service and the evaluation, so both run exactly the same code. The branches
 also see the mirrored frame (a grapple mirrored left-right has the same opening and count): the
 two answers are averaged, and their disagreement is what the opening confidence reports.
+Inference runs in onnxruntime (the torch networks exported in memory, once per input shape):
+on this 2-core CPU it is 3-5x faster than eager torch for these small networks.
 """
 from __future__ import annotations
 
+import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,33 +58,73 @@ def load_network(path: Path) -> torch.nn.Module:
     return net.eval()
 
 
+class Runner:
+    """A torch network as a numpy function: onnxruntime (exported per input shape) or torch."""
+
+    def __init__(self, net: torch.nn.Module, backend: str = "onnx", threads: int = 1):
+        if backend not in ("onnx", "torch"):
+            raise ValueError(f"backend must be 'onnx' or 'torch', got {backend!r}")
+        self.net, self.backend, self.threads = net.eval(), backend, threads
+        self.sessions: dict[tuple, object] = {}
+
+    def _session(self, arrays):
+        shapes = tuple(a.shape for a in arrays)
+        if shapes not in self.sessions:
+            import onnxruntime as ort
+            names = [f"input{i}" for i in range(len(arrays))]
+            buffer = io.BytesIO()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(self.net, tuple(torch.from_numpy(a) for a in arrays), buffer,
+                                  input_names=names, dynamo=False)
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = self.threads
+            options.inter_op_num_threads = 1
+            self.sessions[shapes] = (names, ort.InferenceSession(
+                buffer.getvalue(), options, providers=["CPUExecutionProvider"]))
+        return self.sessions[shapes]
+
+    def __call__(self, *arrays: np.ndarray) -> np.ndarray:
+        arrays = [np.ascontiguousarray(a, dtype=np.float32) for a in arrays]
+        if self.backend == "torch":
+            with torch.inference_mode():
+                return self.net(*(torch.from_numpy(a) for a in arrays)).numpy()
+        names, session = self._session(arrays)
+        return session.run(None, dict(zip(names, arrays)))[0]
+
+
+def softmax(logits: np.ndarray, axis: int) -> np.ndarray:
+    e = np.exp(logits - logits.max(axis=axis, keepdims=True))
+    return e / e.sum(axis=axis, keepdims=True)
+
+
 class CountingPipeline:
-    def __init__(self, unet: UNet, counting: Branch, opening: Branch):
-        self.unet, self.counting, self.opening = unet.eval(), counting.eval(), opening.eval()
+    def __init__(self, unet: UNet, counting: Branch, opening: Branch, backend: str = "onnx",
+                 threads: int = 1):
+        self.unet, self.counting, self.opening = (Runner(n, backend, threads) for n in (unet, counting, opening))
         self.depth_only = unet.in_channels == 1
 
     @classmethod
-    def load(cls, weights_dir: Path = WEIGHTS_DIR, unet_file: str = "unet_rgbd.pt") -> "CountingPipeline":
+    def load(cls, weights_dir: Path = WEIGHTS_DIR, unet_file: str = "unet_rgbd.pt",
+             backend: str = "onnx", threads: int = 1) -> "CountingPipeline":
         weights_dir = Path(weights_dir)
         return cls(load_network(weights_dir / unet_file), load_network(weights_dir / "counting.pt"),
-                   load_network(weights_dir / "opening.pt"))
+                   load_network(weights_dir / "opening.pt"), backend, threads)
 
-    @torch.inference_mode()
     def segment(self, rgb: np.ndarray | None, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Class map (H, W) uint8 and the per-pixel softmax (3, H, W)."""
         x = unet_input(None if self.depth_only else rgb, depth)
-        probs = torch.softmax(self.unet(torch.from_numpy(x)[None]), dim=1)[0].numpy()
+        probs = softmax(self.unet(x[None])[0], axis=0)
         return probs.argmax(0).astype(np.uint8), probs
 
-    @torch.inference_mode()
     def branches(self, depth: np.ndarray, classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Count probabilities (2, 4) and openings in cm (2,), for the frame and its mirror."""
         log_img, log_dist = branch_input(depth, classes == LOGS)
         all_img, all_dist = branch_input(depth, classes != BACKGROUND)
-        logs = torch.from_numpy(np.stack([log_img, log_img[:, :, ::-1]]).copy())
-        grapple = torch.from_numpy(np.stack([all_img, all_img[:, :, ::-1]]).copy())
-        count_p = torch.softmax(self.counting(logs, torch.tensor([log_dist] * 2)), dim=1).numpy()
-        opening = self.opening(grapple, torch.tensor([all_dist] * 2))[:, 0].numpy()
+        logs = np.stack([log_img, log_img[:, :, ::-1]])
+        grapple = np.stack([all_img, all_img[:, :, ::-1]])
+        count_p = softmax(self.counting(logs, np.full(2, log_dist, np.float32)), axis=1)
+        opening = self.opening(grapple, np.full(2, all_dist, np.float32))[:, 0]
         return count_p, unit_to_opening(opening)
 
     def estimate(self, rgb: np.ndarray | None, depth: np.ndarray) -> Estimate:

@@ -197,6 +197,11 @@ def train_branch(args, target: str):
     net = counting_branch() if target == "counting" else opening_branch()
     if args.init:
         net.load_state_dict(load_network(args.init).state_dict())
+    if args.no_dropout:
+        # Dropout before a regression output leaves eval-mode outputs biased (variance shift).
+        for module in net.modules():
+            if isinstance(module, torch.nn.Dropout):
+                module.p = 0.0
     span = OPENING_MAX_CM - OPENING_MIN_CM
 
     def step(net, batch):
@@ -217,6 +222,7 @@ def train_branch(args, target: str):
                f"val_{metric[0]}": best[f"val_{metric[0]}"],
                "masks": "true" if args.true_masks else f"predicted by {args.unet}",
                "init": str(args.init) if args.init else "random", "lr": args.lr, "cosine": args.cosine,
+               "dropout": not args.no_dropout,
                "train_images": len(train_idx), "val_images": len(val_idx), "history": history}
     finish(summary, target, [("loss", "loss"), metric], f"{target} branch")
 
@@ -236,6 +242,7 @@ def main(argv=None):
     p.add_argument("--unet", default="unet_rgbd.pt", help="U-Net whose masks the branches train on")
     p.add_argument("--depth-only", action="store_true", help="1-channel U-Net (thesis 6.2)")
     p.add_argument("--init", type=Path, help="start from these weights (a depth-only U-Net widens to RGB-D)")
+    p.add_argument("--no-dropout", action="store_true", help="branches: train without dropout")
     p.add_argument("--cosine", action="store_true", help="cosine learning-rate decay to 0 over the epochs")
     p.add_argument("--true-masks", action="store_true", help="branches on truth masks instead")
     p.add_argument("--epochs", type=int, default=12)

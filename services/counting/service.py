@@ -19,7 +19,7 @@ def main(argv=None):
     s = svc.settings
     torch.set_num_threads(s.threads)
     weights = Path(s.weights_dir) if Path(s.weights_dir).is_absolute() else ROOT / s.weights_dir
-    pipeline = CountingPipeline.load(weights, s.unet_file)
+    pipeline = CountingPipeline.load(weights, s.unet_file, threads=s.threads)
     out = svc.publisher("grapple_state")
 
     def on_frame(frame):
