@@ -5,6 +5,7 @@ import sys
 import time
 
 import pytest
+import zenoh
 from hypothesis import given, settings, strategies as st
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -12,7 +13,8 @@ from mcap_ros2.decoder import DecoderFactory
 from runtime.recording import McapWriter, read, recover
 from schemas import codec, keys
 from tests import procs
-from tests.recording_helpers import command, config_with, depth_image, encoded, wait_detail, wait_matched
+from tests.recording_helpers import (command, config_with, depth_image, encoded, health_detail, wait_detail,
+                                     wait_matched)
 
 
 def decoded_with_mcap_ros2(path):
@@ -92,7 +94,8 @@ def test_recorder_writes_payloads_as_received_and_counts_what_it_ignores(tmp_pat
     try:
         with recorder as proc:
             cmd_pub = z.declare_publisher(keys.lookup("cycle_command").expr)
-            image_pub = z.declare_publisher(keys.lookup("grasp_quality").expr)
+            image_pub = z.declare_publisher(keys.lookup("grasp_quality").expr,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
             stray = z.declare_publisher("loader/not/in/the/table")
             unrecorded = z.declare_publisher(keys.lookup("sim_truth_segmentation").expr)
             for pub in (cmd_pub, image_pub, stray, unrecorded):
@@ -129,13 +132,16 @@ def test_kill_9_then_recover_keeps_every_chunk_written(tmp_path, zenoh_ns, wall_
     z = procs.session()
     try:
         with recorder as proc:
-            pub = z.declare_publisher(keys.lookup("grasp_quality").expr)
+            pub = z.declare_publisher(keys.lookup("grasp_quality").expr,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
             wait_matched(pub)
             sent = [encoded(depth_image(i, float(i))) for i in range(12)]
             for payload in sent:
                 pub.put(payload)
             wait_detail(z, "recorder", "written", len(sent))
-            time.sleep(0.6)        # past chunk_max_age_s: the last chunk is on disk
+            deadline = time.monotonic() + 15   # past chunk_max_age_s the last chunk goes to disk
+            while int(health_detail(z, "recorder")["open_chunk_bytes"]) and time.monotonic() < deadline:
+                time.sleep(0.1)
             proc.kill()
             proc.wait()
     finally:
@@ -157,7 +163,8 @@ def test_recorder_rotates_by_size_and_every_file_is_finished(tmp_path, zenoh_ns,
     z = procs.session()
     try:
         with recorder:
-            pub = z.declare_publisher(keys.lookup("grasp_quality").expr)
+            pub = z.declare_publisher(keys.lookup("grasp_quality").expr,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
             wait_matched(pub)
             sent = [encoded(depth_image(i, float(i))) for i in range(8)]   # 8 x 300 KB
             for payload in sent:

@@ -160,6 +160,11 @@ class McapWriter:
         if len(self._chunk) >= self._chunk_size:
             self.close_chunk()
 
+    @property
+    def open_chunk_bytes(self) -> int:
+        """Bytes written to the open chunk but not yet to disk (lost if the process dies now)."""
+        return len(self._chunk)
+
     def chunk_age(self) -> float:
         """Seconds since the open chunk got its first message (0 when none is open)."""
         return time.monotonic() - self._chunk_opened if self._chunk else 0.0

@@ -21,7 +21,8 @@ class RecorderService(Service):
             w = self.recorder.writer
             msg.detail = (f"dropped={c.dropped} ignored={c.ignored} unrecorded={c.unrecorded} "
                           f"written={c.written} write_errors={c.write_errors} files={len(w.files)} "
-                          f"queued_bytes={self.recorder.queued_bytes} file={w.current.path}")
+                          f"queued_bytes={self.recorder.queued_bytes} open_chunk_bytes={w.current.open_chunk_bytes} "
+                          f"file={w.current.path}")
         return msg
 
 
