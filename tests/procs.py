@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from runtime import config as cfg
+from runtime.health import health
 from runtime.session import open_session
 from schemas import codec, keys
 
@@ -89,8 +90,4 @@ def typed_pub(zsession, name: str, **fields):
 
 
 def query_health(zsession, service: str, timeout: float = 2.0):
-    key = keys.lookup("health")
-    for reply in zsession.get(key.format(service=service), timeout=timeout):
-        if reply.ok is not None:
-            return codec.decode(reply.ok.payload.to_bytes(), key.msgtype)
-    return None
+    return health(zsession, service, timeout)
