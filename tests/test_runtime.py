@@ -2,6 +2,7 @@ import dataclasses
 import time
 
 import pytest
+import zenoh
 from hypothesis import given, settings, strategies as st
 
 from runtime import config as cfg
@@ -98,13 +99,16 @@ def test_service_over_real_zenoh(zenoh_ns, wall_config):
             event = inbox.get(timeout=10)
             assert event.to_state == "echo:start" and event.cycle == 7
             # garbage, a truncated message and an unusable message: counted, never fatal
-            raw = z.declare_publisher(keys.lookup("cycle_command").expr)
+            raw = z.declare_publisher(keys.lookup("cycle_command").expr,
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
             raw.put(b"\x00\x01garbage")
             raw.put(bytes(codec.encode(command("start")).obj)[:9])
             send(command(""))
             send(command("stop", 8))
             assert inbox.get(timeout=10).to_state == "echo:stop"
-            health = procs.query_health(z, "echo")
+            deadline = time.monotonic() + 10   # two publishers: their samples may interleave
+            while (health := procs.query_health(z, "echo")).messages_in < 5 and time.monotonic() < deadline:
+                time.sleep(0.1)
             assert health.service == "echo" and health.status == "ok"
             assert health.messages_in == 5 and health.malformed == 3 and health.messages_out == 2
             assert proc.poll() is None
