@@ -11,6 +11,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import zenoh
+
 from runtime import config as cfg
 from runtime.health import health
 from runtime.session import open_session
@@ -85,7 +87,9 @@ def typed_sub(zsession, name: str, **fields):
 
 def typed_pub(zsession, name: str, **fields):
     key = keys.lookup(name)
-    pub = zsession.declare_publisher(key.format(**fields) if fields else key.expr)
+    # tests want every message delivered, even on a loaded host
+    pub = zsession.declare_publisher(key.format(**fields) if fields else key.expr,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
     return lambda msg: pub.put(codec.encode(msg).obj)
 
 
