@@ -102,3 +102,22 @@ def test_view_averager_waits_for_every_view_and_expires():
 def test_quality_image_scaling():
     img = quality_image(np.array([[-0.5, 0.0, 0.5, 1.0, 2.0, np.nan]]))
     assert img.dtype == np.uint8 and img.tolist() == [[0, 0, 128, 255, 255, 0]]
+
+
+def test_shipped_network_grasps_a_clean_single_log_along_its_axis():
+    """The whole pure chain with the shipped weights: render, normalise, network, post-process, eq. 2.5."""
+    from models.grasp.dataset import normalise_depth
+    from models.grasp.inference import WEIGHTS_DIR, load_network, maps_for, post_process
+    model = load_network(WEIGHTS_DIR / "ours.pt", channels_last=True)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        yaw, centre = rng.uniform(-math.pi, math.pi), np.array([*rng.uniform(-2, 2, 2), 0.15])
+        logs = Cylinders.from_rpy([centre], [[0, 0, yaw]], [2.5], [0.3])
+        position, rotation = look_down_pose(centre, 3.0, yaw - 0.79)
+        view = view_of(logs, position, rotation)
+        g = to_world(post_process(*maps_for(model, normalise_depth(view.depth))), view)
+        axis = np.array([math.cos(yaw), math.sin(yaw)])
+        rel = g.position[:2] - centre[:2]
+        assert abs(axis[0] * rel[1] - axis[1] * rel[0]) < 0.15          # on the log
+        assert abs(axis @ rel) < (0.9 * 2.5 - 0.22) / 2                 # within its graspable part
+        assert angle_difference(g.yaw, yaw) < math.radians(15)

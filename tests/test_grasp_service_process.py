@@ -43,6 +43,10 @@ def test_grasp_service_answers_virtual_depth_and_refuses_malformed(zenoh_ns, wal
             position, rotation = look_down_pose(centre, 3.0, yaw - 0.79)     # as the rendering service aims
             depth = render_depth(CAM, position, rotation, logs)
             send(virtual_depth(depth[:200], position, rotation, request_id=1))              # wrong size
+            deadline = time.monotonic() + 10     # the runtime logs malformed input once a second per key
+            while procs.query_health(z, "grasp").malformed < 1 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(1.1)
             send(virtual_depth(np.full_like(depth, np.nan), position, rotation, request_id=2))   # all NaN
             send(virtual_depth(depth, position, rotation, request_id=41, cluster_id=9))
             g = grasps.get(timeout=20)
@@ -68,6 +72,6 @@ def test_grasp_service_answers_virtual_depth_and_refuses_malformed(zenoh_ns, wal
             health = procs.query_health(z, "grasp")
             assert health.malformed == 2 and health.errors == 0
             assert proc.poll() is None
-        assert "300x300" in proc.output and "no valid pixel" in proc.output
+        assert "300x300" in proc.output and "no valid pixel" in proc.output, proc.output[-3000:]
     finally:
         z.close()
