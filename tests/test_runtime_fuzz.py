@@ -40,18 +40,18 @@ def test_fuzzed_payloads_are_counted_and_never_fatal(zenoh_ns, wall_config):
             send()
             raw.put(VALID)  # still serving after all that
             deadline = time.monotonic() + 20
-            health = None
             while time.monotonic() < deadline:
+                # arrivals are counted at once, outcomes once the worker has judged them
                 health = procs.query_health(z, "echo")
-                if health and health.messages_in == len(sent) + 1:
+                dropped = int(health.detail.split("dropped=")[1])
+                judged = health.malformed + health.errors + dropped + inbox.qsize()
+                if health.messages_in == len(sent) + 1 and judged == health.messages_in:
                     break
                 time.sleep(0.2)
             assert health.messages_in == len(sent) + 1
-            answered = inbox.qsize()
             # every input was either answered or counted as malformed / an error / dropped
-            dropped = int(health.detail.split("dropped=")[1])
-            assert health.malformed + health.errors + dropped + answered == health.messages_in
+            assert judged == health.messages_in
             assert health.malformed > len(sent) // 2
-            assert answered >= 1 and proc.poll() is None
+            assert inbox.qsize() >= 1 and proc.poll() is None
     finally:
         z.close()

@@ -54,19 +54,24 @@ def plan_path(model: CollisionModel, start, goal, *, planner: str = "rrtconnect"
         bounds.setLow(i, lo)
         bounds.setHigh(i, hi)
     space.setBounds(bounds)
-    setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: model.is_valid([s[i] for i in range(len(JOINTS))]))
-    setup.getSpaceInformation().setStateValidityCheckingResolution(resolution)
-    setup.setStartAndGoalStates(_state(space, start), _state(space, goal))
-    info = setup.getSpaceInformation()
-    setup.setPlanner(og.RRTstar(info) if planner == "rrtstar" else og.RRTConnect(info))
-    solved = setup.solve(time_s)
-    if not solved or str(setup.getLastPlannerStatus()) != "Exact solution":
-        raise PlanningError(f"{planner} found no collision-free path in {time_s} s "
-                            f"({setup.getLastPlannerStatus()})")
-    setup.simplifySolution(min(0.2, time_s))
-    path = setup.getSolutionPath()
-    points = np.array([[path.getState(k)[i] for i in range(len(JOINTS))]
-                       for k in range(path.getStateCount())])
-    points[0], points[-1] = start, goal
-    return points
+    for _attempt in range(3):
+        setup = og.SimpleSetup(space)
+        setup.setStateValidityChecker(lambda s: model.is_valid([s[i] for i in range(len(JOINTS))]))
+        setup.getSpaceInformation().setStateValidityCheckingResolution(resolution)
+        setup.setStartAndGoalStates(_state(space, start), _state(space, goal))
+        info = setup.getSpaceInformation()
+        setup.setPlanner(og.RRTstar(info) if planner == "rrtstar" else og.RRTConnect(info))
+        solved = setup.solve(time_s)
+        if not solved or str(setup.getLastPlannerStatus()) != "Exact solution":
+            raise PlanningError(f"{planner} found no collision-free path in {time_s} s "
+                                f"({setup.getLastPlannerStatus()})")
+        setup.simplifySolution(min(0.2, time_s))
+        path = setup.getSolutionPath()
+        points = np.array([[path.getState(k)[i] for i in range(len(JOINTS))]
+                           for k in range(path.getStateCount())])
+        points[0], points[-1] = start, goal
+        # OMPL checks edges at its own resolution; a thin contact can slip between its samples,
+        # so every edge is checked again densely before the path is trusted
+        if all(straight_is_valid(model, a, b, step=0.005) for a, b in zip(points[:-1], points[1:])):
+            return points
+    raise PlanningError(f"{planner}: every path found grazed an obstacle between OMPL's checks")
