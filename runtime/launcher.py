@@ -27,6 +27,7 @@ import yaml
 from schemas import keys
 
 from . import config as cfg
+from .processes import terminate
 from .session import open_session
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -205,13 +206,9 @@ class Stack:
     def _terminate(self, process: Process, grace: float = 15.0) -> int | None:
         if not process.alive():
             return process.proc.returncode if process.proc else None
-        process.signal(signal.SIGTERM)
-        try:
-            return process.proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            self.echo(f"launcher: {process.spec.name} ignored SIGTERM for {grace:.0f} s; killing it")
-            process.signal(signal.SIGKILL)
-            return process.proc.wait()
+        if not terminate(process.proc, grace):
+            self.echo(f"launcher: {process.spec.name} ignored SIGTERM for {grace:.0f} s; killed it")
+        return process.proc.returncode
 
     def stop(self) -> dict[str, int | None]:
         self._stopping.set()

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import queue
 import sys
 import time
@@ -75,14 +74,13 @@ def run_config(path: Path, overrides: dict[str, dict], base: Path = ROOT / "conf
 
 
 def namespace_env(namespace: str) -> dict[str, str]:
-    """Run a stack in its own Zenoh namespace (the launcher's own session reads this process's
-    environment, every service it starts gets it) and on its own simulated CAN bus: udp_multicast
+    """Run a stack in its own Zenoh namespace (the launcher's session and every service it starts
+    get it through Stack(env=...)) and on its own simulated CAN bus: udp_multicast
     is not namespaced, so two stacks on one group and port would drive each other's crane."""
     seed = int(hashlib.sha1(namespace.encode()).hexdigest(), 16)
     env = {"LOADER_ZENOH_NAMESPACE": namespace,
            "LOADER_CAN_CHANNEL": f"239.76.{1 + seed % 254}.{1 + (seed >> 8) % 254}",
            "LOADER_CAN_PORT": str(30000 + (seed >> 16) % 30000)}
-    os.environ.update(env)
     return env
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
-import signal
 import subprocess
 import sys
 import tempfile
@@ -15,6 +14,7 @@ import zenoh
 
 from runtime import config as cfg
 from runtime.health import health
+from runtime.processes import terminate
 from runtime.session import open_session
 from schemas import codec, keys
 
@@ -58,14 +58,8 @@ def running(module: str, *args: str, service: str | None = None, zsession=None,
     finally:
         if own:
             zsession.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-                raise AssertionError(f"{module} did not stop within 15 s of SIGTERM")
+        if not terminate(proc):
+            raise AssertionError(f"{module} did not stop within 15 s of SIGTERM")
         log.seek(0)
         output = log.read()
         log.close()

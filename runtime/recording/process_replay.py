@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,7 @@ from typing import Any, Literal
 import numpy as np
 
 from runtime import config as cfg
+from runtime.processes import terminate
 from runtime.session import open_session
 from schemas import codec, keys
 
@@ -282,13 +282,7 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
             sub.undeclare()
     finally:
         session.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        terminate(proc)
         log.seek(0)
         output = log.read()
         log.close()
