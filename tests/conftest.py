@@ -1,4 +1,3 @@
-import os
 import sys
 import uuid
 from pathlib import Path

@@ -106,3 +106,10 @@ def test_unknown_or_wrong_password_is_not_served(router):
         assert drain(inbox, 0.5) == []
     finally:
         bridge.close()
+
+
+def test_router_refuses_a_missing_configuration_with_its_path(tmp_path):
+    missing = tmp_path / "nope.json5"
+    result = subprocess.run([sys.executable, "-m", "runtime.router", str(missing)], cwd=ROOT,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode != 0 and f"{missing} not found" in result.stderr

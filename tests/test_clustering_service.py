@@ -3,7 +3,6 @@ import time
 
 import pytest
 
-from schemas import codec
 from tests import procs
 from tests.test_clustering_piles import log_array, make_log
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from schemas import codec
-from schemas.canopen import CanBusSettings
 from sim.plant.plant import HOME
 from tests.procs import running, session, typed_pub, typed_sub
 

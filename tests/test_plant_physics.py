@@ -5,7 +5,6 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from crane import description as desc
 from crane.kinematics import solve_grasp_ik
 from sim.plant.plant import (BUNK_ID, CRANE_ID, GRAPPLE_CLASS, GRAPPLE_CLOSE, GRAPPLE_OPEN,
                              HELD_LOG_CLASS, Plant)

@@ -12,7 +12,7 @@ from services.trajectory.executor import Executor
 from services.trajectory.motions import CLOSE, OPEN, MotionPlanner, RefusedError, Step
 from services.trajectory.planner import PlanningError, plan_path
 from services.trajectory.settings import Settings
-from services.trajectory.timing import Limits, TimingError, time_path
+from services.trajectory.timing import TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
 

@@ -90,7 +90,6 @@ class Scene:
         if interp[k] > best:
             best, slope = float(interp[k]), float((hb[0, k[1]] - ha[k[0], 0]) / (sb[0, k[1]] - sa[k[0], 0]))
         slope = max(-math.tan(max_pitch), min(math.tan(max_pitch), slope))
-        line = best + slope * s
         # every log under its footprint is covered by it (it came down from above)
         below = np.isfinite(heights[1:]).any(axis=1)
         self.centres.append(np.array([x, y, best]))

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import torch
 from tqdm import tqdm
 
 from .dataset import augment, draw_maps, normalise_depth
-from .inference import NETWORKS, build_network, evaluate_predictions, predict_maps
+from .inference import NETWORKS, build_network, evaluate_predictions
 from .storage import GraspData, load_data, split_indices
 
 
