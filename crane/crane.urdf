@@ -132,14 +132,18 @@
   </joint>
   <link name="tong_left_link">
     <inertial>
-      <origin xyz="0 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
+      <origin xyz="-0.09000000000000004 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
       <mass value="15.0"/>
-      <inertia ixx="1.279" ixy="0" ixz="0" iyy="0.625521" iyz="0.499711" izz="0.77448"/>
+      <inertia ixx="1.279" ixy="0" ixz="1.38778e-17" iyy="1.11152" iyz="0.499711" izz="1.26048"/>
     </inertial>
-    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
-    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="-0.27 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="-0.27 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="-0.27 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="-0.27 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0.09 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0.09 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0.09 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0.09 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
   </link>
   <joint name="tong_left" type="revolute">
     <origin xyz="0 0.22 0.28" rpy="0 0 0"/>
@@ -150,14 +154,18 @@
   </joint>
   <link name="tong_right_link">
     <inertial>
-      <origin xyz="0 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
+      <origin xyz="-0.09000000000000001 -0.12423218269013896 0.42681939706009814" rpy="0 0 0"/>
       <mass value="15.0"/>
-      <inertia ixx="1.279" ixy="0" ixz="0" iyy="0.625521" iyz="0.499711" izz="0.77448"/>
+      <inertia ixx="1.279" ixy="0" ixz="0" iyy="1.11152" iyz="0.499711" izz="1.26048"/>
     </inertial>
-    <visual><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
-    <visual><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
-    <collision><origin xyz="0 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0.09 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0.09 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="0.09 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="0.09 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="-0.27 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="-0.27 0.065 0.2" rpy="1.5707963267948966 -1.2565644277105583 1.5707963267948966"/><geometry><box size="0.420595 0.06 0.22"/></geometry></collision>
+    <visual><origin xyz="-0.27 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry><material name="grapple"/></visual>
+    <collision><origin xyz="-0.27 -0.227 0.55" rpy="-1.5707963267948966 -0.3977708486640146 -1.5707963267948966"/><geometry><box size="0.774465 0.06 0.22"/></geometry></collision>
   </link>
   <joint name="tong_right" type="revolute">
     <origin xyz="0 -0.22 0.28" rpy="0 0 3.141592653589793"/>

@@ -79,12 +79,19 @@ class GrappleGeometry:
     closed (tong angle 0); opening turns each tong outward about its pivot. The opening is the
     tip-to-tip distance across the hinge axis, negative when the tips have crossed (the tongs
     interleave), as in the thesis' -72.8..146.2 cm range.
+
+    The tongs interleave as a 2 + 1 grapple's do: the left tong is two fingers near the ends of the
+    jaw, the right one finger between them. The 0.64 m the fingers span along the hinge axis is
+    what keeps a log off its centre from pitching out of the closed tongs (with one 0.22 m finger
+    per side, a log held 0.25 m from its centre tipped until an end touched the ground).
     """
     head_size: tuple[float, float, float] = (0.40, 0.40, 0.26)   # x, y, z of the head box
     pivot: tuple[float, float] = (0.22, 0.28)        # across, below frame 7
     elbow: tuple[float, float] = (0.13, 0.40)        # from the pivot, closed
     tip: tuple[float, float] = (-0.714, 0.30)        # from the elbow, closed
-    tong_width: float = 0.22                         # along the hinge axis
+    tong_width: float = 0.22                         # one finger, along the hinge axis
+    # Finger centres along the hinge axis (x7), left tong then right tong.
+    finger_offsets: tuple[tuple[float, ...], tuple[float, ...]] = ((-0.27, 0.09), (-0.09, 0.27))
     tong_thickness: float = 0.06
     opening_min_cm: float = -72.8
     opening_max_cm: float = 146.2

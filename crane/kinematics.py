@@ -211,13 +211,13 @@ def solve_ik(point, yaw: float, rotator_hint: float = 0.0) -> IKSolution:
 GROUND_CLEARANCE = 0.01
 
 
-def solve_grasp_ik(point, yaw: float, rotator_hint: float = 0.0, ground_z: float = 0.0
-                   ) -> IKSolution:
+def solve_grasp_ik(point, yaw: float, rotator_hint: float = 0.0, ground_z: float = 0.0,
+                   clearance: float = GROUND_CLEARANCE) -> IKSolution:
     """Joints that put the grapple's grasp centre on `point` (a point on a log's axis), tongs
-    closing across `yaw`. Frame 7 is raised where needed so that the closing tongs sweep just
-    above `ground_z` instead of digging in (for logs on the ground the grasp centre is then a
-    little above the axis)."""
+    closing across `yaw`. Frame 7 is raised where needed so that the closing tongs sweep
+    `clearance` above `ground_z` instead of digging in (for logs on the ground the grasp centre
+    is then a little above the axis)."""
     x, y, z = (float(c) for c in point)
     g = desc.GRAPPLE
-    height = max(z + g.grasp_depth, ground_z + g.sweep_depth + GROUND_CLEARANCE)
+    height = max(z + g.grasp_depth, ground_z + g.sweep_depth + clearance)
     return solve_ik((x, y, height), yaw, rotator_hint)

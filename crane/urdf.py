@@ -192,14 +192,16 @@ def _arm_links() -> list[Link]:
         box_at((0, 0, 0.5 * hz + 0.02), (hx, hy, hz)),
     ], "grapple")
     tongs = []
-    for side in desc.TONG_JOINTS:
-        elbow = (0.0, g.elbow[0], g.elbow[1])
-        tip = (0.0, g.elbow[0] + g.tip[0], g.elbow[1] + g.tip[1])
-        section = (g.tong_thickness, g.tong_width)   # (in the closing plane, along the hinge)
-        tongs.append(Link(f"{side}_link", m[f"{side}_link"], [
-            box_between((0, 0, 0), elbow, section, up=(1, 0, 0)),
-            box_between(elbow, tip, section, up=(1, 0, 0)),
-        ], "grapple"))
+    section = (g.tong_thickness, g.tong_width)   # (in the closing plane, along the hinge)
+    for side, offsets, sign in zip(desc.TONG_JOINTS, g.finger_offsets, (1.0, -1.0)):
+        boxes = []
+        for x in offsets:
+            x = sign * x            # the right tong's frame is turned half a turn about z7
+            elbow = (x, g.elbow[0], g.elbow[1])
+            tip = (x, g.elbow[0] + g.tip[0], g.elbow[1] + g.tip[1])
+            boxes += [box_between((x, 0, 0), elbow, section, up=(1, 0, 0)),
+                      box_between(elbow, tip, section, up=(1, 0, 0))]
+        tongs.append(Link(f"{side}_link", m[f"{side}_link"], boxes, "grapple"))
     return [slew, main_boom, outer_boom, telescope, pitch_link, roll_link, rotator, *tongs]
 
 

@@ -209,6 +209,7 @@ class Listener:
 
     def __init__(self, zsession, latest=(), queued=()):
         self.latest: dict[str, object] = {}
+        self.latest_grapple = None      # the last sim_truth_grapple an attempt trace drained
         self.queues = {name: queue.Queue() for name in queued}
         self.lock = threading.Lock()
         self._subs = []
@@ -295,7 +296,7 @@ def grasp_weights(config: Path) -> str:
 # --- Table 4.4 -----------------------------------------------------------------------------------
 
 def run_table44(args) -> dict:
-    out = RESULTS
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     config = run_config(out / "table44_config.toml", merge({
         # The CAN bus runs in wall time (the bridge's 100 Hz cycle): faster than --speed 4 the
@@ -315,8 +316,9 @@ def run_table44(args) -> dict:
                exclude=["recorder", "counting"],
                log_dir=out / "logs44", echo=lambda *_: None) as stack:
         listener = Listener(stack.session,
-                            latest=("sim_clock", "sim_truth_logs", "sim_truth_grapple"),
-                            queued=("cycle_events", "grasp", "render_request"))
+                            latest=("sim_clock", "sim_truth_logs"),
+                            queued=("cycle_events", "grasp", "render_request", "sim_truth_grapple",
+                                    "motion_status"))
         try:
             progress = tqdm(total=len(configs) * args.attempts, desc="table 4.4", unit="attempt")
             for number in configs:
@@ -345,7 +347,7 @@ def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
         return record
     before_msg = truth_logs_after(listener, sim_time(listener))
     before = [true_log_from_msg(l) for l in before_msg.logs]
-    for name in ("cycle_events", "grasp", "render_request"):
+    for name in ("cycle_events", "grasp", "render_request", "sim_truth_grapple", "motion_status"):
         listener.drain(name)
     t0 = sim_time(listener)
     wall0 = time.monotonic()
@@ -363,7 +365,7 @@ def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
             break
     grasps = drain_list(listener.queues["grasp"])
     renders = drain_list(listener.queues["render_request"])
-    record.update(events=events, sim_s=round(sim_time(listener) - t0, 2),
+    record.update(events=events, trace=attempt_trace(listener, t0), sim_s=round(sim_time(listener) - t0, 2),
                   attempt_wall_s=round(time.monotonic() - wall0, 1))
     if done is None:
         listener.put("cycle_control", T("loader_msgs/msg/CycleCommand")(
@@ -375,7 +377,8 @@ def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
         return record
     wait_sim(listener, 1.0)      # let the load hang still before judging
     after = [true_log_from_msg(l) for l in truth_logs_after(listener, sim_time(listener)).logs]
-    grapple = listener.get("sim_truth_grapple")
+    record["trace"] += attempt_trace(listener, t0)
+    grapple = listener.latest_grapple
     held_ids = held_log_ids(before, after)
     record["plant_held_count"] = int(grapple.log_count) if grapple is not None else None
     grasp = grasps[-1] if grasps else None
@@ -384,6 +387,21 @@ def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
     verdict = judge_attempt(before, after, held_ids, point, float(grasp.yaw) if grasp else 0.0, estimates)
     record.update(asdict(verdict), held=held_ids, grasp=[round(v, 3) for v in point] + [round(float(grasp.yaw), 3)] if grasp else None)
     return record
+
+
+def attempt_trace(listener: Listener, t0: float) -> list[str]:
+    """What the tongs and the motion did (sim seconds since the start), to tell failures apart:
+    motion phases and, from the plant's truth, the opening and held count whenever they change."""
+    lines = [(codec.seconds(m.header.stamp), f"motion {m.action} {m.phase} {m.state} {m.reason}".strip())
+             for m in drain_list(listener.queues["motion_status"])]
+    last = None
+    for g in drain_list(listener.queues["sim_truth_grapple"]):
+        listener.latest_grapple = g
+        now = (round(g.opening_cm / 5) * 5, int(g.log_count))
+        if now != last:
+            lines.append((codec.seconds(g.header.stamp), f"tongs {g.opening_cm:.0f} cm, {g.log_count} held"))
+            last = now
+    return [f"{t - t0:6.2f} {text}" for t, text in sorted(lines)]
 
 
 def held_log_ids(before: list[TrueLog], after: list[TrueLog], rise_m: float = 0.5) -> list[int]:
@@ -494,7 +512,7 @@ def cluster_of(log: TrueLog):
 
 
 def run_table411(args) -> dict:
-    out = RESULTS
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     logs = random_single_logs(args.logs, args.seed)
     result = {"seed": args.seed, "cases": {}}
@@ -591,24 +609,25 @@ def main(argv=None) -> int:
     t411.add_argument("--logs", type=int, default=60)
     t411.add_argument("--seed", type=int, default=0)
     for p in (t44, t411):
+        p.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
         p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                        help="override a setting of config/sim.toml for this run (repeatable)")
     args = ap.parse_args(argv)
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
     if args.table == "table44":
         result = run_table44(args)
         text = table44_markdown(result)
-        table44_plot(result, RESULTS / "table44.png")
+        table44_plot(result, args.out / "table44.png")
         name = "table44"
     else:
         result = run_table411(args)
         text = table411_markdown(result)
-        table411_plot(result, RESULTS / "table411.png")
+        table411_plot(result, args.out / "table411.png")
         name = "table411"
-    (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=1))
-    (RESULTS / f"{name}.md").write_text(text)
+    (args.out / f"{name}.json").write_text(json.dumps(result, indent=1))
+    (args.out / f"{name}.md").write_text(text)
     print(text)
-    print(f"results: {RESULTS / name}.md, .json, .png")
+    print(f"results: {args.out / name}.md, .json, .png")
     return 0
 
 

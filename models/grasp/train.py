@@ -84,13 +84,18 @@ def train_one(network: str, data: GraspData, train_idx, val_idx, args, out: Path
         model.load_state_dict(state["state_dict"])
     model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    per_epoch = len(train_idx[: args.images_per_epoch] if args.images_per_epoch else train_idx)
+    steps = (args.epochs - args.first_epoch + 1) * -(-per_epoch // args.batch)
+    # cosine: lr falls from --lr to ~0 over this run's batches, so the last epochs fine-tune
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps) if args.lr_schedule == "cosine" else None
     out.mkdir(parents=True, exist_ok=True)
     history, best, started = [], None, time.monotonic()
     for epoch in range(args.first_epoch, args.epochs + 1):
         order = rng.permutation(train_idx)
         if args.images_per_epoch:
             order = order[: args.images_per_epoch]
-        bar = tqdm(range(0, len(order), args.batch), desc=f"{network} epoch {epoch}/{args.epochs}", unit="batch")
+        bar = tqdm(range(0, len(order), args.batch), desc=f"{network} epoch {epoch}/{args.epochs}", unit="batch",
+                   mininterval=30)
         running = []
         for k in bar:
             x, targets = make_batch(data, order[k:k + args.batch], None if args.no_augment else rng)
@@ -98,11 +103,13 @@ def train_one(network: str, data: GraspData, train_idx, val_idx, args, out: Path
             opt.zero_grad()
             loss.backward()
             opt.step()
+            if schedule is not None:
+                schedule.step()
             running.append(float(loss))
             bar.set_postfix(loss=f"{np.mean(running[-20:]):.4f}")
         val_loss, val_acc = evaluate_split(model, data, val_idx)
         record = {"epoch": epoch, "train_loss": float(np.mean(running)), "val_loss": val_loss,
-                  "val_accuracy": val_acc, "elapsed_s": time.monotonic() - started}
+                  "val_accuracy": val_acc, "lr": opt.param_groups[0]["lr"], "elapsed_s": time.monotonic() - started}
         history.append(record)
         print(json.dumps(record), flush=True)
         state = {"network": network, "state_dict": model.state_dict(), "epoch": epoch, "metrics": record}
@@ -125,6 +132,8 @@ def main(argv=None) -> None:
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
+                    help="constant Adam lr, or cosine decay to ~0 over the run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--test-fraction", type=float, default=0.1)
     ap.add_argument("--folds", type=int, default=0, help="K-fold cross-validation instead of one 90/10 split")

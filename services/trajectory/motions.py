@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crane import description as desc
-from crane.kinematics import CraneModel, UnreachableError, grapple_yaw, solve_grasp_ik
+from crane.kinematics import GROUND_CLEARANCE, CraneModel, UnreachableError, grapple_yaw, solve_grasp_ik
 
 from .collision import CollisionModel
 from .planner import PlanningError, plan_path
@@ -22,6 +22,14 @@ from .timing import Limits, TimedPath, TimingError, time_path
 JOINTS = desc.ACTUATED_JOINTS
 OPEN, CLOSE = 0, 1   # loader_msgs/GrappleCommand
 
+
+
+def tip_clearance(top_z: float, s) -> float:
+    """How far above the ground the tong tips sweep for a grasp point `top_z` high (on the logs'
+    top surface). A log lying on the ground is `top_z` thick: the tips must pass below its axis
+    to lift it, at most `tip_below_axis_m` below, but a thicker log lets them keep more off the
+    ground (a tip that grazes the ground stalls the closing tongs: config 6 of Table 4.3)."""
+    return float(np.clip(0.5 * top_z - s.tip_below_axis_m, s.tip_clearance_m[0], s.tip_clearance_m[1]))
 
 class RefusedError(ValueError):
     """A motion the crane will not make; the message is the reason sent back."""
@@ -65,9 +73,9 @@ class MotionPlanner:
         """Grasp centre (where a held log's axis sits) for actuated joints q, grapple plumb."""
         return self.crane.grapple_centre(dict(zip(JOINTS, map(float, q))))
 
-    def ik(self, point, yaw: float, rotator_hint: float, what: str) -> np.ndarray:
+    def ik(self, point, yaw: float, rotator_hint: float, what: str, clearance: float = GROUND_CLEARANCE) -> np.ndarray:
         try:
-            return as_vector(solve_grasp_ik(point, yaw, rotator_hint).actuated())
+            return as_vector(solve_grasp_ik(point, yaw, rotator_hint, clearance=clearance).actuated())
         except UnreachableError as exc:
             p = ", ".join(f"{c:.2f}" for c in point)
             raise RefusedError(f"{what} ({p}) unreachable: {exc}") from None
@@ -122,7 +130,7 @@ class MotionPlanner:
         x, y, z = (float(c) for c in point)
         if not all(math.isfinite(v) for v in (x, y, z, yaw)):
             raise RefusedError(f"grasp target is not finite: ({x}, {y}, {z}), yaw {yaw}")
-        at = self.ik((x, y, z - s.grasp_sink_m), yaw, current[4], "grasp point")
+        at = self.ik((x, y, z - s.grasp_sink_m), yaw, current[4], "grasp point", tip_clearance(z, s))
         above = self.highest((x, y), z + s.approach_height_m, z + s.min_rise_m, yaw, at[4],
                              "above-target point")
         lifted = self.highest((x, y), max(z + s.approach_height_m, s.lift_height_m), z + s.min_rise_m,

@@ -46,6 +46,10 @@ class Settings:
     # virtual depth image); the grasp centre goes this far below it, to about a log's axis, m.
     # (crane.kinematics keeps the closing tongs off the ground whatever this is.)
     grasp_sink_m: float = 0.1
+    # The closing tong tips sweep this far above the ground (min, max), m: at most
+    # tip_below_axis_m below the axis of a log lying on the ground (motions.tip_clearance).
+    tip_clearance_m: tuple[float, float] = (0.01, 0.04)
+    tip_below_axis_m: float = 0.04
     # After the lift the grasp centre is at least this high above the ground, m.
     lift_height_m: float = 2.2
     # Where the crane cannot reach that high (near the base), the above-target and lift points
