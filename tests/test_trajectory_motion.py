@@ -137,6 +137,18 @@ def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
     assert planner.centre(steps[3].end)[2] >= planner.settings.lift_height_m - 1e-6
 
 
+@pytest.mark.parametrize("diameter", [0.10, 0.13, 0.20, 0.30])
+def test_tong_tips_pass_under_a_ground_log_axis_but_keep_off_the_ground(planner, diameter):
+    # a log lying on the ground: its top surface (the grasp point) is one diameter up
+    at = planner.grasp(planner.home_joints, (4.0, 0.5, diameter), 0.3)[1].end
+    g, s = desc.GRAPPLE, planner.settings
+    tips = planner.centre(at)[2] + g.grasp_depth - g.sweep_depth   # the tips' deepest point
+    assert tips >= s.tip_clearance_m[0] - 1e-6, "the tips dig into the ground"
+    assert tips < diameter / 2 - 0.01, "the tips pass over the log's axis and push it away"
+    if diameter / 2 - s.tip_below_axis_m > s.tip_clearance_m[1]:
+        assert tips > s.tip_clearance_m[1] - 1e-6, "a thick log lets the tips keep well off the ground"
+
+
 def test_vertical_moves_stay_on_the_vertical_line(planner):
     target = (5.0, 1.0, 0.15)
     steps = planner.grasp(planner.home_joints, target, -1.0)
