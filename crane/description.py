@@ -90,7 +90,7 @@ class GrappleGeometry:
     elbow: tuple[float, float] = (0.13, 0.40)        # from the pivot, closed
     tip: tuple[float, float] = (-0.714, 0.30)        # from the elbow, closed
     tong_width: float = 0.22                         # one finger, along the hinge axis
-    # Finger centres along the hinge axis (x7), left tong then right tong.
+    # Finger centres along the hinge axis in frame 7 (x7), left tong then right tong.
     finger_offsets: tuple[tuple[float, ...], tuple[float, ...]] = ((-0.27, 0.09), (-0.09, 0.27))
     tong_thickness: float = 0.06
     opening_min_cm: float = -72.8

@@ -144,8 +144,7 @@ def test_grapple_opening_range_matches_the_thesis():
 def test_tong_fingers_interleave_over_a_wide_jaw():
     g = desc.GRAPPLE
     left, right = g.finger_offsets
-    # the right tong's frame is turned half a turn about z7: its fingers sit at -x in frame 7
-    sides = sorted([(x, "L") for x in left] + [(-x, "R") for x in right])
+    sides = sorted([(x, "L") for x in left] + [(x, "R") for x in right])   # x along the hinge axis
     assert [s for _, s in sides] in (["L", "R", "L", "R"], ["R", "L", "R", "L"])
     span = sides[-1][0] - sides[0][0] + g.tong_width
     assert span > 0.7, "a log held off its centre pitches out of a narrow jaw"
