@@ -8,6 +8,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends libgl1 libglib2
 RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 COPY pyproject.toml README.md ./
 COPY schemas schemas
+COPY canbus canbus
 COPY runtime runtime
 COPY crane crane
 COPY cameras cameras

@@ -71,7 +71,7 @@ def main() -> None:
         LOADER_CAN_PORT=str(30000 + uuid.uuid4().int % 30000))
 
     from schemas import codec
-    from schemas.canopen.bus import run_realtime
+    from runtime.realtime import run_realtime
     from tests import procs
 
     JointState = codec.msgtype("sensor_msgs/msg/JointState")

@@ -51,9 +51,9 @@ from typing import Mapping
 
 import canopen
 
-from schemas.canopen import GRAPPLE_HOLD, CanBusSettings, bus_settings, load_network, open_network
-from schemas.canopen import network as netmap
-from schemas.canopen.bus import run_realtime
+from canbus import GRAPPLE_HOLD, CanBusSettings, bus_settings, load_network, open_network
+from canbus import network as netmap
+from runtime.realtime import run_realtime
 
 NMT_RESET_NODE, NMT_ENTER_PRE_OPERATIONAL = 0x81, 0x80
 

@@ -13,8 +13,8 @@ import pytest
 
 from crane.description import ACTUATED_JOINTS
 from schemas import codec
-from schemas.canopen import GRAPPLE_CLOSE, GRAPPLE_HOLD, CanBusSettings, load_network, open_network
-from schemas.canopen.network import HERE
+from canbus import GRAPPLE_CLOSE, GRAPPLE_HOLD, CanBusSettings, load_network, open_network
+from schemas.canopen import MAP_DIR
 from sim.can_devices import SimulatedCraneDevices
 from tests import procs
 
@@ -258,13 +258,13 @@ def test_bad_setpoint_is_refused_and_the_bridge_keeps_running(rig):
 
 def test_encoder_whose_scaling_disagrees_with_the_map_is_not_started(request, zenoh_ns, wall_config, can_bus, tmp_path):
     # the bridge's map says the slew encoder has 4096 steps/rev; the device reports 16384 by SDO (6001h)
-    for eds in HERE.glob("*.eds"):
+    for eds in MAP_DIR.glob("*.eds"):
         (tmp_path / eds.name).write_text(eds.read_text())
     rotary = tmp_path / "slew_4096.eds"
-    rotary.write_text((HERE / "eam360b_rotary.eds").read_text().replace(
+    rotary.write_text((MAP_DIR / "eam360b_rotary.eds").read_text().replace(
         "ParameterName=Measuring units per revolution\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=16384",
         "ParameterName=Measuring units per revolution\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=4096"))
-    text = (HERE / "network.toml").read_text()
+    text = (MAP_DIR / "network.toml").read_text()
     slew = text.index('joint = "slew"')
     text = text[:slew] + text[slew:].replace('eds = "eam360b_rotary.eds"', 'eds = "slew_4096.eds"', 1).replace(
         "steps_per_rev = 16384", "steps_per_rev = 4096", 1)

@@ -8,9 +8,10 @@ import can
 import pytest
 
 from crane.description import ACTUATED_JOINTS, JOINT_LIMITS
-from schemas.canopen import NetworkMapError, SetpointRangeError, load_network, parse_network
-from schemas.canopen.bus import CanBusSettings, open_bus
-from schemas.canopen.network import DEFAULT_MAP, HERE
+from canbus import NetworkMapError, SetpointRangeError, load_network, parse_network
+from canbus.bus import CanBusSettings, open_bus
+from canbus.network import DEFAULT_MAP
+from schemas.canopen import MAP_DIR
 
 
 def test_map_covers_the_actuated_joints_and_agrees_with_the_eds():
@@ -66,7 +67,7 @@ def test_wrong_map_is_refused_naming_the_field(edit, message):
     doc = _doc()
     edit(doc)
     with pytest.raises(NetworkMapError, match=message):
-        parse_network(doc, HERE)
+        parse_network(doc, MAP_DIR)
 
 
 def test_own_frames_are_filtered_and_others_arrive():

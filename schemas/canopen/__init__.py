@@ -1,12 +1,5 @@
-"""The crane's CANopen network: EDS files, the PDO map (network.toml) and the bus from config."""
-from .bus import CanBusSettings, OwnFrameFilter, bus_settings, open_bus, open_network
-from .network import (
-    GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, CraneNetwork, EncoderChannel, NetworkMapError,
-    PlcNode, SetpointRangeError, load_network, parse_network,
-)
+"""The crane's CANopen network as data: the EDS files of its nodes and the PDO map (network.toml).
+The code that reads them and opens the bus is the `canbus` package."""
+from pathlib import Path
 
-__all__ = [
-    "CanBusSettings", "OwnFrameFilter", "bus_settings", "open_bus", "open_network",
-    "GRAPPLE_CLOSE", "GRAPPLE_HOLD", "GRAPPLE_OPEN", "CraneNetwork", "EncoderChannel",
-    "NetworkMapError", "PlcNode", "SetpointRangeError", "load_network", "parse_network",
-]
+MAP_DIR = Path(__file__).resolve().parent

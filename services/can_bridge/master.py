@@ -14,8 +14,8 @@ from typing import Callable, Mapping
 
 import canopen
 
-from schemas.canopen import CraneNetwork
-from schemas.canopen import network as netmap
+from canbus import CraneNetwork
+from canbus import network as netmap
 
 PLC = "plc"
 NMT_BOOTUP, NMT_STOPPED, NMT_PRE_OPERATIONAL = 0, 4, 127

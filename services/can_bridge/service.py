@@ -16,8 +16,8 @@ import can
 from crane.description import ACTUATED_JOINTS, ALL_JOINTS, JOINT_LIMITS
 from runtime import MalformedMessage, Service
 from schemas import codec
-from schemas.canopen import GRAPPLE_HOLD, load_network, open_network
-from schemas.canopen.bus import run_realtime
+from canbus import GRAPPLE_HOLD, load_network, open_network
+from runtime.realtime import run_realtime
 
 from . import safety
 from .master import CraneMaster

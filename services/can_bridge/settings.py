@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from schemas.canopen import CanBusSettings
+from canbus import CanBusSettings
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import zenoh
 from crane import description as desc
 from runtime import MalformedMessage, Service
 from schemas import codec, keys
-from schemas.canopen.bus import run_realtime
+from runtime.realtime import run_realtime
 
 from .executor import Executor
 from .motions import MotionPlanner, RefusedError, Step

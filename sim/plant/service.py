@@ -17,7 +17,7 @@ import time
 
 from crane.description import ACTUATED_JOINTS as ACTUATED
 from runtime import MalformedMessage, Service
-from schemas.canopen import CanBusSettings
+from canbus import CanBusSettings
 from sim.scenes import Scene, SceneError, load_scene, scene_from_dict
 
 from . import messages

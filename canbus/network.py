@@ -14,8 +14,9 @@ from typing import Literal
 
 import canopen
 
-HERE = Path(__file__).resolve().parent
-DEFAULT_MAP = HERE / "network.toml"
+from schemas.canopen import MAP_DIR
+
+DEFAULT_MAP = MAP_DIR / "network.toml"
 
 INT16_MIN, INT16_MAX = -32768, 32767
 GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD = 0, 1, 2
@@ -171,7 +172,7 @@ def _check_plc(plc: PlcNode, encoders: tuple[EncoderChannel, ...], where: str) -
             raise NetworkMapError(f"{where}: EDS {plc.eds.name} RPDO2 must map {needed:X}h")
 
 
-def parse_network(doc: dict, directory: Path = HERE, source: str = "network.toml") -> CraneNetwork:
+def parse_network(doc: dict, directory: Path = MAP_DIR, source: str = "network.toml") -> CraneNetwork:
     plc_table = doc.get("plc")
     if not isinstance(plc_table, dict):
         raise NetworkMapError(f"{source}: missing table [plc]")
