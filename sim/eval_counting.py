@@ -15,6 +15,7 @@ Results: sim/results/counting/table51.{md,json}, table52.{md,json}.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -63,7 +64,10 @@ def evaluate(pipe: CountingPipeline, data: dict) -> dict:
 
 
 def protocol_set(name: str, seed: int, **kwargs) -> dict:
-    path = DATA / f"{name}.npz"
+    """The protocol's frames, generated once per grapple geometry (a cached set of another
+    grapple would be judged against networks that never saw it)."""
+    grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
+    path = DATA / f"{name}-{grapple}.npz"
     if not path.exists():
         generate(600, seed, path, balanced=True, **kwargs)
     return dict(np.load(path))
