@@ -184,3 +184,22 @@ def test_a_few_training_steps_reduce_the_loss_on_a_batch():
 
 def test_all_networks_registered():
     assert set(NETWORKS) == {"ours", "ggcnn", "ggcnn2"}
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.6, -1.2])
+def test_best_grasp_moves_to_the_middle_of_the_quality_ridge(angle):
+    # a graspable stretch 120 px long along `angle`, its peak near one end (as the argmax falls
+    # anywhere on a stretch the labels mark uniformly)
+    q = np.zeros((300, 300), np.float32)
+    centre, along = np.array([150.0, 140.0]), np.array([math.cos(angle), -math.sin(angle)])
+    for t in np.arange(-60, 61, 0.5):
+        u, v = np.round(centre + t * along).astype(int)
+        q[v - 2:v + 3, u - 2:u + 3] = 0.8
+    u, v = np.round(centre + 50 * along).astype(int)
+    q[v, u] = 1.0
+    zero = np.zeros_like(q)
+    cos2, sin2 = zero + math.cos(2 * angle), zero + math.sin(2 * angle)
+    moved = post_process(q, cos2, sin2, sigma=0.0)
+    assert np.hypot(moved.x - centre[0], moved.y - centre[1]) < 3.0
+    kept = post_process(q, cos2, sin2, sigma=0.0, ridge_fraction=0.0)
+    assert np.hypot(kept.x - u, kept.y - v) < 1e-6

@@ -58,12 +58,17 @@ class ImageGrasp:
     angle_map: np.ndarray     # (H, W) angle
 
 
-def post_process(quality: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, sigma: float = 2.0) -> ImageGrasp:
+def post_process(quality: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, sigma: float = 2.0,
+                 ridge_fraction: float = 0.5) -> ImageGrasp:
     """Raw network maps -> the best image grasp (eq. 3.6), as GG-CNN post-processes them.
 
     The quality map and the cos/sin maps are Gaussian-smoothed (sigma 2 px, GG-CNN's value); the
     angle is 0.5 atan2(sin 2θ, cos 2θ) (eq. 2.6) of the smoothed components (smoothing the angle
-    itself would average across its wrap-around); the best pixel is the quality argmax.
+    itself would average across its wrap-around); the best pixel is the quality argmax. The
+    labels mark the whole graspable stretch of a log with quality 1, so the argmax can sit
+    anywhere along it: the grasp then moves along the grasp's axis to the middle of the stretch
+    where quality stays above `ridge_fraction` of the peak (0: keep the argmax). A friction grasp
+    far off a log's centre lets the log pitch out of the tongs.
     """
     q = np.asarray(quality, np.float32).squeeze()
     c = np.asarray(cos2, np.float32).squeeze()
@@ -76,7 +81,29 @@ def post_process(quality: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, sigma:
     row, col = np.unravel_index(int(np.argmax(q)), q.shape)
     best = float(angle[row, col])
     best = (best + math.pi / 2) % math.pi - math.pi / 2
-    return ImageGrasp(float(col), float(row), best, float(q[row, col]), q, angle)
+    x, y = float(col), float(row)
+    if ridge_fraction > 0:
+        x, y = ridge_middle(q, x, y, best, ridge_fraction * float(q[row, col]))
+    return ImageGrasp(x, y, best, float(q[row, col]), q, angle)
+
+
+def ridge_middle(q: np.ndarray, x: float, y: float, angle: float, threshold: float) -> tuple[float, float]:
+    """The middle of the stretch through (x, y) along `angle` (metrics.py convention) where the
+    quality map stays at or above `threshold`, walking one pixel at a time to the image edge."""
+    h, w = q.shape
+    step = np.array([math.cos(angle), -math.sin(angle)])
+    ends = []
+    for sign in (1.0, -1.0):
+        t = 0.0
+        while True:
+            u, v = np.array([x, y]) + sign * (t + 1.0) * step
+            iu, iv = int(round(u)), int(round(v))
+            if not (0 <= iu < w and 0 <= iv < h) or q[iv, iu] < threshold:
+                break
+            t += 1.0
+        ends.append(sign * t)
+    middle = 0.5 * (ends[0] + ends[1])
+    return x + middle * step[0], y + middle * step[1]
 
 
 def predict_maps(model: torch.nn.Module, inputs: torch.Tensor) -> tuple[np.ndarray, ...]:
