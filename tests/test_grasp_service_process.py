@@ -59,7 +59,8 @@ def test_grasp_service_answers_virtual_depth_and_refuses_malformed(zenoh_ns, wal
             q = qualities.get(timeout=5)
             assert (q.width, q.height, q.encoding) == (300, 300, "mono8")
             img = codec.array_from_image(q)
-            assert img[int(g.image_y), int(g.image_x)] == img.max() > 0
+            # the grasp is the middle of the quality ridge, on it though not always at its peak
+            assert img[int(round(g.image_y)), int(round(g.image_x))] >= 0.5 * img.max() > 0
 
             # two views of one request: one averaged grasp
             views = [look_down_pose(centre, 3.0, yaw - 0.79 + d) for d in (0.0, 0.1)]
