@@ -113,7 +113,10 @@ def test_recorder_writes_payloads_as_received_and_counts_what_it_ignores(tmp_pat
             unrecorded.put(encoded(depth_image(9, 1.0)))
             detail = wait_detail(z, "recorder", "written", len(sent))
             assert detail["written"] == str(len(sent)) and detail["dropped"] == "0", detail
-            assert detail["ignored"] == "1" and detail["unrecorded"] == "1"
+            # the stray and the unrecorded key are counted as they arrive, maybe after the rest
+            wait_detail(z, "recorder", "ignored", 1)
+            detail = wait_detail(z, "recorder", "unrecorded", 1)
+            assert detail["ignored"] == "1" and detail["unrecorded"] == "1", detail
             assert proc.poll() is None
         files = sorted(out.glob("*.mcap"))
         assert len(files) == 1
