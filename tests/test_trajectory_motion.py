@@ -9,7 +9,7 @@ import pytest
 from crane import description as desc
 from crane.kinematics import grapple_yaw
 from services.trajectory.executor import Executor
-from services.trajectory.motions import CLOSE, OPEN, MotionPlanner, RefusedError, Step
+from services.trajectory.motions import CLOSE, HOLD, OPEN, MotionPlanner, RefusedError, Step
 from services.trajectory.planner import PlanningError, plan_path
 from services.trajectory.settings import Settings
 from services.trajectory.timing import TimingError, time_path
@@ -24,6 +24,11 @@ def planner():
 
 def joints(q):
     return dict(zip(JOINTS, map(float, q)))
+
+
+def phase(steps, name):
+    """The first step of phase `name` that moves the crane or commands the tongs."""
+    return next(s for s in steps if s.phase == name and (s.path is not None or s.grapple is not None))
 
 
 def dense(path, dt=0.02):
@@ -119,28 +124,33 @@ def test_goal_in_collision_is_refused_with_the_pair(planner):
 def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
     target, yaw = (4.2, -0.8, 0.2), 0.4
     steps = planner.grasp(planner.home_joints, target, yaw)
-    assert [s.phase for s in steps] == ["above_target", "descend", "close", "lift"]
-    assert steps[0].grapple == OPEN and steps[2].grapple == CLOSE
-    at = steps[1].end
+    assert list(dict.fromkeys(s.phase for s in steps)) == ["above_target", "descend", "close", "lift"]
+    # on the way the tongs close (a known start), open for the grasp opening's time, then hold
+    approach = [s for s in steps if s.phase == "above_target"]
+    assert [s.grapple for s in approach] == [CLOSE, OPEN, HOLD]
+    open_s = desc.GRAPPLE.angle_for_opening(planner.settings.grasp_opening_cm) / planner.settings.tong_speed_rad_s
+    assert approach[1].wait_s == pytest.approx(open_s) and 0 < open_s < desc.GRAPPLE.tong_limits[1]
+    assert phase(steps, "close").grapple == CLOSE
+    at = phase(steps, "descend").end
     sink = planner.settings.grasp_sink_m
     np.testing.assert_allclose(planner.centre(at)[:2], target[:2], atol=1e-6)
     # near the ground the tongs are kept sweeping above it, so the centre may stay higher
     assert planner.centre(at)[2] >= target[2] - sink - 1e-6
     high = (4.2, -0.8, 1.0)   # on top of a pile: exactly a sink below the surface point
-    np.testing.assert_allclose(planner.centre(planner.grasp(planner.home_joints, high, yaw)[1].end),
+    np.testing.assert_allclose(planner.centre(phase(planner.grasp(planner.home_joints, high, yaw), "descend").end),
                                np.subtract(high, (0, 0, sink)), atol=1e-6)
     # yaw is the tong hinge direction (the log direction), modulo pi
     assert abs(math.remainder(grapple_yaw(joints(at)) - yaw, math.pi)) < 1e-6
     above = steps[0].end
     np.testing.assert_allclose(planner.centre(above), np.add(target, (0, 0, planner.settings.approach_height_m)),
                                atol=1e-6)
-    assert planner.centre(steps[3].end)[2] >= planner.settings.lift_height_m - 1e-6
+    assert planner.centre(phase(steps, "lift").end)[2] >= planner.settings.lift_height_m - 1e-6
 
 
 @pytest.mark.parametrize("diameter", [0.10, 0.13, 0.20, 0.30])
 def test_tong_tips_pass_under_a_ground_log_axis_but_keep_off_the_ground(planner, diameter):
     # a log lying on the ground: its top surface (the grasp point) is one diameter up
-    at = planner.grasp(planner.home_joints, (4.0, 0.5, diameter), 0.3)[1].end
+    at = phase(planner.grasp(planner.home_joints, (4.0, 0.5, diameter), 0.3), "descend").end
     g, s = desc.GRAPPLE, planner.settings
     tips = planner.centre(at)[2] + g.grasp_depth - g.sweep_depth   # the tips' deepest point
     assert tips >= s.tip_clearance_m[0] - 1e-6, "the tips dig into the ground"
@@ -153,7 +163,7 @@ def test_vertical_moves_stay_on_the_vertical_line(planner):
     target = (5.0, 1.0, 0.15)
     steps = planner.grasp(planner.home_joints, target, -1.0)
     tol = planner.settings.straight_line_tolerance_m
-    for step in (steps[1], steps[3]):
+    for step in (phase(steps, "descend"), phase(steps, "lift")):
         _, samples = dense(step.path, 0.05)
         xy = np.array([planner.centre(p)[:2] for p, _, _ in samples])
         assert np.max(np.linalg.norm(xy - np.array(target[:2]), axis=1)) < 2.5 * tol
@@ -186,7 +196,7 @@ def test_unknown_action_is_refused(planner):
 
 
 def test_start_near_the_ground_rises_before_planning(planner):
-    at = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)[1].end
+    at = phase(planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3), "descend").end
     assert not planner.free.is_valid(at)
     steps = planner.home(at)
     centres = np.array([planner.centre(q) for q in steps[0].path.waypoints])
@@ -213,7 +223,7 @@ def test_executor_runs_phases_in_order_and_tracks(planner):
         t += 0.02
         assert t < 200
     assert phases == ["above_target", "descend", "close", "lift"]
-    assert grapple == [OPEN, CLOSE]
+    assert grapple == [CLOSE, OPEN, HOLD, CLOSE]
     assert t == pytest.approx(ex.total_duration, abs=0.2)
     np.testing.assert_allclose(ex.hold, steps[-1].end)
 

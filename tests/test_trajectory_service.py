@@ -108,8 +108,8 @@ def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
                 ["above_target", "descend", "close", "lift"]
             plan = plans.get(timeout=5)
             assert list(plan.joint_names) == list(JOINTS) and len(plan.points) > 10
-            commands = [grapple.get(timeout=2).command for _ in range(2)]
-            assert commands == [0, 1]   # open on the way, close at the target
+            commands = [grapple.get(timeout=2).command for _ in range(4)]
+            assert commands == [1, 0, 2, 1]   # on the way: close, open to the grasp opening, hold; close at the target
 
             # the stream keeps going while idle, at the control rate
             while not setpoints.empty():

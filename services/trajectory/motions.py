@@ -6,6 +6,7 @@ path is refused with its reason while the crane is still at rest.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -20,7 +21,7 @@ from .settings import Settings
 from .timing import Limits, TimedPath, TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
-OPEN, CLOSE = 0, 1   # loader_msgs/GrappleCommand
+OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
 
 
 
@@ -138,12 +139,24 @@ class MotionPlanner:
         if not self.free.is_valid(above):
             raise RefusedError("above-target pose in collision: " + "; ".join(self.free.violations(above)))
         return [
-            Step("above_target", self.free_path(current, above, self.free, "above target"),
-                 grapple=OPEN, wait_s=s.settle_s),
+            *self.open_for_grasp(Step("above_target", self.free_path(current, above, self.free, "above target"),
+                                      wait_s=s.settle_s)),
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
             Step("lift", self.timed([at] + self.vertical(at, lifted), loaded=True), wait_s=s.carry_settle_s),
         ]
+
+    def open_for_grasp(self, approach: Step) -> list[Step]:
+        """The approach with the tongs opened to `grasp_opening_cm` on the way: closed first (a
+        known start), then opened for as long as that opening takes and held there. Fully open
+        (146 cm) the tips land on a neighbouring log, which rolls the target away as they close."""
+        s = self.settings
+        if s.grasp_opening_cm <= 0:
+            return [dataclasses.replace(approach, grapple=OPEN)]
+        open_s = desc.GRAPPLE.angle_for_opening(s.grasp_opening_cm) / s.tong_speed_rad_s
+        return [dataclasses.replace(approach, grapple=CLOSE),
+                Step(approach.phase, grapple=OPEN, wait_s=open_s),
+                Step(approach.phase, grapple=HOLD)]
 
     def unload(self, current) -> list[Step]:
         s = self.settings

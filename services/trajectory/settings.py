@@ -64,6 +64,10 @@ class Settings:
     # Carrying a load (lift, transfer, drop) the limits are scaled by this: a friction grasp lets
     # a log slip under hard accelerations.
     loaded_limit_scale: float = 0.5
+    # Tongs opened this far for a grasp, cm (0: fully, 146.2), timed open-loop at tong_speed_rad_s
+    # (the CAN map has no tong encoder): enough for a 0.3 m log and the grasp's lateral error.
+    grasp_opening_cm: float = 100.0
+    tong_speed_rad_s: float = 1.0
     # Tongs: time to close / open fully (open-loop), s.
     close_time_s: float = 2.5
     open_time_s: float = 2.0
