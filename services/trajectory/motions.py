@@ -24,13 +24,13 @@ JOINTS = desc.ACTUATED_JOINTS
 OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
 
 
-
-def tip_clearance(top_z: float, s) -> float:
+def tip_clearance(top_z: float, s: Settings) -> float:
     """How far above the ground the tong tips sweep for a grasp point `top_z` high (on the logs'
     top surface). A log lying on the ground is `top_z` thick: the tips must pass below its axis
     to lift it, at most `tip_below_axis_m` below, but a thicker log lets them keep more off the
     ground (a tip that grazes the ground stalls the closing tongs: config 6 of Table 4.3)."""
     return float(np.clip(0.5 * top_z - s.tip_below_axis_m, s.tip_clearance_m[0], s.tip_clearance_m[1]))
+
 
 class RefusedError(ValueError):
     """A motion the crane will not make; the message is the reason sent back."""
