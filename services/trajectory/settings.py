@@ -133,3 +133,12 @@ class Settings:
             raise ValueError(f"max_advance_s must be at least one control period, got {self.max_advance_s}")
         if not 0 < self.tracking_tolerance < 0.5:
             raise ValueError(f"tracking_tolerance must be in (0, 0.5), got {self.tracking_tolerance}")
+        g = desc.GRAPPLE
+        if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
+            raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
+                             f"got {self.grasp_opening_cm}")
+        if self.tong_speed_rad_s <= 0:
+            raise ValueError(f"tong_speed_rad_s must be positive, got {self.tong_speed_rad_s}")
+        lo, hi = self.tip_clearance_m
+        if not 0 <= lo <= hi:
+            raise ValueError(f"tip_clearance_m must be (min, max) with 0 <= min <= max, got {self.tip_clearance_m}")
