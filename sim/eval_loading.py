@@ -209,7 +209,6 @@ class Listener:
 
     def __init__(self, zsession, latest=(), queued=()):
         self.latest: dict[str, object] = {}
-        self.latest_grapple = None      # the last sim_truth_grapple an attempt trace drained
         self.queues = {name: queue.Queue() for name in queued}
         self.lock = threading.Lock()
         self._subs = []
@@ -378,7 +377,7 @@ def one_attempt(listener: Listener, number: int, attempt: int, args) -> dict:
     wait_sim(listener, 1.0)      # let the load hang still before judging
     after = [true_log_from_msg(l) for l in truth_logs_after(listener, sim_time(listener)).logs]
     record["trace"] += attempt_trace(listener, t0)
-    grapple = listener.latest_grapple
+    grapple = listener.get("sim_truth_grapple")
     held_ids = held_log_ids(before, after)
     record["plant_held_count"] = int(grapple.log_count) if grapple is not None else None
     grasp = grasps[-1] if grasps else None
@@ -396,7 +395,6 @@ def attempt_trace(listener: Listener, t0: float) -> list[str]:
              for m in drain_list(listener.queues["motion_status"])]
     last = None
     for g in drain_list(listener.queues["sim_truth_grapple"]):
-        listener.latest_grapple = g
         now = (round(g.opening_cm / 5) * 5, int(g.log_count))
         if now != last:
             lines.append((codec.seconds(g.header.stamp), f"tongs {g.opening_cm:.0f} cm, {g.log_count} held"))

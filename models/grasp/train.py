@@ -106,7 +106,7 @@ def train_one(network: str, data: GraspData, train_idx, val_idx, args, out: Path
             if schedule is not None:
                 schedule.step()
             running.append(float(loss))
-            bar.set_postfix(loss=f"{np.mean(running[-20:]):.4f}")
+            bar.set_postfix(loss=f"{np.mean(running[-20:]):.4f}", refresh=False)   # redrawn every mininterval
         val_loss, val_acc = evaluate_split(model, data, val_idx)
         record = {"epoch": epoch, "train_loss": float(np.mean(running)), "val_loss": val_loss,
                   "val_accuracy": val_acc, "lr": opt.param_groups[0]["lr"], "elapsed_s": time.monotonic() - started}
