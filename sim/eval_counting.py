@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -25,17 +24,17 @@ import torch
 from tqdm import tqdm
 
 from crane import description as desc
-from crane.kinematics import UnreachableError, solve_grasp_ik, solve_ik
+from crane.kinematics import UnreachableError
 from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
 from sim.grapple_dataset import generate
-from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, Plant
+from sim.pile_grasps import PileLoader, on_the_ground
+from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import random_scene
 
 RESULTS = Path(__file__).parent / "results" / "counting"
 DATA = Path(__file__).resolve().parent.parent / "data" / "counting"
 THESIS_51 = {0: (4.8, 3.1, 99), 1: (7.7, 6.1, 89), 2: (8.4, 6.4, 80), 3: (9.3, 7.5, 86)}
-DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131))
 THESIS_52 = [(9, 10), (12, 13), (10, 10), (9, 9), (10, 10)]
 
 
@@ -112,71 +111,32 @@ def write(name: str, results: dict, lines: list[str]) -> None:
 
 # --- Table 5.2: plant-driven loading cycles ------------------------------------------------------
 
-class Loader:
-    """Drives the plant through grasp, lift, carry, count, drop (in-process, no services)."""
-
-    def __init__(self, plant: Plant, pipe: CountingPipeline):
-        self.plant, self.pipe = plant, pipe
-
-    def move(self, point, yaw, seconds, settle=0.0, rotator_hint=0.0):
-        sol = solve_ik(point, yaw, rotator_hint)
-        self.plant.move_joints(sol.actuated(), seconds, settle)
-        return sol
-
-    def facing_yaw(self, point) -> float:
-        slew = solve_ik(point, 0.0).joints["slew"]
-        cam = self.plant.kinematics.camera_pose({"slew": slew})[:3, 3]
-        return math.atan2(point[1] - cam[1], point[0] - cam[0])
-
-    def attempt(self, log) -> dict:
-        plant = self.plant
-        roll, pitch, yaw = log.rpy
-        grasp = solve_grasp_ik(log.position, yaw).joints
-        # The tong tips sweep 1.19 m below frame 7 half-way through closing (crane.description
-        # GRAPPLE.tip_depth at 0.7 rad), deeper than grasp_depth: keep them clear of the ground.
-        low = max(log.position[2] + desc.GRAPPLE.grasp_depth, DEEPEST_TIP_M + 0.03)
-        above = (log.position[0], log.position[1], low + 1.0)
-        self.move(above, yaw, 3.0, rotator_hint=grasp["rotator"])
-        plant.set_grapple(GRAPPLE_OPEN)
-        plant.step(int(1.4 / plant.dt))
-        self.move((above[0], above[1], above[2] - 1.0), yaw, 2.0, 0.5, rotator_hint=grasp["rotator"])
-        plant.set_grapple(GRAPPLE_CLOSE)
-        plant.step(int(1.5 / plant.dt))
-        plant.set_grapple(GRAPPLE_HOLD)
-        self.move((above[0], above[1], 2.8), yaw, 2.5, rotator_hint=grasp["rotator"])
-        drop = desc.BUNK.load_point()
-        count_at = (drop[0], drop[1], drop[2] + 0.8)
-        face = self.facing_yaw(count_at)
-        self.move(count_at, face, 4.0, 2.0)
-        truth = plant.grapple_truth().count
-        frame = plant.render_grapple_camera()
-        est = self.pipe.estimate(frame.rgb, frame.depth)
-        self.move(count_at, 0.0, 1.5, 0.5)   # logs along the bunk, then let go
-        plant.set_grapple(GRAPPLE_OPEN)
-        plant.step(int(2.0 / plant.dt))
-        plant.set_grapple(GRAPPLE_HOLD)
-        return {"log": log.id, "true": truth, "counted": est.log_count,
-                "count_confidence": round(est.count_confidence, 3),
-                "opening_true_cm": round(plant.grapple_truth().opening_cm, 1),
-                "opening_estimated_cm": round(est.opening_cm, 1)}
-
-
-def on_the_ground(plant: Plant) -> list:
-    bx, by = desc.BUNK.centre
-    return [log for log in plant.logs()
-            if math.hypot(log.position[0] - bx, log.position[1] - by) > 2.0 and log.position[2] < 0.8]
+def count_load(loader: PileLoader, pipe: CountingPipeline, log) -> dict:
+    """Grasp `log`, carry the load to the bunk facing the camera, count it, drop it."""
+    plant = loader.plant
+    loader.grasp_and_lift(log)
+    count_at = loader.count_point()
+    loader.move(count_at, loader.facing_yaw(count_at), 4.0, 2.0)
+    truth = plant.grapple_truth()
+    frame = plant.render_grapple_camera()
+    est = pipe.estimate(frame.rgb, frame.depth)
+    loader.drop_in_bunk()
+    return {"log": log.id, "true": truth.count, "counted": est.log_count,
+            "count_confidence": round(est.count_confidence, 3),
+            "opening_true_cm": round(truth.opening_cm, 1),
+            "opening_estimated_cm": round(est.opening_cm, 1)}
 
 
 def cycle(plant: Plant, pipe: CountingPipeline, scene, max_attempts: int) -> dict:
     plant.reset(scene)
-    loader, attempts, skipped = Loader(plant, pipe), [], set()
+    loader, attempts, skipped = PileLoader(plant), [], set()
     for _ in tqdm(range(max_attempts), desc=scene.name, leave=False):
         logs = [log for log in on_the_ground(plant) if log.id not in skipped]
         if not logs:
             break
         target = max(logs, key=lambda log: log.position[2])
         try:
-            attempts.append(loader.attempt(target))
+            attempts.append(count_load(loader, pipe, target))
         except UnreachableError:
             skipped.add(target.id)
             continue

@@ -30,3 +30,16 @@ def test_generated_samples_hold_what_they_say(tmp_path):
     # Grapple pixels have depth (the renderer saw them), and empty openings spread over the range.
     assert all(np.isfinite(d[l == 1]).all() for d, l in zip(data["depth"], data["labels"]))
     assert np.ptp(data["opening_cm"][data["count"] == 0]) > 40
+
+
+@pytest.mark.slow
+def test_loads_grasped_from_piles_are_labelled_from_the_plant(tmp_path):
+    from sim.pile_grasps import generate as generate_grasped
+    out = tmp_path / "grasped.npz"
+    data = generate_grasped(4, 1000, out, size=64, frames_per_load=2)
+    n = len(data["count"])
+    assert out.exists() and 4 <= n <= 8 and data["rgb"].shape[1:] == (64, 64, 3)
+    assert set(data["count"].tolist()) <= {0, 1, 2, 3} and data["count"].max() > 0
+    for labels, count in zip(data["labels"], data["count"]):
+        assert (labels == 1).sum() > 20
+        assert ((labels == 2).sum() > 0) == (count > 0)

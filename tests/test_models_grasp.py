@@ -7,7 +7,7 @@ import torch
 from cameras import d435_depth, look_down_pose, render_depth
 from models import grasp_success, rectangle_iou
 from models.grasp.dataset import (Scene, augment, draw_maps, graspable_groups, image_rectangles,
-                                  make_sample, normalise_depth, world_grasps)
+                                  make_sample, normalise_depth, sample_scene, world_grasps)
 from models.grasp.inference import NETWORKS, build_network, post_process
 from models.grasp.metrics import angle_difference
 from models.grasp.summary import count_macs, parameter_count
@@ -110,6 +110,21 @@ def test_parallel_touching_logs_make_one_grasp_and_stacked_top_logs_rest_in_groo
     assert scene.centres[3][2] == pytest.approx(0.15 + math.sqrt(0.3 ** 2 - 0.15 ** 2), abs=1e-6)
     assert scene.supports[3] == {0, 1}
     assert sorted(sorted(g) for g in graspable_groups(scene)) == [[2], [3]]
+
+
+def test_a_thin_log_leaning_on_a_thick_ones_flank_does_not_cover_it():
+    scene = Scene()
+    scene.drop(0.0, 0.0, 0.0, 3.5, 0.4)
+    scene.drop(0.0, 0.29, 0.0, 3.5, 0.2)               # footprints overlap by 1 cm
+    assert scene.centres[1][2] > 0.2                    # propped up on the flank...
+    assert scene.supports[1] == set()                   # ...but beside it, not on it
+    assert sorted(i for g in graspable_groups(scene) for i in g) == [0, 1]   # both top logs
+
+
+def test_touching_logs_of_a_parallel_row_lie_side_by_side():
+    for seed in range(20):
+        scene = sample_scene(np.random.default_rng(seed), "parallel")
+        assert all(not covered for covered in scene.supports)
 
 
 def test_image_rectangle_angle_follows_log_yaw_minus_camera_yaw():

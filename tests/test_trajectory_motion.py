@@ -130,7 +130,7 @@ def test_goal_in_collision_is_refused_with_the_pair(planner):
 def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
     target, yaw = (4.2, -0.8, 0.2), 0.4
     steps = planner.grasp(planner.home_joints, target, yaw)
-    assert list(dict.fromkeys(s.phase for s in steps)) == ["above_target", "descend", "close", "lift"]
+    assert list(dict.fromkeys(s.phase for s in steps)) == ["above_target", "descend", "close", "creep", "lift"]
     # on the way the tongs close (a known start), open for the grasp opening's time, then hold
     approach = [s for s in steps if s.phase == "above_target"]
     assert [s.grapple for s in approach] == [CLOSE, OPEN, HOLD]
@@ -151,6 +151,23 @@ def test_grasp_phases_reach_the_target_with_the_requested_yaw(planner):
     np.testing.assert_allclose(planner.centre(above), np.add(target, (0, 0, planner.settings.approach_height_m)),
                                atol=1e-6)
     assert planner.centre(phase(steps, "lift").end)[2] >= planner.settings.lift_height_m - 1e-6
+
+
+def test_creep_raises_the_closed_tongs_slowly_before_the_lift():
+    slow = MotionPlanner(Settings(creep_m=0.1))
+    target, yaw = (4.2, -0.8, 0.2), 0.4
+    steps = slow.grasp(slow.home_joints, target, yaw)
+    assert list(dict.fromkeys(s.phase for s in steps)) == ["above_target", "descend", "close", "creep", "lift"]
+    at, crept = phase(steps, "descend").end, phase(steps, "creep").end
+    rise = slow.centre(crept) - slow.centre(at)
+    np.testing.assert_allclose(rise, (0, 0, 0.1), atol=1e-6)
+    creep = phase(steps, "creep")
+    assert creep.grapple is None                 # the close command stays on
+    lift = phase(steps, "lift")
+    lift_speed = (slow.centre(lift.end)[2] - slow.centre(crept)[2]) / lift.path.duration
+    assert 0.1 / creep.path.duration < 0.5 * lift_speed
+    with pytest.raises(ValueError, match="creep_m"):
+        Settings(creep_m=-0.1)
 
 
 @pytest.mark.parametrize("diameter", [0.10, 0.13, 0.20, 0.30])
@@ -228,7 +245,7 @@ def test_executor_runs_phases_in_order_and_tracks(planner):
             break
         t += 0.02
         assert t < 200
-    assert phases == ["above_target", "descend", "close", "lift"]
+    assert phases == ["above_target", "descend", "close", "creep", "lift"]
     assert grapple == [CLOSE, OPEN, HOLD, CLOSE]
     assert t == pytest.approx(ex.total_duration, abs=0.2)
     np.testing.assert_allclose(ex.hold, steps[-1].end)

@@ -1,4 +1,5 @@
-"""The grapple dataset (sim/datasets/grapple.py writes it): arrays, splits and torch datasets.
+"""The grapple dataset (written by sim/grapple_dataset.py and sim/pile_grasps.py): arrays, splits,
+torch datasets, and merging datasets.
 
 One .npz per dataset: rgb (N,H,W,3) uint8, depth (N,H,W) float32 metres (NaN = no return),
 labels (N,H,W) uint8 (0 background, 1 grapple, 2 grasped logs), opening_cm (N,), count (N,),
@@ -79,3 +80,29 @@ class BranchSet(Dataset):
         else:
             y = torch.tensor(float(opening_to_unit(self.a["opening_cm"][j])))
         return torch.from_numpy(image), torch.tensor(distance, dtype=torch.float32), y
+
+
+def merge(paths: list[Path], out: Path) -> dict[str, np.ndarray]:
+    """One dataset of several (same fields and frame size), in the order given."""
+    parts = [load(p) for p in paths]
+    shapes = {p: a["rgb"].shape[1:] for p, a in zip(paths, parts)}
+    if len(set(shapes.values())) > 1:
+        raise ValueError(f"frame sizes differ: {shapes}")
+    merged = {k: np.concatenate([a[k] for a in parts]) for k in FIELDS}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **merged)
+    print(f"wrote {out}: {len(merged['count'])} frames, counts {np.bincount(merged['count'], minlength=4).tolist()}")
+    return merged
+
+
+def main(argv=None) -> None:
+    import argparse
+    ap = argparse.ArgumentParser(description="merge grapple datasets: python -m models.counting.dataset A.npz B.npz --out C.npz")
+    ap.add_argument("inputs", type=Path, nargs="+")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    merge(args.inputs, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -90,15 +90,30 @@ class Scene:
         if interp[k] > best:
             best, slope = float(interp[k]), float((hb[0, k[1]] - ha[k[0], 0]) / (sb[0, k[1]] - sa[k[0], 0]))
         slope = max(-math.tan(max_pitch), min(math.tan(max_pitch), slope))
-        # every log under its footprint is covered by it (it came down from above)
-        below = np.isfinite(heights[1:]).any(axis=1)
+        self.supports.append(self._covered_by(best + slope * s, samples, r))
         self.centres.append(np.array([x, y, best]))
         self.yaws.append(yaw)
         self.pitches.append(-math.atan(slope))         # Ry(pitch) tips the +x end down for pitch > 0
         self.lengths.append(length)
         self.diameters.append(diameter)
-        self.supports.append({int(i) for i in np.flatnonzero(below)})
         return len(self) - 1
+
+    def _covered_by(self, axis_z: np.ndarray, samples: np.ndarray, r: float) -> set[int]:
+        """The logs a new log (axis heights `axis_z` over plan points `samples`, radius r) lies on:
+        those it touches from above, the contact more than 30 degrees up from horizontal. A log
+        touching it side by side on the ground (a parallel neighbour a degree or two off) stays
+        a top log."""
+        covered = set()
+        for i in range(len(self)):
+            c, a, half, ri = np.asarray(self.centres[i]), self.axis(i), self.lengths[i] / 2, self.diameters[i] / 2
+            u = np.clip(((samples - c[:2]) @ a[:2]) / max(float(a[:2] @ a[:2]), 1e-9), -half, half)
+            closest = c + u[:, None] * a
+            d = np.linalg.norm(samples - closest[:, :2], axis=1)
+            dz = axis_z - closest[:, 2]
+            contact = np.hypot(d, dz) <= r + ri + 0.02
+            if np.any(contact & (dz > 0.5 * (r + ri))):
+                covered.add(i)
+        return covered
 
 
 def _log_size(rng: np.random.Generator) -> tuple[float, float]:
@@ -109,14 +124,19 @@ def _parallel_row(scene: Scene, rng, n: int, yaw: float, lateral0: float = 0.0, 
     """n logs side by side across `yaw`, mostly touching; returns their lateral offsets."""
     across = np.array([-math.sin(yaw), math.cos(yaw)])
     along = np.array([math.cos(yaw), math.sin(yaw)])
-    offset, prev_r, offsets = lateral0, None, []
+    offset, prev_r, offsets, log_yaw = lateral0, None, [], yaw
     for _ in range(n):
         length, diameter = _log_size(rng)
         r = diameter / 2
+        touching = prev_r is not None and rng.random() < touching_p
         if prev_r is not None:
-            offset += prev_r + r + (0.0 if rng.random() < touching_p else rng.uniform(0.05, 0.6))
+            offset += prev_r + r + (0.0 if touching else rng.uniform(0.05, 0.6))
+        # a touching log lies along its neighbour (a skewed one would ride up its flank here,
+        # where a real one is pushed aside); a free one is a little off
+        if not touching:
+            log_yaw = yaw + rng.normal(0, math.radians(1.5))
         xy = offset * across + rng.uniform(-0.3, 0.3) * along
-        scene.drop(xy[0], xy[1], yaw + rng.normal(0, math.radians(1.5)), length, diameter)
+        scene.drop(xy[0], xy[1], log_yaw, length, diameter)
         offsets.append(offset)
         prev_r = r
     return offsets

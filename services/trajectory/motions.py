@@ -63,11 +63,15 @@ class MotionPlanner:
         self.free = CollisionModel(loaded=False, **common)
         self.loaded = CollisionModel(loaded=True, **common)
         self.limits = Limits.from_tables(s.max_velocity, s.max_acceleration, s.max_jerk)
-        k = s.loaded_limit_scale
-        self.loaded_limits = Limits.from_tables(
+        self.loaded_limits = self.scaled_limits(s.loaded_limit_scale)
+        self.creep_limits = self.scaled_limits(s.loaded_limit_scale * s.creep_limit_scale)
+        self.home_joints = as_vector(s.home)
+
+    def scaled_limits(self, k: float) -> Limits:
+        s = self.settings
+        return Limits.from_tables(
             {j: k * v for j, v in s.max_velocity.items()}, {j: k * v for j, v in s.max_acceleration.items()},
             {j: k * k * v for j, v in s.max_jerk.items()})
-        self.home_joints = as_vector(s.home)
 
     # --- geometry helpers
     def centre(self, q) -> np.ndarray:
@@ -102,9 +106,10 @@ class MotionPlanner:
         qm = self.ik(target, yaw, qa[4], "straight-line waypoint")
         return self.vertical(qa, qm, depth + 1) + self.vertical(qm, qb, depth + 1)
 
-    def timed(self, waypoints, loaded: bool = False) -> TimedPath:
+    def timed(self, waypoints, loaded: bool = False, limits: Limits | None = None) -> TimedPath:
+        limits = limits or (self.loaded_limits if loaded else self.limits)
         try:
-            return time_path(np.asarray(waypoints), self.loaded_limits if loaded else self.limits)
+            return time_path(np.asarray(waypoints), limits)
         except TimingError as exc:
             raise RefusedError(f"cannot time the path: {exc}") from None
 
@@ -138,12 +143,17 @@ class MotionPlanner:
                               yaw, at[4], "lift point")
         if not self.free.is_valid(above):
             raise RefusedError("above-target pose in collision: " + "; ".join(self.free.violations(above)))
+        crept, creep = at, []
+        if s.creep_m > 0:   # the slow first creep_m of the lift, the tongs still closing
+            crept = self.ik((x, y, float(self.centre(at)[2]) + s.creep_m), yaw, at[4], "creep point")
+            creep = [Step("creep", self.timed([at] + self.vertical(at, crept), limits=self.creep_limits))]
         return [
             *self.open_for_grasp(Step("above_target", self.free_path(current, above, self.free, "above target"),
                                       wait_s=s.settle_s)),
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
-            Step("lift", self.timed([at] + self.vertical(at, lifted), loaded=True), wait_s=s.carry_settle_s),
+            *creep,
+            Step("lift", self.timed([crept] + self.vertical(crept, lifted), loaded=True), wait_s=s.carry_settle_s),
         ]
 
     def open_for_grasp(self, approach: Step) -> list[Step]:

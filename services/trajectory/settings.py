@@ -70,6 +70,12 @@ class Settings:
     tong_speed_rad_s: float = 1.0
     # Tongs: time to close / open fully (open-loop), s.
     close_time_s: float = 2.5
+    # After closing, the grasp centre first creeps up this far, with the tongs still closing,
+    # at creep_limit_scale of the loaded limits, m (0: lift at once). Tongs stopped half open on
+    # the ground or a neighbouring log close under the target as the tips come free, where a
+    # full-speed lift pulls them past it (the operator's float-up; no tong feedback needed).
+    creep_m: float = 0.1
+    creep_limit_scale: float = 0.15
     open_time_s: float = 2.0
     # Wait at the above-target pose for the grapple's swing to settle, s.
     settle_s: float = 1.0
@@ -137,6 +143,10 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
+        if not 0 <= self.creep_m <= 0.5:
+            raise ValueError(f"creep_m must be in [0, 0.5] m, got {self.creep_m}")
+        if not 0 < self.creep_limit_scale <= 1:
+            raise ValueError(f"creep_limit_scale must be in (0, 1], got {self.creep_limit_scale}")
         if self.tong_speed_rad_s <= 0:
             raise ValueError(f"tong_speed_rad_s must be positive, got {self.tong_speed_rad_s}")
         lo, hi = self.tip_clearance_m

@@ -1,0 +1,186 @@
+"""Loads grasped from random piles by the plant itself (in-process, no services).
+
+`PileLoader` drives the plant through a plain operator-like grasp of one log (above it along its
+axis, open, descend, close, hold, lift) and a drop in the bunk. The Table 5.2 protocol
+(sim/eval_counting.py) counts such loads at the bunk; `generate` turns them into counting
+training frames: what real grasps from piles hold (logs skewed in the tongs, sticking out,
+tongs stopped half open on a crossed log), which the staged bundles of sim/grapple_dataset.py
+(neat logs along the hinge axis) never show.
+
+    nice -n 10 python -m sim.pile_grasps --loads 400 --seed 1000 --out data/counting/grasped.npz
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from crane import description as desc
+from crane.kinematics import UnreachableError, plumb_passive, solve_grasp_ik, solve_ik
+from sim.grapple_dataset import aim, random_pose
+from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, Plant
+from sim.plant.settings import CameraSettings, PlantSettings
+from sim.scenes import random_scene
+
+# The tong tips sweep 1.19 m below frame 7 half-way through closing (crane.description
+# GRAPPLE.tip_depth at 0.7 rad), deeper than grasp_depth: keep them clear of the ground.
+DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131))
+LIFT_HEIGHT_M = 2.8
+MAX_COUNT = 3                    # the counting branch's classes are 0..3 logs
+
+
+class PileLoader:
+    """Grasp, lift, carry and drop with plain joint-space moves (IK per waypoint)."""
+
+    def __init__(self, plant: Plant):
+        self.plant = plant
+
+    def move(self, point, yaw, seconds, settle=0.0, rotator_hint=0.0):
+        sol = solve_ik(point, yaw, rotator_hint)
+        self.plant.move_joints(sol.actuated(), seconds, settle)
+        return sol
+
+    def facing_yaw(self, point) -> float:
+        """Hinge-axis yaw that turns the tongs' opening to the crane camera at `point`."""
+        slew = solve_ik(point, 0.0).joints["slew"]
+        cam = self.plant.kinematics.camera_pose({"slew": slew})[:3, 3]
+        return math.atan2(point[1] - cam[1], point[0] - cam[0])
+
+    def grasp_and_lift(self, log) -> None:
+        """Close the tongs across `log` (a plant LogState) at its centre and lift the load."""
+        plant = self.plant
+        yaw = log.rpy[2]
+        rotator = solve_grasp_ik(log.position, yaw).joints["rotator"]
+        low = max(log.position[2] + desc.GRAPPLE.grasp_depth, DEEPEST_TIP_M + 0.03)
+        above = (log.position[0], log.position[1], low + 1.0)
+        self.move(above, yaw, 3.0, rotator_hint=rotator)
+        plant.set_grapple(GRAPPLE_OPEN)
+        plant.step(int(1.4 / plant.dt))
+        self.move((above[0], above[1], low), yaw, 2.0, 0.5, rotator_hint=rotator)
+        plant.set_grapple(GRAPPLE_CLOSE)
+        plant.step(int(1.5 / plant.dt))
+        plant.set_grapple(GRAPPLE_HOLD)
+        self.move((above[0], above[1], LIFT_HEIGHT_M), yaw, 2.5, rotator_hint=rotator)
+
+    def count_point(self) -> tuple[float, float, float]:
+        drop = desc.BUNK.load_point()
+        return drop[0], drop[1], drop[2] + 0.8
+
+    def drop_in_bunk(self) -> None:
+        self.move(self.count_point(), 0.0, 1.5, 0.5)   # logs along the bunk, then let go
+        self.plant.set_grapple(GRAPPLE_OPEN)
+        self.plant.step(int(2.0 / self.plant.dt))
+        self.plant.set_grapple(GRAPPLE_HOLD)
+
+
+def on_the_ground(plant: Plant) -> list:
+    """Plant logs outside the bunk, still low (the piles)."""
+    bx, by = desc.BUNK.centre
+    return [log for log in plant.logs()
+            if math.hypot(log.position[0] - bx, log.position[1] - by) > 2.0 and log.position[2] < 0.8]
+
+
+def pick_target(logs: list, rng) -> object:
+    """Mostly the topmost log; sometimes one of the next highest (varied loads)."""
+    ranked = sorted(logs, key=lambda log: -log.position[2])
+    return ranked[0] if rng.random() < 0.6 else ranked[int(rng.integers(0, min(3, len(ranked))))]
+
+
+def generate(loads: int, seed: int, out: Path, size: int = 128, frames_per_load: int = 4,
+             facing_fraction: float = 0.7, grasps_per_scene: int = 4) -> dict:
+    """Grasp `loads` loads from random 1-3-pile scenes (scene seeds from `seed` up) and photograph
+    each from `frames_per_load` random reachable poses (one for an empty grapple) after a real
+    move there, swinging as the move leaves it; writes models/counting/dataset.py's .npz."""
+    rng = np.random.default_rng(seed)
+    plant = Plant(PlantSettings(seed=seed), CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
+    loader = PileLoader(plant)
+    arrays = {k: [] for k in ("rgb", "depth", "labels", "opening_cm", "count", "facing", "swing_rad")}
+    scene_seed, done, skipped = seed, 0, {"over_3": 0, "unreachable": 0, "no_frame": 0}
+    bar = tqdm(total=loads, desc=f"grasped loads -> {out.name}")
+    try:
+        while done < loads:
+            try:
+                scene = random_scene(scene_seed, piles=(1, 3), min_gap=0.6)
+            except Exception:     # a layout that does not fit: the next seed
+                scene_seed += 1
+                continue
+            scene_seed += 1
+            plant.reset(scene, int(rng.integers(1 << 30)))
+            for _ in range(grasps_per_scene):
+                logs = on_the_ground(plant)
+                if not logs or done >= loads:
+                    break
+                try:
+                    loader.grasp_and_lift(pick_target(logs, rng))
+                except UnreachableError:
+                    skipped["unreachable"] += 1
+                    continue
+                held = plant.grapple_truth().count
+                done += 1
+                bar.update()
+                for _ in range(frames_per_load if held else 1):
+                    if held > MAX_COUNT:
+                        skipped["over_3"] += 1
+                        break
+                    sample = photograph(plant, loader, rng, facing_fraction)
+                    if sample is None:
+                        skipped["no_frame"] += 1
+                        continue
+                    for k, v in sample.items():
+                        arrays[k].append(v)
+                try:
+                    loader.drop_in_bunk()
+                except UnreachableError:
+                    plant.set_grapple(GRAPPLE_OPEN)
+                    plant.step(int(2.0 / plant.dt))
+    finally:
+        bar.close()
+        plant.close()
+    result = {k: np.stack(v) if k in ("rgb", "depth", "labels") else np.asarray(v) for k, v in arrays.items()}
+    result["opening_cm"] = result["opening_cm"].astype(np.float32)
+    result["count"] = result["count"].astype(np.uint8)
+    result["depth"] = result["depth"].astype(np.float32)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **result)
+    print(f"wrote {out}: {len(result['count'])} frames of {loads} loads, counts "
+          f"{np.bincount(result['count'], minlength=4).tolist()}, skipped {skipped}")
+    return result
+
+
+def photograph(plant: Plant, loader: PileLoader, rng, facing_fraction: float) -> dict | None:
+    """Carry the load to a random reachable pose, let it settle a random while, render."""
+    pose = random_pose(rng, rng.random() < facing_fraction, swinging=False)
+    try:
+        slew = solve_ik(pose.point, 0.0).joints["slew"]
+        pose = aim(pose, plant.kinematics.camera_pose({"slew": slew})[:2, 3], rng)
+        loader.move(pose.point, pose.yaw, float(rng.uniform(2.0, 3.5)), float(rng.uniform(0.0, 2.0)))
+    except UnreachableError:
+        return None
+    truth = plant.grapple_truth()
+    frame = plant.render_grapple_camera()
+    if frame is None or truth.count > MAX_COUNT or not (frame.segmentation == 1).any():
+        return None
+    passive = plant.joint_positions(desc.PASSIVE_JOINTS)
+    plumb = plumb_passive(plant.encoder_joints())
+    return {"rgb": frame.rgb, "depth": frame.depth, "labels": frame.segmentation.astype(np.uint8),
+            "opening_cm": truth.opening_cm, "count": truth.count, "facing": pose.facing,
+            "swing_rad": math.hypot(passive["grapple_pitch"] - plumb["grapple_pitch"],
+                                    passive["grapple_roll"] - plumb["grapple_roll"])}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--loads", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=1000, help="first scene seed (Table 5.2 uses 0-9)")
+    ap.add_argument("--out", type=Path, default=Path("data/counting/grasped.npz"))
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--frames-per-load", type=int, default=4)
+    args = ap.parse_args(argv)
+    generate(args.loads, args.seed, args.out, args.size, args.frames_per_load)
+
+
+if __name__ == "__main__":
+    main()
