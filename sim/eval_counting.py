@@ -99,13 +99,13 @@ def table51(args) -> None:
         lines += ["", f"Confusion (rows true 0..3, columns counted 0..3): {res['confusion_truth_rows']}; "
                   f"opening MAE in the more confident half {res['opening_abs_err_cm_high_conf_half']:.1f} cm, "
                   f"in the less confident half {res['opening_abs_err_cm_low_conf_half']:.1f} cm.", ""]
-    write("table51", results, lines)
+    write(args.out, "table51", results, lines)
 
 
-def write(name: str, results: dict, lines: list[str]) -> None:
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"{name}.json").write_text(json.dumps(results, indent=1))
-    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+def write(out: Path, name: str, results: dict, lines: list[str]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(results, indent=1))
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -149,8 +149,8 @@ def cycle(plant: Plant, pipe: CountingPipeline, scene, max_attempts: int) -> dic
 def table52(args) -> None:
     torch.set_num_threads(args.threads)
     pipe = CountingPipeline.load(args.weights)
-    plant = Plant(PlantSettings(seed=52), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
-    scenes, seed = [], 0
+    plant = Plant(PlantSettings(seed=52 + args.first_seed), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    scenes, seed = [], args.first_seed
     while len(scenes) < 5:   # the first five 3-pile scenes with at least 8 logs (thesis: 9-12)
         try:
             scene = random_scene(seed, piles=(3, 3), min_gap=0.6)
@@ -174,6 +174,7 @@ def table52(args) -> None:
     lines = ["# Table 5.2 in the plant: log inventory counting over 5 loading cycles", "",
              "In-process plant-driven cycles (`python -m sim.eval_counting table52`): grasp the topmost",
              "log, carry to the bunk, face the camera, count the load just before dropping it.",
+             f"The first five 3-pile scenes of at least 8 logs from scene seed {args.first_seed} up.",
              "Thesis figures are Isaac Sim (Table 5.2).", "",
              "| cycle | scene | attempts | true logs | counted logs | thesis true / counted |", "|---|---|---|---|---|---|"]
     for i, (c, t) in enumerate(zip(cycles, THESIS_52), 1):
@@ -186,7 +187,7 @@ def table52(args) -> None:
               f"Loads of more than 3 logs (beyond the network's 0..3 classes): {len(big)} "
               f"({[a['true'] for a in big]} logs); without them {counted_small} counted for "
               f"{true_small} true, error {error_small_pct:.1f} %."]
-    write("table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct,
+    write(args.out, "table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct,
                       "loads_over_3": len(big), "error_pct_loads_up_to_3": error_small_pct}, lines)
 
 
@@ -196,6 +197,9 @@ def main(argv=None):
     ap.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--max-attempts", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="table52: first scene seed tried (the training frames use 1000 up)")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
     args = ap.parse_args(argv)
     {"table51": table51, "table52": table52}[args.table](args)
 
