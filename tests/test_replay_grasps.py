@@ -1,0 +1,30 @@
+"""sim.replay_grasps: the trajectory planner and executor driving the plant in-process."""
+import math
+
+import pytest
+
+from services.trajectory.motions import MotionPlanner
+from services.trajectory.settings import Settings
+from sim.plant.plant import Plant
+from sim.plant.settings import CameraSettings, PlantSettings
+from sim.replay_grasps import main, replay
+from sim.scenes import table43_scene
+
+
+@pytest.mark.slow
+def test_a_grasp_on_the_single_log_lifts_it_and_one_beside_it_does_not():
+    log = table43_scene(1, 0, 0).logs[0]
+    x, y, z = log.position
+    on_log = (x, y, z + log.diameter / 2, log.rpy[2])
+    planner = MotionPlanner(Settings())
+    with Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0)) as plant:
+        assert replay(plant, planner, 1, 0, on_log) == 1
+        yaw = log.rpy[2]   # 1 m to the side of the log
+        beside = (x - math.sin(yaw), y + math.cos(yaw), on_log[2], yaw)
+        assert replay(plant, planner, 1, 0, beside) == 0
+
+
+def test_only_trajectory_settings_can_be_set(tmp_path):
+    (tmp_path / "t.json").write_text('{"attempts": []}')
+    with pytest.raises(SystemExit, match="not trajectory settings"):
+        main([str(tmp_path / "t.json"), "--set", "plant.speed=2"])
