@@ -94,6 +94,9 @@ def generate(loads: int, seed: int, out: Path, size: int = 128, frames_per_load:
     """Grasp `loads` loads from random 1-3-pile scenes (scene seeds from `seed` up) and photograph
     each from `frames_per_load` random reachable poses (one for an empty grapple) after a real
     move there, swinging as the move leaves it; writes models/counting/dataset.py's .npz."""
+    if loads < 1 or frames_per_load < 1 or grasps_per_scene < 1:
+        raise ValueError(f"need at least one load, frame per load and grasp per scene, got "
+                         f"{loads}, {frames_per_load}, {grasps_per_scene}")
     rng = np.random.default_rng(seed)
     plant = Plant(PlantSettings(seed=seed), CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
     loader = PileLoader(plant)

@@ -43,3 +43,27 @@ def test_loads_grasped_from_piles_are_labelled_from_the_plant(tmp_path):
     for labels, count in zip(data["labels"], data["count"]):
         assert (labels == 1).sum() > 20
         assert ((labels == 2).sum() > 0) == (count > 0)
+
+
+def test_pile_grasps_refuse_an_empty_request(tmp_path):
+    from sim.pile_grasps import generate as generate_grasped
+    with pytest.raises(ValueError, match="at least one load"):
+        generate_grasped(0, 1000, tmp_path / "g.npz")
+
+
+def test_merged_datasets_keep_every_frame_and_refuse_other_sizes(tmp_path):
+    from models.counting.dataset import FIELDS, load, merge
+
+    def write(path, n, size):
+        arrays = {"rgb": np.zeros((n, size, size, 3), np.uint8), "depth": np.ones((n, size, size), np.float32),
+                  "labels": np.zeros((n, size, size), np.uint8), "opening_cm": np.arange(n, dtype=np.float32),
+                  "count": np.full(n, n % 4, np.uint8), "facing": np.ones(n, bool), "swing_rad": np.zeros(n)}
+        np.savez(path, **arrays)
+        return path
+
+    a, b = write(tmp_path / "a.npz", 3, 16), write(tmp_path / "b.npz", 2, 16)
+    merged = merge([a, b], tmp_path / "ab.npz")
+    assert set(FIELDS) <= set(load(tmp_path / "ab.npz")) and len(merged["count"]) == 5
+    assert merged["opening_cm"].tolist() == [0, 1, 2, 0, 1] and merged["count"].tolist() == [3, 3, 3, 2, 2]
+    with pytest.raises(ValueError, match="frame sizes differ"):
+        merge([a, write(tmp_path / "c.npz", 2, 8)], tmp_path / "ac.npz")

@@ -70,12 +70,7 @@ class Scene:
         samples = np.array([x, y]) + s[:, None] * direction
         heights = [np.full(s.shape, r)]                 # the ground holds the axis at r
         for i in range(len(self)):
-            c, a, half, ri = np.asarray(self.centres[i]), self.axis(i), self.lengths[i] / 2, self.diameters[i] / 2
-            a_xy = a[:2]
-            denom = float(a_xy @ a_xy)
-            u = np.clip(((samples - c[:2]) @ a_xy) / max(denom, 1e-9), -half, half)
-            closest = c + u[:, None] * a                 # points on the other log's axis
-            d = np.linalg.norm(samples - closest[:, :2], axis=1)
+            closest, d, ri = self._nearest_on_axis(i, samples)
             touch = d < r + ri
             heights.append(np.where(touch, closest[:, 2] + np.sqrt(np.maximum((r + ri) ** 2 - d ** 2, 0)), -np.inf))
         heights = np.array(heights)
@@ -98,6 +93,14 @@ class Scene:
         self.diameters.append(diameter)
         return len(self) - 1
 
+    def _nearest_on_axis(self, i: int, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """For plan points `samples`: the nearest points (in plan) on log i's axis, their plan
+        distances, and log i's radius."""
+        c, a, half = np.asarray(self.centres[i]), self.axis(i), self.lengths[i] / 2
+        u = np.clip(((samples - c[:2]) @ a[:2]) / max(float(a[:2] @ a[:2]), 1e-9), -half, half)
+        closest = c + u[:, None] * a
+        return closest, np.linalg.norm(samples - closest[:, :2], axis=1), self.diameters[i] / 2
+
     def _covered_by(self, axis_z: np.ndarray, samples: np.ndarray, r: float) -> set[int]:
         """The logs a new log (axis heights `axis_z` over plan points `samples`, radius r) lies on:
         those it touches from above, the contact more than 30 degrees up from horizontal. A log
@@ -105,10 +108,7 @@ class Scene:
         a top log."""
         covered = set()
         for i in range(len(self)):
-            c, a, half, ri = np.asarray(self.centres[i]), self.axis(i), self.lengths[i] / 2, self.diameters[i] / 2
-            u = np.clip(((samples - c[:2]) @ a[:2]) / max(float(a[:2] @ a[:2]), 1e-9), -half, half)
-            closest = c + u[:, None] * a
-            d = np.linalg.norm(samples - closest[:, :2], axis=1)
+            closest, d, ri = self._nearest_on_axis(i, samples)
             dz = axis_z - closest[:, 2]
             contact = np.hypot(d, dz) <= r + ri + 0.02
             if np.any(contact & (dz > 0.5 * (r + ri))):
