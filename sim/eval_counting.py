@@ -30,7 +30,7 @@ from sim.grapple_dataset import generate
 from sim.pile_grasps import PileLoader, on_the_ground
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
-from sim.scenes import random_scene
+from sim.scenes import SceneError, random_scene
 
 RESULTS = Path(__file__).parent / "results" / "counting"
 DATA = Path(__file__).resolve().parent.parent / "data" / "counting"
@@ -156,7 +156,7 @@ def table52(args) -> None:
             scene = random_scene(seed, piles=(3, 3), min_gap=0.6)
             if len(scene.logs) >= 8:
                 scenes.append(scene)
-        except Exception:
+        except SceneError:   # no room for 3 piles: the next seed
             pass
         seed += 1
     try:
@@ -201,6 +201,8 @@ def main(argv=None):
                     help="table52: first scene seed tried (the training frames use 1000 up)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
     args = ap.parse_args(argv)
+    if args.first_seed < 0 or args.max_attempts < 1:
+        ap.error(f"--first-seed must be >= 0 and --max-attempts >= 1, got {args.first_seed}, {args.max_attempts}")
     {"table51": table51, "table52": table52}[args.table](args)
 
 

@@ -173,7 +173,7 @@ def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2
         plan += [0] * (count - len(plan))
     else:
         plan = list(rng.choice(4, size=count, p=np.asarray(counts) / sum(counts)))
-    arrays = {k: [] for k in ("rgb", "depth", "labels", "opening_cm", "count", "facing", "swing_rad")}
+    samples = []
     rejected = 0
     try:
         for n_logs in tqdm(plan, desc=f"grapple samples -> {out.name}"):
@@ -200,26 +200,34 @@ def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2
                     rejected += 1
                     continue
                 break
-            passive = plant.joint_positions(desc.PASSIVE_JOINTS)
-            plumb = plumb_passive(plant.encoder_joints())
-            arrays["rgb"].append(frame.rgb)
-            arrays["depth"].append(frame.depth)
-            arrays["labels"].append(frame.segmentation.astype(np.uint8))
-            arrays["opening_cm"].append(truth.opening_cm)
-            arrays["count"].append(truth.count)
-            arrays["facing"].append(pose.facing)
-            arrays["swing_rad"].append(math.hypot(passive["grapple_pitch"] - plumb["grapple_pitch"],
-                                                  passive["grapple_roll"] - plumb["grapple_roll"]))
+            samples.append(sample_of(plant, frame, truth, pose.facing))
     finally:
         plant.close()
-    result = {k: np.stack(v) if k in ("rgb", "depth", "labels") else np.asarray(v)
-              for k, v in arrays.items()}
+    return save_samples(samples, out, f"{rejected} draws rejected (unreachable or a log not held)")
+
+
+def sample_of(plant: Plant, frame, truth, facing: bool) -> dict:
+    """One dataset sample (models/counting/dataset.py fields) of a grapple frame and the truth."""
+    passive = plant.joint_positions(desc.PASSIVE_JOINTS)
+    plumb = plumb_passive(plant.encoder_joints())
+    return {"rgb": frame.rgb, "depth": frame.depth, "labels": frame.segmentation.astype(np.uint8),
+            "opening_cm": truth.opening_cm, "count": truth.count, "facing": facing,
+            "swing_rad": math.hypot(passive["grapple_pitch"] - plumb["grapple_pitch"],
+                                    passive["grapple_roll"] - plumb["grapple_roll"])}
+
+
+def save_samples(samples: list[dict], out: Path, remark: str) -> dict:
+    """Write samples as one .npz (models/counting/dataset.py); returns the arrays."""
+    if not samples:
+        raise ValueError(f"{out}: no sample to write ({remark})")
+    result = {k: np.stack([smp[k] for smp in samples]) for k in samples[0]}
     result["opening_cm"] = result["opening_cm"].astype(np.float32)
     result["count"] = result["count"].astype(np.uint8)
     result["depth"] = result["depth"].astype(np.float32)
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, **result)
-    print(f"wrote {out}: {count} samples, {rejected} draws rejected (unreachable or a log not held)")
+    print(f"wrote {out}: {len(samples)} samples, counts "
+          f"{np.bincount(result['count'], minlength=4).tolist()}; {remark}")
     return result
 
 

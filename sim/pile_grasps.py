@@ -19,17 +19,18 @@ import numpy as np
 from tqdm import tqdm
 
 from crane import description as desc
-from crane.kinematics import UnreachableError, plumb_passive, solve_grasp_ik, solve_ik
-from sim.grapple_dataset import aim, random_pose
+from crane.kinematics import UnreachableError, solve_grasp_ik, solve_ik
+from models.counting.branch import COUNT_CLASSES
+from sim.grapple_dataset import aim, random_pose, sample_of, save_samples
 from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, Plant
 from sim.plant.settings import CameraSettings, PlantSettings
-from sim.scenes import random_scene
+from sim.scenes import SceneError, random_scene
 
 # The tong tips sweep 1.19 m below frame 7 half-way through closing (crane.description
 # GRAPPLE.tip_depth at 0.7 rad), deeper than grasp_depth: keep them clear of the ground.
 DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131))
 LIFT_HEIGHT_M = 2.8
-MAX_COUNT = 3                    # the counting branch's classes are 0..3 logs
+MAX_COUNT = COUNT_CLASSES - 1    # the counting branch's classes are 0..3 logs
 
 
 class PileLoader:
@@ -100,14 +101,14 @@ def generate(loads: int, seed: int, out: Path, size: int = 128, frames_per_load:
     rng = np.random.default_rng(seed)
     plant = Plant(PlantSettings(seed=seed), CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
     loader = PileLoader(plant)
-    arrays = {k: [] for k in ("rgb", "depth", "labels", "opening_cm", "count", "facing", "swing_rad")}
+    samples = []
     scene_seed, done, skipped = seed, 0, {"over_3": 0, "unreachable": 0, "no_frame": 0}
     bar = tqdm(total=loads, desc=f"grasped loads -> {out.name}")
     try:
         while done < loads:
             try:
                 scene = random_scene(scene_seed, piles=(1, 3), min_gap=0.6)
-            except Exception:     # a layout that does not fit: the next seed
+            except SceneError:    # a layout that does not fit: the next seed
                 scene_seed += 1
                 continue
             scene_seed += 1
@@ -131,9 +132,8 @@ def generate(loads: int, seed: int, out: Path, size: int = 128, frames_per_load:
                     sample = photograph(plant, loader, rng, facing_fraction)
                     if sample is None:
                         skipped["no_frame"] += 1
-                        continue
-                    for k, v in sample.items():
-                        arrays[k].append(v)
+                    else:
+                        samples.append(sample)
                 try:
                     loader.drop_in_bunk()
                 except UnreachableError:
@@ -142,15 +142,7 @@ def generate(loads: int, seed: int, out: Path, size: int = 128, frames_per_load:
     finally:
         bar.close()
         plant.close()
-    result = {k: np.stack(v) if k in ("rgb", "depth", "labels") else np.asarray(v) for k, v in arrays.items()}
-    result["opening_cm"] = result["opening_cm"].astype(np.float32)
-    result["count"] = result["count"].astype(np.uint8)
-    result["depth"] = result["depth"].astype(np.float32)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, **result)
-    print(f"wrote {out}: {len(result['count'])} frames of {loads} loads, counts "
-          f"{np.bincount(result['count'], minlength=4).tolist()}, skipped {skipped}")
-    return result
+    return save_samples(samples, out, f"from {loads} loads, skipped {skipped}")
 
 
 def photograph(plant: Plant, loader: PileLoader, rng, facing_fraction: float) -> dict | None:
@@ -166,18 +158,13 @@ def photograph(plant: Plant, loader: PileLoader, rng, facing_fraction: float) ->
     frame = plant.render_grapple_camera()
     if frame is None or truth.count > MAX_COUNT or not (frame.segmentation == 1).any():
         return None
-    passive = plant.joint_positions(desc.PASSIVE_JOINTS)
-    plumb = plumb_passive(plant.encoder_joints())
-    return {"rgb": frame.rgb, "depth": frame.depth, "labels": frame.segmentation.astype(np.uint8),
-            "opening_cm": truth.opening_cm, "count": truth.count, "facing": pose.facing,
-            "swing_rad": math.hypot(passive["grapple_pitch"] - plumb["grapple_pitch"],
-                                    passive["grapple_roll"] - plumb["grapple_roll"])}
+    return sample_of(plant, frame, truth, pose.facing)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--loads", type=int, default=400)
-    ap.add_argument("--seed", type=int, default=1000, help="first scene seed (Table 5.2 uses 0-9)")
+    ap.add_argument("--seed", type=int, default=1000, help="first scene seed (Table 5.2's sets use seeds below 100)")
     ap.add_argument("--out", type=Path, default=Path("data/counting/grasped.npz"))
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--frames-per-load", type=int, default=4)

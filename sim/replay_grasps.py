@@ -34,10 +34,9 @@ def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, gras
     as the stack's cycle does, with a move to the trajectory's home."""
     plant.reset(table43_scene(config, attempt, seed), seed)
     encoders = plant.encoder_joints()
-    # settled a hair past a Table 4.2 limit (0.12999 m of telescope), which the timing refuses
-    current = np.array([np.clip(encoders[j], *desc.JOINT_LIMITS[j]) for j in JOINTS])
-    home = execute(plant, planner, planner.home(current), current)
-    execute(plant, planner, planner.grasp(home, grasp[:3], grasp[3]), home)
+    current = np.array([encoders[j] for j in JOINTS])
+    home = execute(plant, planner, planner.plan("home", current), current)
+    execute(plant, planner, planner.plan("grasp", home, grasp[:3], grasp[3]), home)
     plant.step(int(1.0 / plant.dt))
     return plant.grapple_truth().count
 
@@ -76,15 +75,19 @@ def main(argv=None) -> None:
         raise SystemExit(f"--set: not trajectory settings: {unknown}")
     overrides = overrides.get("trajectory", {})
     planner = MotionPlanner(Settings(**overrides))
-    attempts = json.loads(args.table44.read_text())["attempts"]
+    try:
+        attempts = [(int(a["config"]), int(a["attempt"]), [float(v) for v in a["grasp"]])
+                    for a in json.loads(args.table44.read_text())["attempts"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"{args.table44}: not a table44.json of sim.eval_loading "
+                         f"(attempts with config, attempt, grasp): {exc!r}") from None
     plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
     try:
         held = []
-        for a in attempts:
-            grasp = list(a["grasp"])
+        for config, attempt, grasp in attempts:
             grasp[0] += args.shift_mm / 1000.0
-            held.append((a["config"], a["attempt"], replay(plant, planner, a["config"], a["attempt"], grasp)))
-            print(f"config {a['config']} attempt {a['attempt']}: {held[-1][2]} held", flush=True)
+            held.append((config, attempt, replay(plant, planner, config, attempt, grasp)))
+            print(f"config {config} attempt {attempt}: {held[-1][2]} held", flush=True)
     finally:
         plant.close()
     failed = [(c, k) for c, k, n in held if n == 0]

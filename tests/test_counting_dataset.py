@@ -67,3 +67,17 @@ def test_merged_datasets_keep_every_frame_and_refuse_other_sizes(tmp_path):
     assert merged["opening_cm"].tolist() == [0, 1, 2, 0, 1] and merged["count"].tolist() == [3, 3, 3, 2, 2]
     with pytest.raises(ValueError, match="frame sizes differ"):
         merge([a, write(tmp_path / "c.npz", 2, 8)], tmp_path / "ac.npz")
+
+
+def test_no_samples_is_refused_not_written(tmp_path):
+    from sim.grapple_dataset import save_samples
+    with pytest.raises(ValueError, match="no sample to write"):
+        save_samples([], tmp_path / "empty.npz", "all rejected")
+    assert not (tmp_path / "empty.npz").exists()
+
+
+def test_the_counting_evaluation_refuses_a_negative_scene_seed(capsys):
+    from sim.eval_counting import main
+    with pytest.raises(SystemExit):
+        main(["table52", "--first-seed", "-1"])
+    assert "--first-seed must be >= 0" in capsys.readouterr().err

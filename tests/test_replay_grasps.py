@@ -28,3 +28,10 @@ def test_only_trajectory_settings_can_be_set(tmp_path):
     (tmp_path / "t.json").write_text('{"attempts": []}')
     with pytest.raises(SystemExit, match="not trajectory settings"):
         main([str(tmp_path / "t.json"), "--set", "plant.speed=2"])
+
+
+@pytest.mark.parametrize("text", ['{"rows": []}', '{"attempts": [{"config": 1}]}', "not json"])
+def test_a_file_that_is_not_a_table44_result_is_refused(tmp_path, text):
+    (tmp_path / "t.json").write_text(text)
+    with pytest.raises(SystemExit, match="not a table44.json"):
+        main([str(tmp_path / "t.json")])

@@ -168,6 +168,8 @@ def test_creep_raises_the_closed_tongs_slowly_before_the_lift():
     assert 0.1 / creep.path.duration < 0.5 * lift_speed
     with pytest.raises(ValueError, match="creep_m"):
         Settings(creep_m=-0.1)
+    with pytest.raises(ValueError, match="creep_limit_scale"):
+        Settings(creep_limit_scale=0.0)
 
 
 @pytest.mark.parametrize("diameter", [0.10, 0.13, 0.20, 0.30])
