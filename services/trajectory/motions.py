@@ -1,5 +1,5 @@
 """Motion requests as sequences of timed steps: grasp (above target, descend, close, lift),
-unload (transfer over the bunk, open, return) and home (return).
+unload (transfer over the bunk, open, return), look (slew at the home pose) and home (return).
 
 Everything is planned before the first setpoint goes out, so an unreachable target or a blocked
 path is refused with its reason while the crane is still at rest.
@@ -22,6 +22,9 @@ from .timing import Limits, TimedPath, TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
 OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
+ACTIONS = ("grasp", "unload", "look", "home", "stop")
+# A start in collision rises straight up in steps of this much until it is clear, m.
+RISE_STEP_M = 0.2
 
 
 def tip_clearance(top_z: float, s: Settings) -> float:
@@ -30,6 +33,21 @@ def tip_clearance(top_z: float, s: Settings) -> float:
     to lift it, at most `tip_below_axis_m` below, but a thicker log lets them keep more off the
     ground (a tip that grazes the ground stalls the closing tongs: config 6 of Table 4.3)."""
     return float(np.clip(0.5 * top_z - s.tip_below_axis_m, s.tip_clearance_m[0], s.tip_clearance_m[1]))
+
+
+def bed_problem(point) -> str:
+    """Why the grasp centre cannot drop a load at `point` (base frame, m): outside the bunk's
+    bed between the stakes, or below the bed; "" when it can."""
+    b = desc.BUNK
+    x, y, z = point
+    half_x, half_y = 0.5 * b.length, 0.5 * b.width - b.stake_section
+    where = f"unload point ({x:.2f}, {y:.2f}, {z:.2f})"
+    if abs(x - b.centre[0]) > half_x + 1e-9 or abs(y - b.centre[1]) > half_y + 1e-9:   # the edge is in
+        return (f"{where} outside the bunk's bed: x {b.centre[0] - half_x:.2f}..{b.centre[0] + half_x:.2f}, "
+                f"y {b.centre[1] - half_y:.2f}..{b.centre[1] + half_y:.2f}")
+    if z < b.bed_height:
+        return f"{where} below the bunk's bed ({b.bed_height:.2f} m)"
+    return ""
 
 
 class RefusedError(ValueError):
@@ -113,15 +131,29 @@ class MotionPlanner:
         except TimingError as exc:
             raise RefusedError(f"cannot time the path: {exc}") from None
 
+    def rise_clear(self, start, model: CollisionModel, what: str) -> list[np.ndarray]:
+        """Waypoints after `start` straight up to the first pose `model` accepts: at lift_height_m
+        (or the start's height), else higher in RISE_STEP_M steps as far as the crane reaches. A
+        load lifted beside the bunk can be within the margin of its load space at lift height."""
+        c = self.centre(start)
+        yaw = grapple_yaw(dict(zip(JOINTS, start)))
+        height = max(c[2], self.settings.lift_height_m)
+        risen = self.ik((c[0], c[1], height), yaw, start[4], "rise before " + what)
+        while not model.is_valid(risen):
+            height += RISE_STEP_M
+            try:
+                risen = as_vector(solve_grasp_ik((c[0], c[1], height), yaw, risen[4]).actuated())
+            except UnreachableError:
+                raise RefusedError(f"{what}: start is in collision: {'; '.join(model.violations(start))}; "
+                                   f"no pose straight above it is clear up to {height - RISE_STEP_M:.2f} m"
+                                   ) from None
+        return self.vertical(start, risen)
+
     def free_path(self, start, goal, model: CollisionModel, what: str) -> TimedPath:
-        """Planned path start -> goal; a start too near the ground first rises straight up."""
+        """Planned path start -> goal; a start in collision (near the ground, a load beside the
+        bunk) first rises straight up until it is clear."""
         s = self.settings
-        lead: list[np.ndarray] = [start]
-        if not model.is_valid(start):
-            c = self.centre(start)
-            risen = self.ik((c[0], c[1], max(c[2], s.lift_height_m)),
-                            grapple_yaw(dict(zip(JOINTS, start))), start[4], "rise before " + what)
-            lead = [start] + self.vertical(start, risen)
+        lead = [start] + (self.rise_clear(start, model, what) if not model.is_valid(start) else [])
         try:
             rest = plan_path(model, lead[-1], goal, planner=s.planner, time_s=s.planning_time_s,
                              resolution=s.edge_resolution)
@@ -168,14 +200,26 @@ class MotionPlanner:
                 Step(approach.phase, grapple=OPEN, wait_s=open_s),
                 Step(approach.phase, grapple=HOLD)]
 
-    def unload(self, current) -> list[Step]:
+    def unload(self, current, point=None, yaw: float = 0.0) -> list[Step]:
+        """Transfer over the bunk, lower, open, rise, return home. `point` is where the grasp
+        centre opens the tongs (base frame, m) with the log along `yaw`; None or all zeros (the
+        legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
-        over = self.ik((b.centre[0], b.centre[1], b.bed_height + s.bunk_transfer_height_m),
-                       s.bunk_yaw, current[4], "over the bunk")
-        drop = self.ik((b.centre[0], b.centre[1], b.bed_height + s.bunk_drop_height_m),
-                       s.bunk_yaw, over[4], "bunk drop point")
+        over_z = b.bed_height + s.bunk_transfer_height_m
+        if point is None or not any(point):
+            (x, y), z, yaw = b.centre, b.bed_height + s.bunk_drop_height_m, s.bunk_yaw
+        else:
+            x, y, z = (float(c) for c in point)
+            if not all(math.isfinite(v) for v in (x, y, z, yaw)):
+                raise RefusedError(f"unload point is not finite: ({x}, {y}, {z}), yaw {yaw}")
+            if problem := bed_problem((x, y, z)):
+                raise RefusedError(problem)
+            # high enough for the load to pass above the stakes and the logs already loaded
+            over_z = max(over_z, z + s.drop_approach_m)
+        over = self.ik((x, y, over_z), yaw, current[4], "over the bunk")
+        drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
             Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
@@ -183,6 +227,15 @@ class MotionPlanner:
             Step("return", self.timed([drop] + self.vertical(drop, over))),
             Step("return", self.free_path(over, self.home_joints, self.free, "return home")),
         ]
+
+    def look(self, current, slew: float) -> list[Step]:
+        """The home pose turned to `slew` (clamped into Table 4.2), so the crane camera on the
+        column sees another sector of the yard; the tongs keep whatever they are doing."""
+        if not math.isfinite(slew):
+            raise RefusedError(f"look slew is not finite: {slew}")
+        goal = self.home_joints.copy()
+        goal[JOINTS.index("slew")] = desc.clamp_to_limits("slew", slew)
+        return [Step("look", self.free_path(np.asarray(current, float), goal, self.free, "look"))]
 
     def home(self, current) -> list[Step]:
         current = np.asarray(current, float)
@@ -195,7 +248,9 @@ class MotionPlanner:
         if action == "grasp":
             return self.grasp(current, point, yaw)
         if action == "unload":
-            return self.unload(current)
+            return self.unload(current, point, yaw)
+        if action == "look":
+            return self.look(current, yaw)
         if action == "home":
             return self.home(current)
-        raise RefusedError(f"unknown action {action!r} (grasp | unload | home | stop)")
+        raise RefusedError(f"unknown action {action!r} ({' | '.join(ACTIONS)})")

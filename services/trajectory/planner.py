@@ -74,4 +74,5 @@ def plan_path(model: CollisionModel, start, goal, *, planner: str = "rrtconnect"
         # so every edge is checked again densely before the path is trusted
         if all(straight_is_valid(model, a, b, step=0.005) for a, b in zip(points[:-1], points[1:])):
             return points
-    raise PlanningError(f"{planner}: every path found grazed an obstacle between OMPL's checks")
+    raise PlanningError(f"{planner} found no collision-free path: every path found grazed an obstacle "
+                        f"between OMPL's checks")

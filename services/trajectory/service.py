@@ -17,7 +17,7 @@ from schemas import codec, keys
 from runtime.realtime import run_realtime
 
 from .executor import Executor
-from .motions import MotionPlanner, RefusedError, Step
+from .motions import ACTIONS, MotionPlanner, RefusedError, Step
 from .settings import Settings
 from .timing import joint_trajectory_points
 
@@ -132,8 +132,8 @@ def main(argv=None):
                 state["hold"] = q.copy()
 
     def on_request(msg) -> None:
-        if msg.action not in ("grasp", "unload", "home", "stop"):
-            status(msg, "", "refused", f"unknown action {msg.action!r} (grasp | unload | home | stop)")
+        if msg.action not in ACTIONS:
+            status(msg, "", "refused", f"unknown action {msg.action!r} ({' | '.join(ACTIONS)})")
             return
         requests.put(msg)
 

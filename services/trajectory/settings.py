@@ -59,6 +59,9 @@ class Settings:
     # drop_height_m above the bed before opening, m.
     bunk_transfer_height_m: float = 2.4
     bunk_drop_height_m: float = 1.1
+    # An unload at a requested drop point comes down to it from at least this far above it, m
+    # (above the logs already loaded there).
+    drop_approach_m: float = 0.6
     # Logs go into the bunk along its length (base x): grapple yaw there, rad.
     bunk_yaw: float = 0.0
     # Carrying a load (lift, transfer, drop) the limits are scaled by this: a friction grasp lets
@@ -143,6 +146,8 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
+        if self.drop_approach_m < 0:
+            raise ValueError(f"drop_approach_m must not be negative, got {self.drop_approach_m}")
         if not 0 <= self.creep_m <= 0.5:
             raise ValueError(f"creep_m must be in [0, 0.5] m, got {self.creep_m}")
         if not 0 < self.creep_limit_scale <= 1:
