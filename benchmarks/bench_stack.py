@@ -27,7 +27,7 @@ import numpy as np
 from runtime.launcher import Stack
 from schemas import codec, keys
 from sim.main_job import main as main_job
-from sim.main_job import merge, namespace_env, parse_overrides, run_config
+from sim.deployment import merge, namespace_env, parse_overrides, run_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

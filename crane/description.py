@@ -175,6 +175,11 @@ MAX_VELOCITY: dict[str, float] = {
 # Passive joints: viscous damping (N m s/rad) so a swing settles within about 10 s.
 PASSIVE_DAMPING = 200.0
 
+# Parked pose (actuated joints): boom raised, grapple about 3.9 m up and 2.9 m out, above the crane
+# camera's view. The trajectory service's home, and the look poses' boom (slew turned).
+HOME_JOINTS: dict[str, float] = {"slew": 0.0, "main_boom": 1.2, "outer_boom": -0.6, "telescope": 0.13,
+                                 "rotator": 0.0}
+
 # --- camera: ZED 2i on a stick link fixed to the slewing column --------------------------------
 
 

@@ -80,6 +80,8 @@ KEYS: dict[str, Key] = _table(
      "logs found in the crane camera frame, in the base frame"),
     ("clusters", "loader/clustering/clusters", "loader_msgs/msg/LogClusters", 5, True, "topic",
      "all piles and the index of the target"),
+    ("yard_map", "loader/coordinator/yard_map", "loader_msgs/msg/YardMap", 0, True, "topic",
+     "logs fused over views into one map of the yard (to load, left with reasons, sectors seen)"),
     ("target_cluster", "loader/clustering/target", "loader_msgs/msg/LogCluster", 5, True, "topic",
      "the pile to load next"),
     ("render_request", "loader/rendering/request", "loader_msgs/msg/RenderRequest", 0, True,

@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from runtime.launcher import Stack
 from schemas import codec, keys
-from sim.main_job import merge, namespace_env, parse_overrides, run_config
+from sim.deployment import merge, namespace_env, parse_overrides, run_config
 from sim.scenes import scene_to_json, table43_scene
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -20,7 +20,7 @@ from crane import description as desc
 from services.trajectory.executor import Executor
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
-from sim.main_job import parse_overrides
+from sim.deployment import parse_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene

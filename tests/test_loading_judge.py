@@ -5,7 +5,8 @@ import math
 
 from sim.eval_loading import (TrueLog, axis_angle_deg, classify_plan, held_log_ids, judge_attempt,
                               lies_under, lowest_point, parse_range, table43_scene)
-from sim.main_job import dump_toml, in_bunk, job_scene
+from sim.deployment import dump_toml, in_bunk
+from sim.main_job import job_scene
 
 
 def log(i, x, y, z=0.15, yaw=0.0, length=2.6, d=0.3, pitch=0.0):

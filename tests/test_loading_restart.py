@@ -19,7 +19,7 @@ import pytest
 from runtime.launcher import Stack
 from schemas import codec
 from sim.eval_loading import Listener, reset_scene
-from sim.main_job import namespace_env, run_config
+from sim.deployment import namespace_env, run_config
 from sim.scenes import table43_scene
 
 T = codec.msgtype

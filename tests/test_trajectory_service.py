@@ -15,7 +15,7 @@ import pytest
 
 from crane import description as desc
 from schemas import codec
-from sim.main_job import dump_toml
+from sim.deployment import dump_toml
 from tests import procs
 
 T = codec.msgtype

@@ -1,7 +1,9 @@
-"""Clustering service: logs -> all piles ("clusters") and the pile to load ("target_cluster")."""
+"""Clustering service: the yard map's logs (or each frame's) -> all piles ("clusters") and the
+pile to load ("target_cluster")."""
 from __future__ import annotations
 
 from runtime import MalformedMessage, Service
+from schemas import codec
 
 from .clusters import cluster_message
 from .settings import Settings
@@ -21,5 +23,9 @@ def main(argv=None):
         if clusters.target_index >= 0:
             target_out.put(clusters.clusters[clusters.target_index])
 
-    svc.subscribe("logs", on_logs, latest=True)
+    if svc.settings.source == "yard_map":
+        LogArray = codec.msgtype("loader_msgs/msg/LogArray")
+        svc.subscribe("yard_map", lambda m: on_logs(LogArray(header=m.header, logs=m.logs)), latest=True)
+    else:
+        svc.subscribe("logs", on_logs, latest=True)
     svc.run()

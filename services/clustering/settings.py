@@ -2,12 +2,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
 class Settings:
     # Complete-linkage cut (3.2): logs in one pile are all less than this far apart, metres.
     distance_threshold: float = 2.0
+    # What is clustered: the coordinator's yard map (logs fused over views, those left in the
+    # yard taken out) or each perception frame's logs.
+    source: Literal["yard_map", "logs"] = "logs"
     # Logs reported with less confidence than this are left out of the piles.
     min_confidence: float = 0.0
 

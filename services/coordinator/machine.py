@@ -1,14 +1,20 @@
 """The loading cycle as an explicit state machine (pure: messages and times in, actions out).
 
-    home -> perceive -> cluster -> render -> grasp -> execute -> verify -> unload -> tally
-      ^                                                                                |
-      +--------------------------- next cycle (perceive) <------------------------------+
+Load mode clears the yard from one persistent yard map (yard_map.py):
 
-Every step has a timeout; a step that times out, or whose service comes back after a restart,
-is retried (its request sent again) up to `max_retries` times, then the cycle is aborted and the
-crane goes home for a fresh cycle. Loading ends when the area is clear (consecutive empty
-perceptions) or after `max_failed_cycles` aborted or empty-handed cycles in a row. In "pick" mode
-one cycle ends after the lift, holding the load (the thesis' evaluation protocol).
+    scan: look -> perceive -> look -> perceive ...   (views that together cover the reachable area)
+    cycle: cluster -> render -> grasp -> execute -> verify -> unload -> tally
+           then look again at the sector just grasped, and the next cycle from the map
+
+A target refused by the trajectory service (unreachable, in collision) or missed
+`max_attempts_per_target` times is left in the yard with its reason, and the next pile is taken.
+Loading ends "area clear" when every sector of the reachable area has been seen empty since it last
+changed, "bunk full" when the next load has no room, or after `max_failed_cycles` failed cycles in
+a row. Every step has a timeout; a step that times out, or whose service comes back after a
+restart, is retried (its request sent again) up to `max_retries` times, then the cycle is aborted.
+
+Pick mode (the thesis' evaluation protocol) maps one view from home and ends each cycle after the
+lift, holding the load.
 """
 from __future__ import annotations
 
@@ -16,12 +22,17 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from schemas import codec
 
+from .bunk import next_drop
 from .settings import Settings
+from .yard_map import YardMap
 
-WAITING_STATES = ("home", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload")
+WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload")
 IDLE_STATES = ("idle", "done", "stopped")
+MOTION_STATES = ("home", "look", "execute", "unload")
 
 
 @dataclass
@@ -30,7 +41,7 @@ class Event:
     cycle: int
     from_state: str
     to_state: str
-    kind: str          # transition | abort | retry | timeout | done
+    kind: str          # transition | abort | retry | timeout | skip | check | done
     reason: str
     attempt: int
 
@@ -44,14 +55,21 @@ class RenderCommand:
 @dataclass
 class MotionCommand:
     request_id: int
-    action: str        # grasp | unload | home | stop
+    action: str        # grasp | unload | look | home | stop
     grasp: Any = None  # loader_msgs/Grasp for action grasp
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)   # unload: drop point
+    yaw: float = 0.0   # unload: log direction at the drop; look: the slew angle
 
 
 @dataclass
 class CycleCommandOut:
     command: str       # start | stop
     cycle: int
+
+
+@dataclass
+class MapUpdate:
+    message: Any       # loader_msgs/YardMap
 
 
 @dataclass
@@ -67,23 +85,39 @@ def stamp_of(msg) -> float:
     return codec.seconds(msg.header.stamp)
 
 
+def median_count(counts: list[int]) -> int:
+    """The held count from several frames: the median, rounded down (a vote between two)."""
+    return int(math.floor(float(np.median(counts)))) if counts else 0
+
+
 class CycleMachine:
-    def __init__(self, settings: Settings, inventory: Inventory | None = None, first_request_id: int = 1):
+    def __init__(self, settings: Settings, inventory: Inventory | None = None, first_request_id: int = 1,
+                 yard_map: YardMap | None = None):
         self.settings = settings
         self.inventory = inventory or Inventory()
+        self.map = yard_map or YardMap.from_settings(settings)
         self.state = "idle"
         self.cycle = self.inventory.cycles
         self.attempt = 0
         self.entered = 0.0
-        self.cycle_start = 0.0
+        self.cycle_start: float | None = None   # a cycle runs from the look after the last load
         self.failed_cycles = 0
         self.empty_perceptions = 0
         self.request_id = first_request_id - 1
         self.paused_state = ""
-        self.logs = None            # LogArray that started the cycle
+        self.slew = 0.0             # measured slew (joint_states), for the view a frame was taken from
+        self.looks: list[float] = []    # slews still to look from before the next decision
+        self.look_slew = 0.0
+        self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
+        self.map_stamp = -math.inf
+        self.logs = None            # LogArray of the latest view
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
         self.held = 0
+        self.counts: list[int] = []         # counting frames after the lift
+        self.unload_counts: list[int] = []  # ... and at the unload's count pose
+        self.unload_phase = ""
+        self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
         self._out: list = []
 
@@ -108,6 +142,8 @@ class CycleMachine:
         s = self.state
         if s == "home":
             self._out.append(MotionCommand(self._next_id(), "home"))
+        elif s == "look":
+            self._out.append(MotionCommand(self._next_id(), "look", yaw=self.look_slew))
         elif s == "render" or (s == "grasp" and self.attempt > 0):
             # a grasp retry renders again: the grasp service answers each render afresh
             self._out.append(RenderCommand(self._next_id(), self.target))
@@ -117,18 +153,22 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            self._out.append(MotionCommand(self._next_id(), "unload"))
-        elif s == "verify" and self.settings.verify_source == "none":
-            self.held = 1
-            self._go("unload", now, "verification off: one log assumed")
+            self.unload_phase, self.unload_counts = "", []
+            drop = self._drop()
+            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
+        elif s == "verify":
+            self.counts = []
+            if self.settings.verify_source == "none":
+                self.held = 1
+                self._go("unload", now, "verification off: one log assumed")
 
-    def _new_cycle(self, now: float, reason: str) -> None:
+    def _new_cycle(self, now: float) -> None:
         self.cycle += 1
-        self.cycle_start = now
-        self.logs = self.target = self.grasp = None
+        if self.cycle_start is None:
+            self.cycle_start = now
+        self.target = self.grasp = None
         self.held = 0
         self._out.append(CycleCommandOut("start", self.cycle))
-        self._go("perceive", now, reason)
 
     def _retry(self, now: float, reason: str) -> None:
         if self.attempt >= self.settings.max_retries:
@@ -140,7 +180,7 @@ class CycleMachine:
         self._enter(now)
 
     def _abort(self, now: float, reason: str) -> None:
-        """End this cycle unsuccessfully: home for a new one, or finish (pick mode, giving up)."""
+        """End this cycle unsuccessfully: decide afresh from the map, or finish."""
         self.failed_cycles += 1
         if self.failed_cycles >= self.settings.max_failed_cycles:
             self._emit("abort", "done", reason)
@@ -149,9 +189,10 @@ class CycleMachine:
             self._emit("abort", "done", reason)
             self._finish(now, f"pick failed: {reason}")
         else:
-            self._emit("abort", "home", reason)
-            self.state, self.entered, self.attempt = "home", now, 0
-            self._enter(now)
+            if self.grasp is not None:    # the grasp may have disturbed the pile: see it again
+                self.revisit = (self.grasp.position.x, self.grasp.position.y)
+            self._emit("abort", "decide", reason)
+            self._decide(now)
 
     def _finish(self, now: float, reason: str, to: str = "done") -> None:
         self._emit("done", to, reason)
@@ -159,13 +200,95 @@ class CycleMachine:
         self.state, self.entered, self.attempt = to, now, 0
         self._out.append(CycleCommandOut("stop", self.cycle))
 
+    # --- the yard map ----------------------------------------------------------------------------
+    def _publish_map(self, now: float) -> None:
+        self.map_stamp = now
+        self._out.append(MapUpdate(self.map.message(now)))
+
+    def _look(self, now: float, slew: float, reason: str) -> None:
+        self.look_slew = slew
+        self._go("look", now, reason)
+
+    def _decide(self, now: float) -> None:
+        """The next step from the map: see a changed sector again, take the next pile, look
+        where the map is stale, or finish."""
+        m = self.map
+        if self.looks:
+            self._look(now, self.looks.pop(0), "scanning the yard")
+            return
+        if self.revisit is not None:
+            xy, self.revisit = self.revisit, None
+            self.cycle_start = now if self.cycle_start is None else self.cycle_start
+            self._look(now, m.look_for_sector(m.sectors.of(xy), self.slew), "looking again where the crane grasped")
+            return
+        if m.targets():
+            self._new_cycle(now)
+            self._publish_map(now)
+            self._go("cluster", now, f"{len(m.targets())} logs to load in the yard map")
+            return
+        stale = m.stale_sectors()
+        if stale.any():
+            self._look(now, m.look_for_stale(self.slew), f"{int(stale.sum())} sectors not seen since they changed")
+            return
+        self._publish_map(now)
+        left = m.left_report()
+        self._finish(now, "area clear: every sector seen empty since it last changed"
+                     + (f"; {len(left)} logs left: " + "; ".join(left) if left else ""))
+
+    def _observe(self, msg, now: float) -> None:
+        notes = self.map.observe(msg, self.slew, now)
+        if notes:
+            self._emit("transition", self.state, "map: " + "; ".join(notes[:6])
+                       + (f" (+{len(notes) - 6} more)" if len(notes) > 6 else ""))
+        self._check_last_load()
+        self._publish_map(now)
+
+    def _check_last_load(self) -> None:
+        """Perception's second opinion of the last load: logs of its pile gone from the map."""
+        if self.last_load is None:
+            return
+        ids, counted = self.last_load
+        self.last_load = None
+        gone = sum(1 for i in ids if i not in self.map.entries)
+        if gone == counted:
+            return
+        top = self.settings.count_top_class
+        if counted >= top and gone > counted:   # the count saturates: the map's is the larger
+            self.inventory.logs_loaded += gone - counted
+            self._out.append(self.inventory)
+            self._emit("check", self.state, f"recounted: {counted} counted is the top class, "
+                                            f"{gone} logs left the pile; inventory {self.inventory.logs_loaded}")
+        else:
+            self._emit("check", self.state, f"disagreement: counted {counted}, {gone} logs left the pile")
+
+    def _target_entry(self):
+        """The mapped log the grasp was aimed at (nearest the grasp point in the target pile)."""
+        if self.grasp is None or self.target is None:
+            return None
+        ids = {log.id for log in self.target.logs}
+        pool = [e for e in self.map.targets() if e.id in ids]
+        return self.map.nearest((self.grasp.position.x, self.grasp.position.y), pool)
+
+    def _drop(self):
+        s = self.settings
+        diameters = [log.diameter for log in self.target.logs] if self.target is not None else []
+        diameter = float(np.median(diameters)) if diameters else s.bunk_log_diameter_m
+        return next_drop(self.inventory.logs_loaded, self.inventory.grasps_succeeded, diameter,
+                         max(self.held, 1), s.bunk_drop_clearance_m)
+
     # --- operator ------------------------------------------------------------------------------
     def start(self, now: float) -> list:
         if self.state in IDLE_STATES:
             self.failed_cycles = 0
             self.empty_perceptions = 0
             self.finish_reason = ""
-            self._go("home", now, "start")
+            if self.settings.mode == "pick":
+                self.map.clear()   # each pick is a fresh scene
+                self._go("home", now, "start")
+            else:
+                self.looks = self.map.scan_plan(self.slew)
+                self._emit("transition", "decide", f"scanning the yard from {len(self.looks)} views")
+                self._decide(now)
         return self._flush()
 
     def stop(self, now: float, reason: str = "stopped by operator") -> list:
@@ -189,26 +312,41 @@ class CycleMachine:
         return self._flush()
 
     # --- inputs --------------------------------------------------------------------------------
+    def on_slew(self, slew: float) -> None:
+        self.slew = float(slew)
+
     def on_logs(self, msg, now: float) -> list:
         fresh = stamp_of(msg) >= self.entered + self.settings.perceive_settle_s
         if self.state == "perceive" and fresh:
-            if msg.logs:
-                self.empty_perceptions = 0
-                self.logs = msg
-                self._go("cluster", now, f"{len(msg.logs)} logs seen")
+            self.logs = msg
+            if self.settings.mode == "pick":
+                self._observe(msg, now)
+                if self.map.targets():
+                    self._go("cluster", now, f"{len(msg.logs)} logs seen")
+                else:
+                    self._empty_view(now)
             else:
-                self.empty_perceptions += 1
-                if self.empty_perceptions >= self.settings.clear_confirmations:
-                    self._finish(now, f"area clear: no logs in {self.empty_perceptions} perceptions")
+                self._observe(msg, now)
+                self._emit("transition", "decide", f"{len(msg.logs)} logs seen at slew {self.slew:.2f} rad")
+                self._decide(now)
         elif self.state == "verify" and fresh and self.settings.verify_source == "perception":
             remaining = self._logs_left_in_pile(msg)
             self._verified(now, len(self.target.logs) - remaining, "perception")
         return self._flush()
 
+    def _empty_view(self, now: float) -> None:
+        self.empty_perceptions += 1
+        if self.empty_perceptions >= self.settings.clear_confirmations:
+            self._finish(now, f"area clear: no logs in {self.empty_perceptions} perceptions")
+
     def on_clusters(self, msg, now: float) -> list:
-        if self.state == "cluster" and stamp_of(msg) >= stamp_of(self.logs) - 1e-6:
+        if self.state == "cluster" and stamp_of(msg) >= self.map_stamp - 1e-6:
             if msg.target_index < 0 or msg.target_index >= len(msg.clusters):
-                self._go("perceive", now, "no pile among the logs")
+                if self.settings.mode == "pick":
+                    self._go("perceive", now, "no pile among the logs")
+                else:
+                    self._emit("transition", "decide", "no pile among the map's logs")
+                    self._decide(now)
             else:
                 self.target = msg.clusters[msg.target_index]
                 self._go("render", now, f"pile {self.target.id} of {len(self.target.logs)} logs, "
@@ -234,33 +372,67 @@ class CycleMachine:
         return self._flush()
 
     def on_motion_status(self, msg, now: float) -> list:
-        if self.state not in ("home", "execute", "unload") or msg.request_id != self.request_id:
+        if self.state not in MOTION_STATES or msg.request_id != self.request_id:
             return self._flush()
-        if msg.state == "refused":
-            if self.state == "home":
-                self._finish(now, f"crane cannot go home: {msg.reason}")
-            else:
-                self._abort(now, f"{self.state} refused: {msg.reason}")
+        if msg.state == "running" and self.state == "unload":
+            if msg.phase != self.unload_phase:
+                self.unload_phase, self.unload_counts = msg.phase, []
+        elif msg.state == "refused":
+            self._refused(now, msg.reason)
         elif msg.state == "failed":
             self._retry(now, f"motion failed in {msg.phase}: {msg.reason}")
         elif msg.state == "done":
             if self.state == "home":
-                self._new_cycle(now, "crane home")
+                self._new_cycle(now)
+                self._go("perceive", now, "crane home")
+            elif self.state == "look":
+                self._go("perceive", now, f"looking from slew {self.look_slew:.2f} rad")
             elif self.state == "execute":
                 if self.settings.mode == "pick":
                     self._finish(now, "picked: grasp executed and load lifted")
                 else:
                     self._go("verify", now, "grasp executed and lifted")
             else:
-                self._go("tally", now, "unloaded into the bunk")
                 self._tally(now)
         return self._flush()
 
+    def _refused(self, now: float, reason: str) -> None:
+        if self.state == "home":
+            self._finish(now, f"crane cannot go home: {reason}")
+        elif self.state == "look":
+            self._emit("skip", "decide", f"look refused: {reason}")
+            self._decide(now)
+        elif self.state == "execute" and self.settings.mode == "load":
+            entry = self._target_entry()
+            if entry is not None:
+                self.map.leave(entry, f"grasp refused: {reason}")
+            self.grasp = None
+            self._emit("skip", "decide", f"execute refused, target left in the yard: {reason}")
+            self._abort_quietly(now)
+        else:
+            self._abort(now, f"{self.state} refused: {reason}")
+
+    def _abort_quietly(self, now: float) -> None:
+        """A skipped target counts as a failed cycle but is no reason to look again."""
+        self.failed_cycles += 1
+        if self.failed_cycles >= self.settings.max_failed_cycles:
+            self._finish(now, f"giving up after {self.failed_cycles} failed cycles")
+        else:
+            self._publish_map(now)
+            self._decide(now)
+
     def on_grapple_state(self, msg, now: float) -> list:
-        if (self.state == "verify" and self.settings.verify_source == "grapple_state"
-                and stamp_of(msg) >= self.entered + self.settings.perceive_settle_s
-                and msg.count_confidence >= self.settings.min_count_confidence):
-            self._verified(now, int(msg.log_count), "grapple_state")
+        s = self.settings
+        trusted = (s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
+                   and stamp_of(msg) >= self.entered + s.perceive_settle_s)
+        if not trusted:
+            return self._flush()
+        if self.state == "verify":
+            self.counts.append(int(msg.log_count))
+            if len(self.counts) >= s.verify_frames:
+                self._verified(now, median_count(self.counts), "grapple_state")
+        elif self.state == "unload" and self.unload_phase == "count":
+            self.unload_counts.append(int(msg.log_count))
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:
@@ -283,7 +455,7 @@ class CycleMachine:
         bridge, without whose joint_states it stalls)."""
         verify = {"grapple_state": ("counting",), "perception": ("perception",), "none": ()}
         motion = ("trajectory", "can_bridge")
-        return {"home": motion, "perceive": ("perception",), "cluster": ("clustering",),
+        return {"home": motion, "look": motion, "perceive": ("perception",), "cluster": ("clustering",),
                 "render": ("rendering",), "grasp": ("grasp",), "execute": motion,
                 "verify": verify[self.settings.verify_source], "unload": motion
                 }.get(self.state, ())
@@ -298,16 +470,34 @@ class CycleMachine:
     def _verified(self, now: float, held: int, source: str) -> None:
         if held > 0:
             self.held = held
+            if self._drop() is None:
+                self._emit("transition", "done", f"{held} log(s) held, no room for them")
+                self._finish(now, f"bunk full: {self.inventory.logs_loaded} logs loaded")
+                return
             self._go("unload", now, f"{held} log(s) held ({source})")
-        else:
-            self._abort(now, f"grasp missed: no log held ({source})")
+            return
+        entry = self._target_entry()
+        if entry is not None:
+            entry.attempts += 1
+            if entry.attempts >= self.settings.max_attempts_per_target:
+                self.map.leave(entry, f"missed {entry.attempts} times")
+        self._abort(now, f"grasp missed: no log held ({source})")
 
     def _tally(self, now: float) -> None:
         inv = self.inventory
+        if self.unload_counts:   # counted again at the count pose, facing the camera
+            self.held = max(median_count(self.unload_counts), 1)
+        self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
         inv.grasps_succeeded += 1
         inv.logs_loaded += self.held
         inv.cycle_times.append(now - self.cycle_start)
         self.failed_cycles = 0
         self._out.append(inv)
-        self._new_cycle(now, f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
+        self.cycle_start = None
+        pile = [log.id for log in self.target.logs]
+        self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
+        self.last_load = (pile, self.held)
+        self.revisit = (self.grasp.position.x, self.grasp.position.y)
+        self._emit("transition", "decide", f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
+        self._decide(now)

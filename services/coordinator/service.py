@@ -17,7 +17,7 @@ import zenoh
 from runtime import Service
 from schemas import codec, keys
 
-from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MotionCommand,
+from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
                       RenderCommand)
 from .settings import Settings
 
@@ -38,10 +38,14 @@ def save_inventory(path: str, inventory: Inventory) -> None:
         tmp.replace(path)
 
 
-def empty_grasp():
+def motion_grasp(command: MotionCommand):
+    """The request's Grasp: the grasp itself, or an unload's drop point / a look's slew in it."""
+    if command.grasp is not None:
+        return command.grasp
+    x, y, z = command.point
     return T("loader_msgs/msg/Grasp")(
-        header=codec.header(0.0), position=T("geometry_msgs/msg/Point")(x=0.0, y=0.0, z=0.0),
-        yaw=0.0, quality=0.0, image_x=0.0, image_y=0.0, image_angle=0.0, image_length=0.0,
+        header=codec.header(0.0), position=T("geometry_msgs/msg/Point")(x=float(x), y=float(y), z=float(z)),
+        yaw=float(command.yaw), quality=0.0, image_x=0.0, image_y=0.0, image_angle=0.0, image_length=0.0,
         cluster_id=0, request_id=0)
 
 
@@ -53,7 +57,7 @@ def main(argv=None):
     machine = CycleMachine(s, inventory, first_request_id=time.time_ns() // 1_000_000)
     lock = threading.RLock()
     outs = {name: svc.publisher(name) for name in
-            ("cycle_events", "render_request", "motion_request", "cycle_command", "inventory")}
+            ("cycle_events", "render_request", "motion_request", "cycle_command", "inventory", "yard_map")}
     needed = {"trajectory", "can_bridge", "perception", "clustering", "rendering", "grasp"}
     if s.verify_source == "grapple_state":
         needed.add("counting")
@@ -77,7 +81,9 @@ def main(argv=None):
             elif isinstance(a, MotionCommand):
                 outs["motion_request"].put(T("loader_msgs/msg/MotionRequest")(
                     header=codec.header(now, "base_link"), request_id=a.request_id, action=a.action,
-                    grasp=a.grasp if a.grasp is not None else empty_grasp()))
+                    grasp=motion_grasp(a)))
+            elif isinstance(a, MapUpdate):
+                outs["yard_map"].put(a.message)
             elif isinstance(a, CycleCommandOut):
                 outs["cycle_command"].put(T("loader_msgs/msg/CycleCommand")(
                     header=codec.header(now), command=a.command, cycle=a.cycle))
@@ -131,6 +137,13 @@ def main(argv=None):
     svc.subscribe("motion_status", feed(machine.on_motion_status))
     svc.subscribe("grapple_state", feed(machine.on_grapple_state), latest=True)
     svc.subscribe("cycle_control", on_control)
+
+    def on_joint_states(msg) -> None:
+        if "slew" in msg.name and len(msg.position) == len(msg.name):
+            with lock:
+                machine.on_slew(float(msg.position[list(msg.name).index("slew")]))
+
+    svc.subscribe("joint_states", on_joint_states, latest=True)
     token_expr = keys.lookup("alive").format(service="*")
     svc.session.liveliness().declare_subscriber(token_expr, on_liveliness, history=True)
     svc.every(0.25, tick, name="cycle")

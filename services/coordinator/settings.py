@@ -7,7 +7,7 @@ from typing import Literal
 
 def _default_timeouts() -> dict[str, float]:
     # Service-clock seconds each step may wait before it is retried.
-    return {"home": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
+    return {"home": 60.0, "look": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
             "execute": 90.0, "verify": 10.0, "unload": 120.0}
 
 
@@ -22,7 +22,7 @@ class Settings:
     # Times a step is retried (request sent again) before the cycle is aborted.
     max_retries: int = 2
     # Consecutive aborted or empty-handed cycles after which loading stops.
-    max_failed_cycles: int = 4
+    max_failed_cycles: int = 6
     # Camera frames must be this much newer than the crane coming to rest, s.
     perceive_settle_s: float = 0.5
     # Consecutive empty perceptions that mean the area is clear.
@@ -36,6 +36,31 @@ class Settings:
     # within this radius of the pile centre as still in the pile.
     ground_log_max_height_m: float = 0.8
     pile_radius_m: float = 2.5
+    # Held-log count: the median of this many counting frames (after the lift, and again at the
+    # count pose of the unload when the trajectory has one).
+    verify_frames: int = 5
+    # The counting network's top class means "this many or more": a larger count from the yard
+    # map (logs gone from the pile) then corrects the inventory.
+    count_top_class: int = 3
+    # Yard map (services/coordinator/yard_map.py): the area scanned and kept, m from the slew
+    # axis; bearing sectors, deg; the crane camera's useful range, m.
+    yard_radius_m: tuple[float, float] = (2.4, 7.2)
+    sector_deg: float = 15.0
+    camera_range_m: float = 10.0
+    # Look poses are tried every this many degrees of slew.
+    look_step_deg: float = 10.0
+    # A mapped log re-observed within this distance (m) is the same log; farther than moved_m it moved.
+    map_match_m: float = 0.6
+    map_moved_m: float = 0.3
+    # Views that should have seen a mapped log and did not, before it leaves the map.
+    map_miss_limit: int = 2
+    # A target whose grasp missed this many times is left in the yard.
+    max_attempts_per_target: int = 2
+    # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
+    # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
+    bunk_drop_clearance_m: float = 0.85
+    # Assumed log diameter for the bunk's fill when the map has none, m.
+    bunk_log_diameter_m: float = 0.22
     # Inventory kept across restarts of the coordinator ("" = not kept).
     state_file: str = ""
 
@@ -48,3 +73,9 @@ class Settings:
             raise ValueError(f"timeouts_s must be positive, got {bad}")
         if self.max_retries < 0 or self.max_failed_cycles < 1 or self.clear_confirmations < 1:
             raise ValueError("max_retries >= 0, max_failed_cycles >= 1, clear_confirmations >= 1")
+        if self.verify_frames < 1 or self.max_attempts_per_target < 1 or self.map_miss_limit < 1:
+            raise ValueError("verify_frames, max_attempts_per_target and map_miss_limit must be >= 1")
+        lo, hi = self.yard_radius_m
+        if not 0 < lo < hi or self.sector_deg <= 0 or self.look_step_deg <= 0 or self.camera_range_m <= 0:
+            raise ValueError(f"yard_radius_m must be 0 < inner < outer (got {self.yard_radius_m}); "
+                             "sector_deg, look_step_deg and camera_range_m positive")

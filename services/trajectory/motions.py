@@ -221,12 +221,26 @@ class MotionPlanner:
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk")
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
-            Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
+            *self.transfer_and_count(current, over),
             Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
             Step("return", self.free_path(over, self.home_joints, self.free, "return home")),
         ]
+
+    def transfer_and_count(self, current, over) -> list[Step]:
+        """The loaded transfer to `over`, arriving with the tongs' opening turned to the crane
+        camera and held still for `count_hold_s` (phase "count": the counting service sees the
+        load side-on, as Table 5.2 counts), then turned to the drop yaw."""
+        s = self.settings
+        if s.count_hold_s <= 0:
+            return [Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s)]
+        centre = self.centre(over)
+        camera = self.crane.camera_pose({"slew": float(over[0])})[:3, 3]
+        facing = self.ik(centre, math.atan2(centre[1] - camera[1], centre[0] - camera[0]), over[4], "count pose")
+        return [Step("transfer", self.free_path(current, facing, self.loaded, "transfer"), wait_s=s.carry_settle_s),
+                Step("count", wait_s=s.count_hold_s),
+                Step("transfer", self.timed([facing, over], loaded=True))]
 
     def look(self, current, slew: float) -> list[Step]:
         """The home pose turned to `slew` (clamped into Table 4.2), so the crane camera on the

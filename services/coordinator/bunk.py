@@ -1,0 +1,48 @@
+"""Where the next load goes in the bunk (pure): planned from what is already there.
+
+The counted inventory says how many logs lie in the bunk; with the logs' diameters that gives
+the height of the load so far, laid in layers between the stakes. Each load is dropped over the
+bunk with its lowest log clear above that height, alternating across the bed so the layer fills
+evenly; a load that would rise above the stakes finds the bunk full.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from crane import description as desc
+
+# Across the bed, from its middle: where successive loads are dropped, m (the fully opened tongs
+# must stay clear of the stakes).
+LANES = (0.0, -0.3, 0.3)
+# Logs nest into the grooves of the layer under them: a layer adds this share of a diameter.
+LAYER_PITCH = 0.87
+
+
+@dataclass(frozen=True)
+class Drop:
+    point: tuple[float, float, float]   # grasp centre when the tongs open, base frame
+    yaw: float                          # log direction: along the bunk
+    fill_height: float                  # load height under it, m above the bed
+
+
+def fill_height(logs_in_bunk: int, diameter: float) -> float:
+    """Height above the bed of `logs_in_bunk` logs of `diameter`, laid in layers."""
+    b = desc.BUNK
+    per_layer = max(1, int((b.width - 2 * b.stake_section) // diameter))
+    layers = math.ceil(logs_in_bunk / per_layer) if logs_in_bunk else 0
+    return layers * diameter * LAYER_PITCH
+
+
+def next_drop(logs_in_bunk: int, loads_so_far: int, diameter: float, load_logs: int,
+              clearance: float) -> Drop | None:
+    """Where to drop a load of `load_logs` logs of about `diameter`; None when the bunk is full."""
+    b = desc.BUNK
+    height = fill_height(logs_in_bunk, diameter)
+    load_height = diameter * (1 + LAYER_PITCH * (max(load_logs, 1) - 1) / 2)
+    if height + load_height > b.stake_height:
+        return None
+    lane = LANES[loads_so_far % len(LANES)]
+    # the held logs hang under the grasp centre by about a diameter
+    z = b.bed_height + height + clearance + diameter
+    return Drop((b.centre[0], b.centre[1] + lane, z), 0.0, height)

@@ -1,0 +1,289 @@
+"""The yard map: logs fused over the crane camera's views into one persistent map in the base frame
+(pure: observations and times in, map out).
+
+A view at a slew angle re-observes the mapped logs it can see: a log seen again is updated (a log
+that moved is re-observed in place), one it should have seen but did not is missed, and after
+`miss_limit` misses (one, for the logs of a pile just grasped) it leaves the map. The reachable
+area is cut into bearing sectors; a sector is clear when a view has seen it, with no log to load
+in it, since it last changed (a grasp there, a log appearing, moving or vanishing).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cameras.coverage import CraneCameraCoverage, YardArea, bearing_of, in_bunk_area
+from crane import description as desc
+from crane.kinematics import UnreachableError, solve_grasp_ik
+from schemas import codec
+
+
+@dataclass
+class MapLog:
+    id: int
+    log: Any                    # loader_msgs/Log, the latest observation (its id is the map's)
+    first_seen: float
+    last_seen: float
+    seen: int = 1
+    misses: int = 0
+    attempts: int = 0           # grasps aimed at this log that missed
+    left_reason: str = ""       # set: left in the yard, no longer a target
+
+    @property
+    def xy(self) -> np.ndarray:
+        p = self.log.pose.position
+        return np.array([p.x, p.y])
+
+    @property
+    def point(self) -> np.ndarray:
+        p = self.log.pose.position
+        return np.array([p.x, p.y, p.z])
+
+
+def yaw_gap(a: float, b: float) -> float:
+    """Angle between two log axes (undirected), rad in [0, pi/2]."""
+    d = (a - b) % math.pi
+    return min(d, math.pi - d)
+
+
+REACH_REASONS = ("beyond reach", "out of reach")
+
+
+def reach_problem(point, yaw: float) -> str:
+    """"" when the crane can put its grasp centre on the log's centroid, else why not."""
+    r = math.hypot(point[0] - desc.DH_TABLE[0].a, point[1])
+    try:
+        solve_grasp_ik(point, yaw)
+    except UnreachableError as exc:
+        return f"beyond reach: {r:.1f} m from the slew axis" if "reach" in str(exc) else f"out of reach: {exc}"
+    return ""
+
+
+@dataclass
+class Sectors:
+    """Bearing sectors of the area points: when each point was last seen, each sector last changed."""
+    edges: np.ndarray
+    point_sector: np.ndarray
+    point_seen: np.ndarray = field(init=False)
+    changed: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.point_seen = np.full(len(self.point_sector), -math.inf)
+        self.changed = np.zeros(len(self.edges) - 1)
+
+    @property
+    def count(self) -> int:
+        return len(self.changed)
+
+    def stale_points(self) -> np.ndarray:
+        """Points not seen since their sector last changed."""
+        return self.point_seen <= self.changed[self.point_sector]
+
+    def seen(self) -> np.ndarray:
+        """When every point of each sector had been seen (-inf: not yet)."""
+        out = np.full(self.count, math.inf)
+        np.minimum.at(out, self.point_sector, self.point_seen)
+        return out
+
+    @property
+    def centres(self) -> np.ndarray:
+        return 0.5 * (self.edges[:-1] + self.edges[1:])
+
+    def of(self, xy) -> int:
+        b = float(bearing_of(np.asarray(xy, float).reshape(1, -1))[0])
+        return int(np.clip(np.searchsorted(self.edges, b) - 1, 0, len(self.edges) - 2))
+
+
+class YardMap:
+    def __init__(self, coverage: CraneCameraCoverage, area_points: np.ndarray, sector_rad: float,
+                 look_slews: np.ndarray, match_m: float = 0.6, match_yaw_rad: float = 0.5,
+                 moved_m: float = 0.3, miss_limit: int = 2):
+        self.coverage = coverage
+        self.points = np.asarray(area_points, float)
+        lo, hi = desc.JOINT_LIMITS["slew"]
+        edges = np.linspace(lo, hi, max(1, int(round((hi - lo) / sector_rad))) + 1)
+        sector = np.clip(np.searchsorted(edges, bearing_of(self.points)) - 1, 0, len(edges) - 2)
+        self.match_m, self.match_yaw, self.moved_m = match_m, match_yaw_rad, moved_m
+        self.miss_limit = miss_limit
+        # What each look pose sees: a point that no look pose sees is not part of the area.
+        self.look_slews = np.asarray(look_slews, float)
+        self.look_masks = np.array([coverage.visible(self.points, float(c)) for c in self.look_slews])
+        keep = self.look_masks.any(axis=0)
+        self.points, self.look_masks = self.points[keep], self.look_masks[:, keep]
+        self.sectors = Sectors(edges, sector[keep])
+        self.clear()
+
+    @classmethod
+    def from_settings(cls, s) -> "YardMap":
+        """The map of a coordinator's [coordinator] settings: area, sectors, look poses."""
+        coverage = CraneCameraCoverage(desc.HOME_JOINTS, s.camera_range_m)
+        lo, hi = desc.JOINT_LIMITS["slew"]
+        looks = np.arange(lo, hi + 1e-9, math.radians(s.look_step_deg))
+        return cls(coverage, YardArea(tuple(s.yard_radius_m)).points(), math.radians(s.sector_deg), looks,
+                   match_m=s.map_match_m, moved_m=s.map_moved_m, miss_limit=s.map_miss_limit)
+
+    def clear(self) -> None:
+        """Forget every log and view (a new scene)."""
+        self.entries: dict[int, MapLog] = {}
+        self.next_id = 1
+        self.just_grasped: set[int] = set()     # ids of the pile last grasped: one miss removes them
+        self.sectors.point_seen[:] = -math.inf
+        self.sectors.changed[:] = 0.0
+
+    # --- where to look
+    def scan_plan(self, slew: float) -> list[float]:
+        """Look poses that together see the whole area, in one slewing sweep from `slew`
+        (greedy set cover over the look poses)."""
+        need = np.ones(len(self.points), bool)
+        chosen: list[float] = []
+        while need.any():
+            best = int(np.argmax((self.look_masks & need).sum(axis=1)))
+            chosen.append(float(self.look_slews[best]))
+            need &= ~self.look_masks[best]
+        chosen.sort()
+        if chosen and abs(chosen[-1] - slew) < abs(chosen[0] - slew):
+            chosen.reverse()
+        return chosen
+
+    def look_for_sector(self, sector: int, slew: float) -> float:
+        """The look pose that sees most of `sector` (the nearest `slew` of equals)."""
+        return self._best_look(self.sectors.point_sector == sector, slew)
+
+    def look_for_stale(self, slew: float) -> float:
+        """The look pose that sees the most points not seen since they changed."""
+        return self._best_look(self.sectors.stale_points(), slew)
+
+    def _best_look(self, wanted: np.ndarray, slew: float) -> float:
+        gains = (self.look_masks & wanted).sum(axis=1)
+        best = np.flatnonzero(gains == gains.max())
+        return float(self.look_slews[best[np.argmin(np.abs(self.look_slews[best] - slew))]])
+
+    def _has_area(self) -> np.ndarray:
+        return np.bincount(self.sectors.point_sector, minlength=self.sectors.count) > 0
+
+    # --- queries
+    def targets(self) -> list[MapLog]:
+        return [e for e in self.entries.values() if not e.left_reason]
+
+    def left(self) -> list[MapLog]:
+        return [e for e in self.entries.values() if e.left_reason]
+
+    def sector_clear(self) -> np.ndarray:
+        s = self.sectors
+        busy = np.zeros(s.count, bool)
+        for e in self.targets():
+            busy[s.of(e.xy)] = True
+        return ~self._has_area() | ((s.seen() > s.changed) & ~busy)
+
+    def stale_sectors(self) -> np.ndarray:
+        """Sectors not seen since they last changed (never seen ones included)."""
+        stale = np.zeros(self.sectors.count, bool)
+        stale[self.sectors.point_sector[self.sectors.stale_points()]] = True
+        return stale
+
+    def area_clear(self) -> bool:
+        return not self.targets() and bool(self.sector_clear().all())
+
+    def nearest(self, xy, among: list[MapLog] | None = None) -> MapLog | None:
+        pool = self.targets() if among is None else among
+        if not pool:
+            return None
+        return min(pool, key=lambda e: float(np.linalg.norm(e.xy - np.asarray(xy, float)[:2])))
+
+    # --- updates
+    def observe(self, log_array, slew: float, now: float) -> list[str]:
+        """Fuse one view taken at `slew` (crane at rest); returns what changed, as text."""
+        notes: list[str] = []
+        s = self.sectors
+        in_view = self.coverage.visible(self.points, slew)
+        before = now - 1e-3    # what this view shows changed before it was taken
+        observed = [log for log in log_array.logs
+                    if not in_bunk_area(np.array([[log.pose.position.x, log.pose.position.y, 0.0]]), 0.2)[0]]
+        unmatched = set(range(len(observed)))
+        live = [e for e in self.entries.values()]
+        # greedy nearest matching, closest pairs first
+        pairs = sorted(((float(np.hypot(o.pose.position.x - e.xy[0], o.pose.position.y - e.xy[1])), i, e.id)
+                        for i, o in enumerate(observed) for e in live), key=lambda p: p[0])
+        matched_entries: set[int] = set()
+        for dist, i, eid in pairs:
+            if dist > self.match_m or i not in unmatched or eid in matched_entries:
+                continue
+            e = self.entries[eid]
+            if yaw_gap(observed[i].yaw, e.log.yaw) > self.match_yaw and dist > 0.5 * self.match_m:
+                continue
+            unmatched.discard(i)
+            matched_entries.add(eid)
+            if dist > self.moved_m:
+                notes.append(f"log {eid} moved {dist:.2f} m")
+                self._changed(e.xy, before)
+                self._changed(observed[i], before)
+            e.log = self._with_id(observed[i], eid)
+            e.last_seen, e.seen, e.misses = now, e.seen + 1, 0
+            if not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
+                e.left_reason = reach_problem(e.point, e.log.yaw)
+        for i in sorted(unmatched):
+            e = self._add(observed[i], now, before)
+            notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
+                         + (f", {e.left_reason}" if e.left_reason else ""))
+        if live:
+            should_see = self.coverage.visible(np.array([[*e.xy, 0.0] for e in live]), slew)
+            for e, visible in zip(live, should_see):
+                if not visible or e.id in matched_entries:
+                    continue
+                e.misses += 1
+                if e.misses >= (1 if e.id in self.just_grasped else self.miss_limit):
+                    del self.entries[e.id]
+                    self._changed(e.xy, before)
+                    notes.append(f"log {e.id} gone")
+        self.just_grasped -= {eid for eid in self.just_grasped if eid not in self.entries or eid in matched_entries}
+        s.point_seen[in_view] = now
+        return notes
+
+    def grasped_at(self, xy, pile_ids: list[int], now: float) -> None:
+        """A grasp was made at xy: that sector changed, and the pile's logs must be seen again."""
+        self._changed(xy, now)
+        self.just_grasped = {i for i in pile_ids if i in self.entries}
+
+    def leave(self, entry: MapLog, reason: str) -> None:
+        entry.left_reason = reason
+
+    def _changed(self, where, now: float) -> None:
+        if hasattr(where, "pose"):
+            where = (where.pose.position.x, where.pose.position.y)
+        self.sectors.changed[self.sectors.of(where)] = now
+
+    def _add(self, log, now: float, changed_at: float) -> MapLog:
+        e = MapLog(self.next_id, self._with_id(log, self.next_id), now, now)
+        e.left_reason = reach_problem(e.point, e.log.yaw)
+        self.entries[e.id] = e
+        self.next_id += 1
+        self._changed(e.xy, changed_at)
+        return e
+
+    @staticmethod
+    def _with_id(log, eid: int):
+        return codec.msgtype("loader_msgs/msg/Log")(
+            id=eid, pose=log.pose, roll=log.roll, pitch=log.pitch, yaw=log.yaw, length=log.length,
+            diameter=log.diameter, confidence=log.confidence, visible_fraction=log.visible_fraction)
+
+    # --- out
+    def message(self, now: float, frame_id: str = "base_link"):
+        left = self.left()
+        return codec.msgtype("loader_msgs/msg/YardMap")(
+            header=codec.header(now, frame_id), logs=[e.log for e in self.targets()],
+            left=[e.log for e in left], left_reasons=[e.left_reason for e in left],
+            sector_bearings=self.sectors.centres.astype(np.float64),
+            sector_seen=np.where(np.isfinite(seen := self.sectors.seen()), seen, -1.0).astype(np.float64),
+            sector_clear=np.asarray(self.sector_clear(), dtype=bool),
+            area_clear=self.area_clear())
+
+    def left_report(self) -> list[str]:
+        """One line per log left in the yard: where and why."""
+        out = []
+        for e in self.left():
+            r = math.hypot(e.xy[0] - desc.DH_TABLE[0].a, e.xy[1])
+            out.append(f"log {e.id} at ({e.xy[0]:.1f}, {e.xy[1]:.1f}), {r:.1f} m out: {e.left_reason}")
+        return out

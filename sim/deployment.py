@@ -1,0 +1,116 @@
+"""How an evaluation deploys the stack: a config/sim.toml with some settings replaced, its own
+Zenoh namespace and CAN bus, the verifier its weights allow, and the bunk's truth."""
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from pathlib import Path
+
+from crane import description as desc
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dump_toml(doc: dict) -> str:
+    """TOML text of nested tables of scalars and lists (every table becomes a [section])."""
+    lines: list[str] = []
+
+    def table(prefix: str, node: dict) -> None:
+        if prefix:
+            lines.append(f"\n[{prefix}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in node.items() if not isinstance(v, dict))
+        for k, v in node.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{k}" if prefix else k, v)
+
+    table("", doc)
+    return "\n".join(lines).lstrip() + "\n"
+
+
+def run_config(path: Path, overrides: dict[str, dict], base: Path = ROOT / "config" / "sim.toml") -> Path:
+    """`base` (config/sim.toml) with some settings replaced, written to `path`."""
+    doc = tomllib.loads(Path(base).read_text())
+    for section, values in overrides.items():
+        node = doc
+        for part in section.split("."):
+            node = node.setdefault(part, {})
+        node.update(values)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dump_toml(doc))
+    tomllib.loads(path.read_text())   # what we wrote must read back
+    return path
+
+
+def namespace_env(namespace: str) -> dict[str, str]:
+    """Run a stack in its own Zenoh namespace (the launcher's session and every service it starts
+    get it through Stack(env=...)) and on its own simulated CAN bus: udp_multicast
+    is not namespaced, so two stacks on one group and port would drive each other's crane."""
+    seed = int(hashlib.sha1(namespace.encode()).hexdigest(), 16)
+    env = {"LOADER_ZENOH_NAMESPACE": namespace,
+           "LOADER_CAN_CHANNEL": f"239.76.{1 + seed % 254}.{1 + (seed >> 8) % 254}",
+           "LOADER_CAN_PORT": str(30000 + (seed >> 16) % 30000)}
+    return env
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """--set section.key=value (value in TOML syntax, else a string) as run_config overrides."""
+    overrides: dict[str, dict] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        section, dot, key = name.rpartition(".")
+        if not sep or not dot or not key:
+            raise SystemExit(f"--set {item!r}: expected section.key=value")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        overrides.setdefault(section, {})[key] = value
+    return overrides
+
+
+def merge(*tables: dict[str, dict]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for table in tables:
+        for section, values in table.items():
+            out.setdefault(section, {}).update(values)
+    return out
+
+
+COUNTING_WEIGHTS = ("counting.pt", "opening.pt")
+
+
+def verification_plan(doc: dict) -> tuple[dict, list[str], str]:
+    """Overrides and excluded services so a run verifies held logs with what is there: the
+    counting service's grapple_state needs its trained networks; without them the pile is
+    re-perceived instead (the coordinator's "perception" source) and counting is not started."""
+    if doc.get("coordinator", {}).get("verify_source", "grapple_state") != "grapple_state":
+        return {}, ["counting"], ""
+    counting = doc.get("counting", {})
+    weights = ROOT / counting.get("weights_dir", "models/counting/weights")
+    missing = [f for f in (*COUNTING_WEIGHTS, counting.get("unet_file", "unet_rgbd.pt"))
+               if not (weights / f).exists()]
+    if not missing:
+        return {}, [], ""
+    return ({"coordinator": {"verify_source": "perception"}}, ["counting"],
+            f"counting weights {', '.join(missing)} not in {weights}: verifying by re-perception")
+
+
+def in_bunk(position) -> bool:
+    """Truth: a log centroid between the bunk's stakes, above its bed."""
+    b = desc.BUNK
+    x, y, z = position
+    return (abs(x - b.centre[0]) <= 0.5 * b.length + 0.5 and abs(y - b.centre[1]) <= 0.5 * b.width
+            and z >= b.bed_height - 0.05)

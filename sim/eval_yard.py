@@ -1,0 +1,276 @@
+"""The yard benchmark: the whole stack (counting service included) clears random yards, and the
+plant's truth scores what ended in the bunk.
+
+    python -m sim.eval_yard [--yards 20] [--first-seed 0] [--chaos] [--speed 2] [--out DIR]
+                            [--set SECTION.KEY=VALUE]
+
+Each yard (sim/scenes/yard.py): 2-4 piles anywhere over the crane's slewing range, 8-20 logs,
+some just out of reach. Per yard it records the logs in the scene, the reachable ones and those
+in the bunk (truth), the counted inventory, grasps, logs per grasp, cycles and their mean time,
+logs per simulated hour, wall time, and every reachable log left by kind of failure. Writes
+sim/results/yard/summary.{md,json,png} (sim/yard_report.py), one folder per yard beside them
+(scene, config, service logs, events). `--chaos` SIGKILLs a random pipeline service every 60
+simulated seconds; the launcher restarts it. The main job (sim/main_job.py) is one yard of this.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import queue
+import random
+import re
+import sys
+import threading
+import time
+import tomllib
+import uuid
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from crane import description as desc
+from runtime.launcher import Stack
+from schemas import codec, keys
+from sim.deployment import in_bunk, merge, namespace_env, parse_overrides, run_config, verification_plan
+from sim.scenes import Scene, scene_to_json
+from sim.scenes.yard import random_yard, reachable
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "sim" / "results" / "yard"
+# What --chaos may kill: the pipeline, not the plant (the crane) or the recorder.
+CHAOS_SERVICES = ("perception", "clustering", "rendering", "grasp", "trajectory", "can_bridge",
+                  "counting", "coordinator")
+FAILURE_KINDS = ("never_seen", "grasp_missed", "dropped_in_carry", "unreachable", "unload_refused",
+                 "bunk_full", "timeout")
+GRASP_AT = re.compile(r"grasp at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)")
+
+
+class Listener:
+    """The harness's subscriptions: cycle events queued, the latest of every other key."""
+
+    def __init__(self, session, names=("inventory", "yard_map", "sim_truth_logs", "sim_clock")):
+        self.events: queue.Queue = queue.Queue()
+        self.latest: dict = {}
+        self.subs = [self._sub(session, "cycle_events", self.events.put)]
+        for name in names:
+            self.subs.append(self._sub(session, name, lambda m, n=name: self.latest.__setitem__(n, m)))
+
+    @staticmethod
+    def _sub(session, name, handler):
+        key = keys.lookup(name)
+        return session.declare_subscriber(
+            key.expr, lambda s: handler(codec.decode(s.payload.to_bytes(), key.msgtype)))
+
+    def sim_time(self) -> float:
+        clock = self.latest.get("sim_clock")
+        return codec.seconds(clock.clock) if clock else 0.0
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+
+
+def chaos_monkey(stack: Stack, listener: Listener, period_s: float, stop: threading.Event,
+                 rng: random.Random, kills: list, echo) -> None:
+    """SIGKILL a random pipeline service every `period_s` of simulated time."""
+    next_t = listener.sim_time() + period_s
+    while not stop.wait(0.5):
+        if listener.sim_time() >= next_t:
+            name = rng.choice([n for n in CHAOS_SERVICES if n in stack.processes])
+            echo(f"  chaos: SIGKILL {name} at {listener.sim_time():.0f} s sim")
+            stack.kill(name)
+            kills.append({"service": name, "sim_s": round(listener.sim_time(), 1)})
+            next_t = listener.sim_time() + period_s
+
+
+# --- scoring -----------------------------------------------------------------------------------
+
+def truth_positions(truth) -> list[tuple[tuple[float, float, float], float]]:
+    return [((l.pose.position.x, l.pose.position.y, l.pose.position.z), float(l.yaw)) for l in truth.logs]
+
+
+def max_attempts_per_spot(grasps: list[tuple[float, float]], radius: float = 0.15) -> int:
+    """The most grasps aimed within `radius` of one another (a target attempted again)."""
+    best = 0
+    for g in grasps:
+        best = max(best, sum(1 for h in grasps if math.dist(g, h) <= radius))
+    return best
+
+
+def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> str:
+    """Why a reachable log is not in the bunk, from where it lies and the final yard map."""
+    xy = np.array(position[:2])
+    bunk = np.array(desc.BUNK.centre)
+    if np.linalg.norm(xy - bunk) <= 3.0:
+        return "dropped_in_carry"    # it fell at the bunk
+    if yard_map is not None:
+        for log, reason in zip(yard_map.left, yard_map.left_reasons):
+            if math.hypot(log.pose.position.x - xy[0], log.pose.position.y - xy[1]) <= 0.8:
+                return "grasp_missed" if "missed" in reason else "unreachable"
+        for log in yard_map.logs:
+            if math.hypot(log.pose.position.x - xy[0], log.pose.position.y - xy[1]) <= 0.8:
+                if timed_out:
+                    return "timeout"
+                if finish_reason.startswith("bunk full"):
+                    return "bunk_full"
+                return "grasp_missed"   # still a target when the job gave up
+    return "timeout" if timed_out else "never_seen"
+
+
+def score(scene: Scene, listener: Listener, events: list, finish, wall_s: float, timed_out: bool) -> dict:
+    truth = listener.latest.get("sim_truth_logs")
+    inventory = listener.latest.get("inventory")
+    yard_map = listener.latest.get("yard_map")
+    finish_reason = finish.reason if finish else "timed out"
+    logs = truth_positions(truth) if truth else []
+    bunk = [in_bunk(p) for p, _ in logs]
+    reach = [b or reachable(p, yaw) for (p, yaw), b in zip(logs, bunk)]
+    failures = dict.fromkeys(FAILURE_KINDS, 0)
+    left = []
+    for (p, yaw), b, r in zip(logs, bunk, reach):
+        r_axis = math.hypot(p[0] - desc.DH_TABLE[0].a, p[1])
+        if b:
+            continue
+        if not r:
+            left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2),
+                         "reason": "beyond reach (truth)"})
+            continue
+        kind = classify_left(p, yard_map, finish_reason, timed_out)
+        failures[kind] += 1
+        left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2), "reason": kind})
+    failures["unload_refused_events"] = sum(1 for e in events if "unload refused" in e.reason)
+    cycle_times = list(map(float, inventory.cycle_times)) if inventory else []
+    grasps = [(float(m.group(1)), float(m.group(2))) for e in events
+              if e.to_state == "execute" and e.kind == "transition" and (m := GRASP_AT.search(e.reason))]
+    succeeded = int(inventory.grasps_succeeded) if inventory else 0
+    counted = int(inventory.logs_loaded) if inventory else 0
+    sim_s = listener.sim_time()
+    in_bunk_count = int(sum(bunk))
+    return {
+        "scene": scene.name,
+        "logs_in_scene": len(scene.logs),
+        "reachable_logs_truth": int(sum(reach)),
+        "logs_in_bunk_truth": in_bunk_count,
+        "reachable_in_bunk_truth": int(sum(b for b, r in zip(bunk, reach) if r)),
+        "inventory_count": counted,
+        "grasps_attempted": int(inventory.grasps_attempted) if inventory else 0,
+        "grasps_succeeded": succeeded,
+        "logs_per_grasp": round(counted / succeeded, 2) if succeeded else 0.0,
+        "cycles": int(inventory.cycles) if inventory else 0,
+        "mean_cycle_time_sim_s": round(float(np.mean(cycle_times)), 1) if cycle_times else None,
+        "cycle_times_sim_s": [round(t, 1) for t in cycle_times],
+        "sim_time_s": round(sim_s, 1),
+        "wall_time_s": round(wall_s, 1),
+        "logs_per_sim_hour": round(3600.0 * in_bunk_count / sim_s, 1) if sim_s > 0 else 0.0,
+        "finished": finish is not None,
+        "finish_reason": finish_reason,
+        "area_clear_with_reachable_left": finish_reason.startswith("area clear") and any(
+            r and not b for b, r in zip(bunk, reach)),
+        "max_attempts_per_target": max_attempts_per_spot(grasps),
+        "failures": failures,
+        "left": left,
+        "left_reported": [f"{l.pose.position.x:.1f}, {l.pose.position.y:.1f}: {why}"
+                          for l, why in zip(yard_map.left, yard_map.left_reasons)] if yard_map else [],
+    }
+
+
+# --- one yard ----------------------------------------------------------------------------------
+
+def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_s: float = 1200.0,
+             overrides: dict | None = None, chaos_period_s: float = 0.0, echo=print) -> dict:
+    """Run the whole stack on `scene` until the coordinator is done (or `timeout_s` of wall
+    time); the yard's record, also written to out/record.json."""
+    out.mkdir(parents=True, exist_ok=True)
+    scene_path = out / "scene.json"
+    scene_path.write_text(scene_to_json(scene))
+    state_file = out / "inventory.json"
+    state_file.unlink(missing_ok=True)
+    config = run_config(out / "config.toml", merge({
+        "plant": {"scene": str(scene_path), "speed": speed, "seed": seed},
+        "recorder": {"directory": str(out / "recordings")},
+        "coordinator": {"state_file": str(state_file), "mode": "load"},
+        # the coordinator asks for each render (render_request); renders of every target_cluster
+        # would queue ahead of its request in the grasp service
+        "rendering": {"render_on_target": False},
+    }, overrides or {}))
+    fallback, excluded, note = verification_plan(tomllib.loads(config.read_text()))
+    if fallback:
+        config = run_config(config, fallback, base=config)
+    if note:
+        echo(f"yard: {note}")
+    namespace = f"yard-{uuid.uuid4().hex[:8]}"
+    started = time.monotonic()
+    events: list = []
+    finish = None
+    kills: list = []
+    with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
+               log_dir=out / "logs", echo=lambda *_: None) as stack:
+        listener = Listener(stack.session)
+        stop = threading.Event()
+        if chaos_period_s > 0:
+            threading.Thread(target=chaos_monkey, args=(stack, listener, chaos_period_s, stop,
+                                                        random.Random(seed), kills, echo), daemon=True).start()
+        with (out / "events.txt").open("w") as log:
+            while time.monotonic() - started < timeout_s:
+                try:
+                    ev = listener.events.get(timeout=1.0)
+                except queue.Empty:
+                    continue
+                events.append(ev)
+                line = f"{listener.sim_time():7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"
+                log.write(line + "\n")
+                log.flush()
+                if ev.kind in ("done", "abort", "skip", "check") or ev.to_state in ("unload", "tally"):
+                    echo("  " + line)
+                if ev.kind == "done":
+                    finish = ev
+                    break
+        stop.set()
+        time.sleep(1.5)   # the last truth frame after the final motion
+        wall = time.monotonic() - started
+        record = score(scene, listener, events, finish, wall, timed_out=finish is None)
+        listener.close()
+    record.update({"seed": seed, "chaos_kills": kills})
+    (out / "record.json").write_text(json.dumps(record, indent=2))
+    return record
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--yards", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--chaos", action="store_true", help="SIGKILL a random pipeline service every 60 sim s")
+    ap.add_argument("--speed", type=float, default=2.0, help="plant speed, x real time")
+    ap.add_argument("--timeout-s", type=float, default=900.0, help="wall-clock limit per yard")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a setting of config/sim.toml (repeatable)")
+    args = ap.parse_args(argv)
+    from sim.yard_report import print_progress, write_summary   # matplotlib only for the benchmark
+    if args.yards < 1 or args.first_seed < 0:
+        raise SystemExit("eval_yard: --yards must be >= 1 and --first-seed >= 0")
+    overrides = parse_overrides(args.set)
+    meta = {"first_seed": args.first_seed, "yards": args.yards, "chaos": args.chaos,
+            "command": "python -m sim.eval_yard " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    records = []
+    for i in range(args.yards):
+        seed = args.first_seed + i
+        scene = random_yard(seed)
+        print(f"yard {i + 1}/{args.yards}: seed {seed}, {scene.name}, {len(scene.logs)} logs: {scene.description}",
+              flush=True)
+        records.append(run_yard(scene, args.out / f"yard_{seed}", seed=seed, speed=args.speed,
+                                timeout_s=args.timeout_s, overrides=overrides,
+                                chaos_period_s=60.0 if args.chaos else 0.0))
+        print_progress(i + 1, args.yards, records[-1])
+        write_summary(records, args.out, meta)   # a partial summary after every yard
+    totals = write_summary(records, args.out, meta)
+    print(json.dumps(totals, indent=2))
+    print(f"summary: {args.out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

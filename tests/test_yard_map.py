@@ -1,0 +1,165 @@
+"""The yard map (fusion over views, sectors, coverage from the camera model) and the bunk plan."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cameras.coverage import CraneCameraCoverage, YardArea
+from crane import description as desc
+from schemas import codec
+from services.coordinator import bunk
+from services.coordinator.settings import Settings
+from services.coordinator.yard_map import YardMap
+
+T = codec.msgtype
+AXIS_X = desc.DH_TABLE[0].a
+
+
+def log(x, y, yaw=0.0, z=0.15, i=0):
+    return T("loader_msgs/msg/Log")(
+        id=i, pose=codec.pose((x, y, z), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))), roll=0.0,
+        pitch=0.0, yaw=yaw, length=2.6, diameter=0.25, confidence=0.9, visible_fraction=1.0)
+
+
+def view(t, logs):
+    return T("loader_msgs/msg/LogArray")(header=codec.header(t, "base_link"), logs=list(logs))
+
+
+def at_bearing(deg, r=4.5):
+    b = math.radians(deg)
+    return AXIS_X + r * math.cos(b), r * math.sin(b)
+
+
+@pytest.fixture(scope="module")
+def fresh_map():
+    built = YardMap.from_settings(Settings())
+
+    def make():
+        built.clear()
+        return built
+    return make
+
+
+def sees(m: YardMap, xy, slew) -> bool:
+    return bool(m.coverage.visible(np.array([[xy[0], xy[1], 0.0]]), slew)[0])
+
+
+def test_two_overlapping_views_give_one_log(fresh_map):
+    m = fresh_map()
+    xy = at_bearing(20.0)
+    assert sees(m, xy, 0.0) and sees(m, xy, math.radians(40.0))
+    m.observe(view(1.0, [log(*xy, 0.3)]), 0.0, 1.0)
+    m.observe(view(2.0, [log(xy[0] + 0.2, xy[1] - 0.1, 0.35)]), math.radians(40.0), 2.0)   # seen again, a bit off
+    (entry,) = m.targets()
+    assert entry.seen == 2 and entry.log.pose.position.x == pytest.approx(xy[0] + 0.2)
+
+
+def test_a_removed_log_disappears_and_a_moved_one_is_updated(fresh_map):
+    m = fresh_map()
+    a, b = at_bearing(0.0), at_bearing(25.0)
+    m.observe(view(1.0, [log(*a), log(*b)]), 0.0, 1.0)
+    ids = sorted(e.id for e in m.targets())
+    # b rolled 0.45 m, a was taken away: a is missed (once, twice), b is re-observed in place
+    moved = (b[0] + 0.45, b[1])
+    notes = m.observe(view(2.0, [log(*moved)]), 0.0, 2.0)
+    assert any("moved" in n for n in notes)
+    assert len(m.targets()) == 2
+    m.observe(view(3.0, [log(*moved)]), 0.0, 3.0)
+    (left,) = m.targets()
+    assert left.id == ids[1] and left.log.pose.position.x == pytest.approx(moved[0])
+
+
+def test_the_pile_just_grasped_needs_one_miss_and_an_unseen_log_is_kept(fresh_map):
+    m = fresh_map()
+    a, b = at_bearing(0.0), at_bearing(5.0, 3.5)
+    m.observe(view(1.0, [log(*a), log(*b)]), 0.0, 1.0)
+    ids = [e.id for e in m.targets()]
+    m.grasped_at(a, ids, 2.0)
+    m.observe(view(3.0, [log(*b)]), 0.0, 3.0)
+    assert [e.id for e in m.targets()] == [ids[1]]
+    # a log where this view cannot see is not missed by it
+    far = at_bearing(-50.0, 6.0)
+    m.observe(view(4.0, [log(*far)]), math.radians(-60.0), 4.0)
+    m.observe(view(5.0, [log(*b)]), 0.0, 5.0)
+    assert not sees(m, far, 0.0) and len(m.targets()) == 2
+
+
+def test_logs_out_of_reach_are_left_with_the_reason(fresh_map):
+    m = fresh_map()
+    out = at_bearing(10.0, 7.6)
+    m.observe(view(1.0, [log(*out), log(*at_bearing(0.0))]), 0.0, 1.0)
+    (left,) = m.left()
+    assert left.left_reason.startswith("beyond reach: 7.6 m") and len(m.targets()) == 1
+    (line,) = m.left_report()
+    assert "7.6 m out: beyond reach" in line
+
+
+def test_scan_plan_sees_the_whole_area_from_the_camera_model(fresh_map):
+    m = fresh_map()
+    plan = m.scan_plan(0.0)
+    assert 2 <= len(plan) <= 5
+    seen = np.zeros(len(m.points), bool)
+    for slew in plan:
+        seen |= m.coverage.visible(m.points, slew)
+    assert seen.all()
+    # a pile 60 deg off the home bearing, on either side, lies in the scanned area
+    for deg in (60.0, -60.0):
+        assert any(sees(m, at_bearing(deg), s) for s in plan)
+        assert not sees(m, at_bearing(deg), 0.0) or deg > 0   # right of home is out of the home view
+    # the boom hides part of the ground: coverage knows it
+    home = CraneCameraCoverage(desc.HOME_JOINTS, 10.0)
+    pts = YardArea((2.4, 7.2)).points()
+    import cameras.coverage as coverage
+    radius, coverage.BOOM_RADIUS_M = coverage.BOOM_RADIUS_M, 0.0
+    try:
+        unhidden = home.visible(pts, 0.0)
+    finally:
+        coverage.BOOM_RADIUS_M = radius
+    assert (unhidden & ~home.visible(pts, 0.0)).sum() > 10
+
+
+def test_area_clear_needs_every_sector_seen_empty_since_it_changed(fresh_map):
+    m = fresh_map()
+    plan = m.scan_plan(0.0)
+    for k, slew in enumerate(plan[:-1]):
+        m.observe(view(k + 1.0, []), slew, k + 1.0)
+    assert not m.area_clear() and m.stale_sectors().any()
+    m.observe(view(10.0, []), plan[-1], 10.0)
+    assert m.area_clear()
+    m.grasped_at(at_bearing(0.0), [], 11.0)   # something happened there: see it again
+    assert not m.area_clear()
+    m.observe(view(12.0, []), m.look_for_stale(0.0), 12.0)
+    assert m.area_clear()
+
+
+def test_map_message_round_trips(fresh_map):
+    m = fresh_map()
+    m.observe(view(1.0, [log(*at_bearing(0.0)), log(*at_bearing(10.0, 7.7))]), 0.0, 1.0)
+    msg = codec.decode(codec.encode(m.message(1.0)), "loader_msgs/msg/YardMap")
+    assert len(msg.logs) == 1 and len(msg.left) == 1 and msg.left_reasons[0].startswith("beyond reach")
+    assert len(msg.sector_bearings) == len(msg.sector_clear) == len(msg.sector_seen) and not msg.area_clear
+
+
+def test_bunk_loads_are_placed_apart_and_layered_until_full():
+    b = desc.BUNK
+    d, loaded, drops = 0.25, 0, []
+    for k in range(60):
+        drop = bunk.next_drop(loaded, k, d, 2, 0.5)
+        if drop is None:
+            break
+        drops.append(drop)
+        loaded += 2
+    assert drops and drop is None, "a bunk takes a finite load"
+    assert bunk.fill_height(loaded, d) + d > b.stake_height - 2 * d   # full means nearly at the stakes
+    inner = 0.5 * b.width - b.stake_section
+    for drop in drops:
+        x, y, z = drop.point
+        assert abs(y - b.centre[1]) + d < inner            # the load clears the stakes
+        assert z - d >= b.bed_height + drop.fill_height    # and the logs already there
+    # consecutive loads go to different places across the bed, and the same lane rises
+    lanes = [round(dr.point[1], 3) for dr in drops[:3]]
+    assert len(set(lanes)) == 3 and min(np.diff(sorted(lanes))) >= d - 1e-9
+    same_lane = [dr.point[2] for dr in drops[::3]]
+    assert all(np.diff(same_lane) >= 0) and same_lane[-1] > same_lane[0]
