@@ -50,7 +50,7 @@ GRASP_AT = re.compile(r"grasp at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)")
 class Listener:
     """The harness's subscriptions: cycle events queued, the latest of every other key."""
 
-    def __init__(self, session, names=("inventory", "yard_map", "sim_truth_logs", "sim_clock")):
+    def __init__(self, session, names=("inventory", "yard_map", "sim_truth_logs", "sim_truth_grapple", "sim_clock")):
         self.events: queue.Queue = queue.Queue()
         self.latest: dict = {}
         self.subs = [self._sub(session, "cycle_events", self.events.put)]
@@ -117,6 +117,26 @@ def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> st
                     return "bunk_full"
                 return "grasp_missed"   # still a target when the job gave up
     return "timeout" if timed_out else "never_seen"
+
+
+HELD = re.compile(r"(\d+) log\(s\) held")
+
+
+def verdict(ev, truth_grapple) -> dict:
+    """What the coordinator concluded after a lift, beside the plant's truth at that moment."""
+    m = HELD.search(ev.reason)
+    return {"cycle": int(ev.cycle), "counted": int(m.group(1)) if m else 0,
+            "held_truth": int(truth_grapple.log_count) if truth_grapple is not None else -1}
+
+
+def verify_summary(verdicts: list[dict]) -> dict:
+    """How the verification in the loop did: misses that held nothing, misses that held logs
+    (the count said 0), and counts of a held load against the truth."""
+    held = [v for v in verdicts if v["counted"] > 0]
+    return {"misses_empty": sum(1 for v in verdicts if v["counted"] == 0 and v["held_truth"] == 0),
+            "misses_holding": sum(1 for v in verdicts if v["counted"] == 0 and v["held_truth"] > 0),
+            "held_counted_right": sum(1 for v in held if v["counted"] == v["held_truth"]),
+            "held_counted": len(held)}
 
 
 def score(scene: Scene, listener: Listener, events: list, finish, wall_s: float, timed_out: bool) -> dict:
@@ -203,6 +223,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
     namespace = f"yard-{uuid.uuid4().hex[:8]}"
     started = time.monotonic()
     events: list = []
+    verdicts: list = []
     finish = None
     kills: list = []
     with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
@@ -219,6 +240,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 except queue.Empty:
                     continue
                 events.append(ev)
+                if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
+                    verdicts.append(verdict(ev, listener.latest.get("sim_truth_grapple")))
                 line = f"{listener.sim_time():7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"
                 log.write(line + "\n")
                 log.flush()
@@ -232,7 +255,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         wall = time.monotonic() - started
         record = score(scene, listener, events, finish, wall, timed_out=finish is None)
         listener.close()
-    record.update({"seed": seed, "chaos_kills": kills})
+    record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts})
     (out / "record.json").write_text(json.dumps(record, indent=2))
     return record
 

@@ -1,7 +1,10 @@
 """The clustering service as a real process over real Zenoh."""
 import time
 
+import numpy as np
 import pytest
+
+from schemas import codec
 
 from tests import procs
 from tests.test_clustering_piles import log_array, make_log
@@ -9,6 +12,7 @@ from tests.test_clustering_piles import log_array, make_log
 
 @pytest.mark.slow
 def test_clustering_service_publishes_piles_and_target(zenoh_ns, wall_config):
+    wall_config.write_text(wall_config.read_text().replace('source = "yard_map"', 'source = "logs"'))
     z = procs.session()
     try:
         clusters_sub, clusters = procs.typed_sub(z, "clusters")
@@ -30,5 +34,27 @@ def test_clustering_service_publishes_piles_and_target(zenoh_ns, wall_config):
             assert targets.empty()
             health = procs.query_health(z, "clustering")
             assert health.malformed == 1 and health.errors == 0 and proc.poll() is None
+    finally:
+        z.close()
+
+
+@pytest.mark.slow
+def test_clustering_of_the_yard_map(zenoh_ns, wall_config):
+    assert 'source = "yard_map"' in wall_config.read_text()   # as deployed
+    z = procs.session()
+    try:
+        clusters_sub, clusters = procs.typed_sub(z, "clusters")
+        send = procs.typed_pub(z, "yard_map")
+        with procs.running("services.clustering", "--config", str(wall_config), zsession=z):
+            time.sleep(0.3)
+            logs = log_array([make_log(8.0, 0.0, ident=4), make_log(3.0, 3.0, ident=5), make_log(3.4, 2.0, ident=6)])
+            left = log_array([make_log(3.2, 2.5, ident=9)])   # left in the yard: not a target
+            send(codec.msgtype("loader_msgs/msg/YardMap")(
+                header=logs.header, logs=logs.logs, left=left.logs, left_reasons=["missed 2 times"],
+                sector_bearings=np.zeros(1), sector_seen=np.zeros(1), sector_clear=np.zeros(1, bool),
+                area_clear=False))
+            msg = clusters.get(timeout=10)
+            assert [sorted(l.id for l in c.logs) for c in msg.clusters] == [[5, 6], [4]]
+            assert msg.header.stamp == logs.header.stamp
     finally:
         z.close()

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from schemas import codec
-from services.coordinator.machine import (CycleCommandOut, CycleMachine, Event, Inventory,
-                                          MotionCommand, RenderCommand)
+from crane import description as desc
+from services.coordinator.machine import (CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
+                                          RenderCommand)
 from services.coordinator.settings import Settings
 
 T = codec.msgtype
@@ -23,17 +24,6 @@ def log(x, y, z=0.15, i=0):
 def logs_msg(t, positions):
     return T("loader_msgs/msg/LogArray")(header=codec.header(t, "base_link"),
                                          logs=[log(*p, i=k) for k, p in enumerate(positions)])
-
-
-def clusters_msg(t, positions):
-    logs = [log(*p, i=k) for k, p in enumerate(positions)]
-    if not logs:
-        return T("loader_msgs/msg/LogClusters")(header=codec.header(t), clusters=[], target_index=-1)
-    c = np.mean([p[:2] for p in positions], axis=0)
-    cluster = T("loader_msgs/msg/LogCluster")(
-        id=0, centre=T("geometry_msgs/msg/Point")(x=float(c[0]), y=float(c[1]), z=0.15),
-        distance_to_base=float(np.hypot(*c)), logs=logs)
-    return T("loader_msgs/msg/LogClusters")(header=codec.header(t), clusters=[cluster], target_index=0)
 
 
 def depth_msg(t, request_id):
@@ -64,12 +54,14 @@ def grapple_msg(t, count, confidence=0.9):
 
 
 class Script:
-    """Drives a machine and collects everything it asks for."""
+    """Drives a machine and collects everything it asks for; `yard` is the world its crane camera
+    sees: the logs in view of the current slew (the coverage model) come back from each look."""
 
-    def __init__(self, **settings):
-        self.m = CycleMachine(Settings(**settings))
+    def __init__(self, yard=(), **settings):
+        self.m = CycleMachine(Settings(**{"verify_frames": 1, **settings}))
         self.t = 0.0
         self.out: list = []
+        self.yard = list(yard)
 
     def feed(self, actions):
         self.out += actions
@@ -88,15 +80,47 @@ class Script:
     def last_motion(self):
         return self.motions()[-1]
 
+    def last_map(self):
+        return [a for a in self.out if isinstance(a, MapUpdate)][-1].message
+
     def finish_motion(self, state="done", reason=""):
         self.t += 5.0
-        return self.feed(self.m.on_motion_status(status_msg(self.t, self.last_motion().request_id,
+        motion = self.last_motion()
+        if motion.action == "look" and state == "done":
+            self.m.on_slew(motion.yaw)
+        return self.feed(self.m.on_motion_status(status_msg(self.t, motion.request_id,
                                                             state, reason=reason), self.t))
 
-    def perceive(self, positions):
+    def in_view(self):
+        pts = np.array([[x, y, 0.0] for x, y, *_ in self.yard]).reshape(-1, 3)
+        seen = self.m.map.coverage.visible(pts, self.m.slew) if len(pts) else []
+        return [p for p, ok in zip(self.yard, seen) if ok]
+
+    def look(self):
+        """Finish the look motion in progress and show the camera what it sees from there."""
+        assert self.m.state == "look", self.m.state
+        self.finish_motion()
         self.t += 1.0
-        self.feed(self.m.on_logs(logs_msg(self.t, positions), self.t))
-        return self.feed(self.m.on_clusters(clusters_msg(self.t, positions), self.t))
+        return self.feed(self.m.on_logs(logs_msg(self.t, self.in_view()), self.t))
+
+    def looks_until(self, state="cluster", limit=12):
+        for _ in range(limit):
+            if self.m.state != "look":
+                break
+            self.look()
+        assert self.m.state == state, self.m.state
+
+    def cluster(self):
+        """Clustering of the published map: every mapped log in one pile."""
+        yard_map = self.last_map()
+        logs = list(yard_map.logs)
+        c = np.mean([[l.pose.position.x, l.pose.position.y] for l in logs], axis=0)
+        cluster = T("loader_msgs/msg/LogCluster")(
+            id=0, centre=T("geometry_msgs/msg/Point")(x=float(c[0]), y=float(c[1]), z=0.15),
+            distance_to_base=float(np.hypot(*c)), logs=logs)
+        msg = T("loader_msgs/msg/LogClusters")(header=yard_map.header, clusters=[cluster], target_index=0)
+        self.t += 0.2
+        return self.feed(self.m.on_clusters(msg, self.t))
 
     def render_and_grasp(self, **grasp):
         render = [a for a in self.out if isinstance(a, RenderCommand)][-1]
@@ -105,57 +129,85 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def one_cycle(self, positions, held=1):
-        self.perceive(positions)
-        self.render_and_grasp()
-        self.finish_motion()                       # grasp executed and lifted
+    def count(self, held):
         self.t += 1.0
-        self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
+
+    def load(self, target, held=1, counted_at_bunk=None):
+        """One cycle from the cluster step: grasp `target` (x, y), lift, count, unload."""
+        self.cluster()
+        self.render_and_grasp(x=target[0], y=target[1])
+        self.finish_motion()                       # grasp executed and lifted
+        self.count(held)
+        assert self.m.state == "unload", self.m.state
+        if counted_at_bunk is not None:
+            unload = self.last_motion()
+            self.feed(self.m.on_motion_status(status_msg(self.t, unload.request_id, "running", "count"), self.t))
+            for _ in range(3):
+                self.count(counted_at_bunk)
+        self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
         self.finish_motion()                       # unloaded
 
 
-def test_two_cycles_then_the_area_is_clear():
-    s = Script()
+def at_bearing(deg, r=4.5):
+    b = np.radians(deg)
+    return (-0.06 + r * np.cos(b), r * np.sin(b))
+
+
+def test_scan_then_load_every_log_then_the_area_is_clear():
+    a, b, c = at_bearing(5.0), at_bearing(12.0, 5.0), at_bearing(60.0)
+    s = Script(yard=[a, b, c])
     s.feed(s.m.start(s.t))
-    assert s.m.state == "home" and s.last_motion().action == "home"
-    s.finish_motion()
-    s.one_cycle([(4.0, 0.5), (4.5, 0.8)], held=2)
-    s.one_cycle([(5.0, -1.0)], held=1)
-    assert s.m.state == "perceive"
-    for _ in range(2):
-        s.t += 1.0
-        s.feed(s.m.on_logs(logs_msg(s.t, []), s.t))
-    assert s.m.state == "done" and "area clear" in s.m.finish_reason
-    assert [m.action for m in s.motions()] == ["home", "grasp", "unload", "grasp", "unload"]
-    transitions = [(e.from_state, e.to_state) for e in s.events("transition")]
-    assert transitions[:9] == [("idle", "home"), ("home", "perceive"), ("perceive", "cluster"),
-                               ("cluster", "render"), ("render", "grasp"), ("grasp", "execute"),
-                               ("execute", "verify"), ("verify", "unload"), ("unload", "tally")]
+    plan = [m.yaw for m in s.motions()]
+    assert s.m.state == "look" and s.last_motion().action == "look"
+    s.looks_until("cluster")
+    looks = [m.yaw for m in s.motions() if m.action == "look"]
+    assert len(looks) >= 2 and looks[0] == plan[0]
+    assert len(s.last_map().logs) == 3
+    s.load(a, held=1)
+    unload = [m for m in s.motions() if m.action == "unload"][-1]
+    bx, by = desc.BUNK.centre
+    assert abs(unload.point[0] - bx) < 0.5 and abs(unload.point[1] - by) < 0.9   # a place on the bed
+    assert s.m.state == "look"                     # it looks again where it grasped
+    s.looks_until("cluster")
+    s.load(b, held=1, counted_at_bunk=2)           # the count at the bunk pose decides
+    s.looks_until("cluster")
+    s.load(c, held=1)
+    s.looks_until("done")
+    assert "area clear" in s.m.finish_reason
     inv = s.m.inventory
-    assert (inv.cycles, inv.grasps_attempted, inv.grasps_succeeded, inv.logs_loaded) == (2, 2, 2, 3)
-    assert len(inv.cycle_times) == 2 and all(t > 0 for t in inv.cycle_times)
-    starts = [a.cycle for a in s.out if isinstance(a, CycleCommandOut) and a.command == "start"]
-    assert starts == [1, 2, 3]
-    # every grasp motion carries the grasp it was given
-    assert s.motions()[1].grasp.position.x == pytest.approx(4.0)
+    assert (inv.cycles, inv.grasps_attempted, inv.grasps_succeeded, inv.logs_loaded) == (3, 3, 3, 4)
+    assert len(inv.cycle_times) == 3 and all(t > 0 for t in inv.cycle_times)
+    assert s.last_map().area_clear and not s.last_map().logs
+    drops = [m.point for m in s.motions() if m.action == "unload"]
+    assert len({(round(p[1], 2), round(p[2], 2)) for p in drops}) == 3   # three different places
+
+
+def test_a_pile_60_deg_off_the_home_bearing_is_found():
+    for deg in (60.0, -60.0):
+        s = Script(yard=[at_bearing(deg)])
+        s.feed(s.m.start(s.t))
+        s.looks_until("cluster")
+        (found,) = s.last_map().logs
+        assert np.hypot(found.pose.position.x - at_bearing(deg)[0], found.pose.position.y - at_bearing(deg)[1]) < 1e-6
 
 
 def test_stale_camera_frames_are_not_used():
-    s = Script(perceive_settle_s=0.5)
+    s = Script(yard=[at_bearing(0.0)], perceive_settle_s=0.5)
     s.feed(s.m.start(s.t))
     s.finish_motion()
     entered = s.t
-    s.feed(s.m.on_logs(logs_msg(entered - 1.0, [(4.0, 0.0)]), entered + 0.1))
+    s.feed(s.m.on_logs(logs_msg(entered - 1.0, [at_bearing(0.0)]), entered + 0.1))
     assert s.m.state == "perceive"
-    s.feed(s.m.on_logs(logs_msg(entered + 0.6, [(4.0, 0.0)]), entered + 0.7))
-    assert s.m.state == "cluster"
+    s.feed(s.m.on_logs(logs_msg(entered + 0.6, [at_bearing(0.0)]), entered + 0.7))
+    assert s.m.state == "look"   # the next view of the scan
 
 
-def test_timeouts_retry_then_abort_and_start_over():
-    s = Script(max_retries=2)
+def test_timeouts_retry_then_abort_and_look_again():
+    s = Script(yard=[at_bearing(0.0)], max_retries=2)
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5)])
+    s.looks_until("cluster")
+    s.cluster()
     assert s.m.state == "render"
     renders_before = len([a for a in s.out if isinstance(a, RenderCommand)])
     for _ in range(3):
@@ -165,30 +217,79 @@ def test_timeouts_retry_then_abort_and_start_over():
     assert len({r.request_id for r in renders}) == len(renders)
     assert [e.attempt for e in s.events("retry")] == [1, 2]
     (abort,) = s.events("abort")
-    assert abort.from_state == "render" and "timeout" in abort.reason and abort.to_state == "home"
-    assert s.m.state == "home" and s.last_motion().action == "home"
-    s.finish_motion()
-    assert s.m.state == "perceive" and s.m.cycle == 2
+    assert abort.from_state == "render" and "timeout" in abort.reason
+    assert s.m.state == "cluster"                    # nothing was grasped: straight to the next try
 
 
-def test_unreachable_grasp_aborts_the_cycle_with_the_reason():
-    s = Script()
+def test_an_unreachable_target_is_left_after_one_refusal_and_the_next_pile_taken():
+    near, other = at_bearing(0.0, 6.4), at_bearing(40.0, 4.0)
+    s = Script(yard=[near, other])
     s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=near[0], y=near[1])
+    s.finish_motion("refused", "above-target pose in collision: carried_load-bunk 0.01 m")
+    (skip,) = s.events("skip")
+    assert "left in the yard" in skip.reason and s.m.state == "cluster"
+    assert [l.pose.position.x for l in s.last_map().logs] == [pytest.approx(other[0])]
+    assert "grasp refused" in s.last_map().left_reasons[0]
+    s.load(other)
+    s.looks_until("done")
+    assert "1 logs left" in s.m.finish_reason and "grasp refused" in s.m.finish_reason
+    assert len([m for m in s.motions() if m.action == "grasp"]) == 2
+
+
+def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
+    target = at_bearing(0.0)
+    s = Script(yard=[target], max_failed_cycles=5)
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    for _ in range(2):
+        s.cluster()
+        s.render_and_grasp(x=target[0], y=target[1])
+        s.finish_motion()
+        s.count(0)                                   # nothing held
+        assert s.m.state == "look"                   # the grasp may have moved it: look again
+        s.looks_until("cluster" if _ == 0 else "done")
+    assert [e.reason for e in s.events("abort")] == ["grasp missed: no log held (grapple_state)"] * 2
+    assert "missed 2 times" in s.m.finish_reason
+    assert len([m for m in s.motions() if m.action == "grasp"]) == 2
+    assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
+
+
+def test_counting_uses_the_median_of_several_frames():
+    target = at_bearing(0.0)
+    s = Script(yard=[target], verify_frames=5)
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
     s.finish_motion()
-    s.perceive([(9.0, 0.0)])
-    s.render_and_grasp(x=9.0, y=0.0)
-    s.finish_motion("refused", "grasp point (9.00, 0.00, 0.15) unreachable: beyond the 7.0 m reach")
-    (abort,) = s.events("abort")
-    assert abort.from_state == "execute" and "unreachable" in abort.reason
-    assert s.m.state == "home" and s.m.inventory.grasps_attempted == 1
+    for n in (2, 0, 2, 3, 2):
+        assert s.m.state == "verify"
+        s.count(n)
+    assert s.m.state == "unload" and s.m.held == 2
+
+
+def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
+    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
+    s = Script(yard=pile)
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.load(pile[0], held=3)
+    s.yard = pile[4:]                               # four logs left with the grasp, counted 3 (the top class)
+    s.looks_until("cluster")
+    (check,) = s.events("check")
+    assert "recounted" in check.reason and s.m.inventory.logs_loaded == 4
 
 
 def test_a_restarted_trajectory_service_resumes_the_grasp():
-    s = Script()
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5)])
-    s.render_and_grasp()
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
     first = s.last_motion()
     s.t += 2.0
     s.feed(s.m.on_service_back("perception", s.t))     # not what execute depends on
@@ -207,68 +308,79 @@ def test_a_restarted_trajectory_service_resumes_the_grasp():
 
 
 def test_failed_motion_is_retried():
-    s = Script()
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5)])
-    s.render_and_grasp()
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
     s.finish_motion("failed", "descend: joints did not reach the setpoint")
     assert s.m.state == "execute" and s.last_motion().action == "grasp"
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
 
 
-def test_empty_grapple_goes_home_and_repeated_misses_stop_loading():
-    s = Script(max_failed_cycles=2)
+def test_a_full_bunk_ends_the_job():
+    target = at_bearing(0.0)
+    inv = Inventory(cycles=20, grasps_attempted=20, grasps_succeeded=20, logs_loaded=70, cycle_times=[1.0] * 20)
+    s = Script(yard=[target])
+    s.m = CycleMachine(s.m.settings, inv)
     s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
     s.finish_motion()
-    for k in range(2):
-        s.perceive([(4.0, 0.5)])
-        s.render_and_grasp()
-        s.finish_motion()
-        s.t += 1.0
-        s.feed(s.m.on_grapple_state(grapple_msg(s.t, 1, confidence=0.2), s.t))   # not trusted
-        assert s.m.state == "verify"
-        s.feed(s.m.on_grapple_state(grapple_msg(s.t, 0), s.t))
-        if k == 0:
-            assert s.m.state == "home"
-            s.finish_motion()
-    assert s.m.state == "done" and "giving up after 2" in s.m.finish_reason
-    assert [e.reason for e in s.events("abort")] == ["grasp missed: no log held (grapple_state)"] * 2
-    assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
+    s.count(1)
+    assert s.m.state == "done" and s.m.finish_reason.startswith("bunk full")
 
 
 def test_verification_by_re_perception_counts_the_logs_gone_from_the_pile():
-    s = Script(verify_source="perception")
+    pile = [at_bearing(0.0), at_bearing(1.0, 4.8), at_bearing(-2.0)]
+    s = Script(yard=pile, verify_source="perception")
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5), (4.3, 0.6), (4.1, 0.2)])
-    s.render_and_grasp()
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=pile[0][0], y=pile[0][1])
     s.finish_motion()
     s.t += 1.0
     # one log still on the ground, one hanging in the grapple (high), one gone from view
-    s.feed(s.m.on_logs(logs_msg(s.t, [(4.0, 0.5, 0.15), (4.2, 0.4, 2.1)]), s.t))
+    s.feed(s.m.on_logs(logs_msg(s.t, [(*pile[1], 0.15), (*pile[0], 2.1)]), s.t))
     assert s.m.state == "unload" and s.m.held == 2
 
 
-def test_pick_mode_ends_after_the_lift_without_unloading():
+def test_pick_mode_maps_one_view_from_home_and_ends_after_the_lift():
     s = Script(mode="pick")
     s.feed(s.m.start(s.t))
+    assert s.m.state == "home" and s.last_motion().action == "home"
     s.finish_motion()
-    s.perceive([(4.0, 0.5)])
+    s.t += 1.0
+    s.feed(s.m.on_logs(logs_msg(s.t, [(4.0, 0.5)]), s.t))
+    assert s.m.state == "cluster"
+    s.cluster()
     s.render_and_grasp()
     s.finish_motion()
     assert s.m.state == "done" and s.m.finish_reason.startswith("picked")
     assert [m.action for m in s.motions()] == ["home", "grasp"]
-    s.feed(s.m.start(s.t))                  # the next attempt
-    assert s.m.state == "home"
+    s.feed(s.m.start(s.t))                  # the next attempt: a fresh scene, a fresh map
+    assert s.m.state == "home" and not s.m.map.entries
+
+
+def test_pick_mode_area_clear_after_empty_views():
+    s = Script(mode="pick")
+    s.feed(s.m.start(s.t))
+    s.finish_motion()
+    for _ in range(2):
+        s.t += 1.0
+        s.feed(s.m.on_logs(logs_msg(s.t, []), s.t))
+    assert s.m.state == "done" and "area clear" in s.m.finish_reason
 
 
 def test_stop_pause_resume():
-    s = Script()
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5)])
-    s.render_and_grasp()
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
     s.feed(s.m.pause(s.t))
     assert s.m.state == "paused" and s.last_motion().action == "stop"
     s.advance(500.0)                         # no timeouts while paused
@@ -281,10 +393,11 @@ def test_stop_pause_resume():
 
 
 def test_non_finite_grasp_is_retried():
-    s = Script()
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
     s.feed(s.m.start(s.t))
-    s.finish_motion()
-    s.perceive([(4.0, 0.5)])
+    s.looks_until("cluster")
+    s.cluster()
     s.render_and_grasp(x=float("nan"))
     assert s.m.state == "grasp" and "not finite" in s.events("retry")[-1].reason
     assert len([a for a in s.out if isinstance(a, RenderCommand)]) == 2
@@ -297,6 +410,8 @@ def test_settings_are_checked():
         Settings(timeouts_s={"home": 1.0})
     with pytest.raises(ValueError):
         Settings(max_failed_cycles=0)
+    with pytest.raises(ValueError, match="yard_radius_m"):
+        Settings(yard_radius_m=(5.0, 3.0))
 
 
 def test_inventory_survives_as_given():

@@ -1,4 +1,5 @@
-"""The coordinator as a real process: control, events, motion requests, restart detection.
+"""The coordinator as a real process: control, events, motion requests, restart detection, the
+yard map.
 
 The test side plays the trajectory service's part on the wire (its liveliness token and its
 motion_status answers) to see the coordinator react to a restart; the whole-stack behaviour is
@@ -27,7 +28,7 @@ def next_of(inbox, pred, timeout=10.0):
     raise AssertionError("timed out")
 
 
-def test_start_home_restart_resume(zenoh_ns, wall_config, tmp_path):
+def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
     state = tmp_path / "inventory.json"
     wall_config.write_text(wall_config.read_text().replace(
         "autostart = true", f'autostart = false\nstate_file = "{state}"'))
@@ -35,27 +36,36 @@ def test_start_home_restart_resume(zenoh_ns, wall_config, tmp_path):
     try:
         _, motions = procs.typed_sub(zs, "motion_request")
         _, events = procs.typed_sub(zs, "cycle_events")
-        _, commands = procs.typed_sub(zs, "cycle_command")
+        _, yard_maps = procs.typed_sub(zs, "yard_map")
         control = procs.typed_pub(zs, "cycle_control")
         status = procs.typed_pub(zs, "motion_status")
         token = zs.liveliness().declare_token(keys.lookup("alive").format(service="trajectory"))
         with procs.running("services.coordinator", zsession=zs):
             time.sleep(0.5)
             control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="start", cycle=0))
-            home = next_of(motions, lambda m: m.action == "home")
-            assert next_of(events, lambda e: e.to_state == "home").reason == "start"
-            # the trajectory service dies and comes back: the coordinator sends home again
+            look = next_of(motions, lambda m: m.action == "look")
+            assert next_of(events, lambda e: e.to_state == "look").reason == "scanning the yard"
+            # the trajectory service dies and comes back: the coordinator sends the look again
             token.undeclare()
             time.sleep(0.3)
             token = zs.liveliness().declare_token(keys.lookup("alive").format(service="trajectory"))
-            again = next_of(motions, lambda m: m.action == "home")
-            assert again.request_id != home.request_id
+            again = next_of(motions, lambda m: m.action == "look")
+            assert again.request_id != look.request_id and again.grasp.yaw == look.grasp.yaw
             retry = next_of(events, lambda e: e.kind == "retry")
             assert "trajectory restarted" in retry.reason
             status(T("loader_msgs/msg/MotionStatus")(header=codec.header(time.time()), request_id=again.request_id,
-                                                     action="home", phase="done", state="done", reason=""))
-            assert next_of(events, lambda e: e.to_state == "perceive").from_state == "home"
-            assert next_of(commands, lambda c: c.command == "start").cycle == 1
+                                                     action="look", phase="done", state="done", reason=""))
+            assert next_of(events, lambda e: e.to_state == "perceive").from_state == "look"
+            # what the camera sees goes into the yard map, then the scan goes on
+            time.sleep(0.6)
+            logs = T("loader_msgs/msg/LogArray")(header=codec.header(time.time(), "base_link"), logs=[
+                T("loader_msgs/msg/Log")(id=7, pose=codec.pose((4.0, 0.5, 0.15), (0.0, 0.0, 0.0, 1.0)), roll=0.0,
+                                         pitch=0.0, yaw=0.0, length=2.6, diameter=0.25, confidence=0.9,
+                                         visible_fraction=1.0)])
+            procs.typed_pub(zs, "logs")(logs)
+            (mapped,) = next_of(yard_maps, lambda m: len(m.logs) == 1).logs
+            assert (mapped.pose.position.x, mapped.id) == (4.0, 1)
+            assert next_of(motions, lambda m: m.action == "look").request_id > again.request_id
             control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="stop", cycle=0))
             assert next_of(motions, lambda m: m.action == "stop")
             assert next_of(events, lambda e: e.kind == "done").to_state == "stopped"
