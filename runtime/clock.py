@@ -19,7 +19,11 @@ class WallClock:
         return time.time()
 
     def sleep_until(self, t: float) -> bool:
-        """Wait until time t; False if the service is stopping."""
+        """Wait until time t; False if the service is stopping.
+
+        The wait runs on the monotonic clock: if the wall clock steps (NTP), it may return
+        before or after t on the new wall time; `Service.every` re-arms on such a step.
+        """
         remaining = t - time.time()
         return not self._stopping.wait(remaining) if remaining > 0 else not self._stopping.is_set()
 
@@ -35,19 +39,28 @@ class SimClock:
     def __init__(self, stopping: threading.Event):
         self._stopping = stopping
         self._now = 0.0
+        self._backsteps = 0  # times the clock went back (a plant restart)
         self._cond = threading.Condition()
 
     def advance(self, t: float) -> None:
         with self._cond:
-            self._now = t  # a reset plant goes back in time; follow it
+            if t < self._now:  # a reset plant goes back in time: follow it, wake every sleeper
+                self._backsteps += 1
+            self._now = t
             self._cond.notify_all()
 
     def now(self) -> float:
         return self._now
 
     def sleep_until(self, t: float) -> bool:
+        """Wait until time t; False if the service is stopping.
+
+        Returns early (True, before t) when the clock goes back meanwhile: a deadline taken
+        before a plant restart may lie far in the new future, so the caller must look again.
+        """
         with self._cond:
-            while self._now < t and not self._stopping.is_set():
+            backsteps = self._backsteps
+            while self._now < t and self._backsteps == backsteps and not self._stopping.is_set():
                 # wake up regularly so a stopped plant does not block shutdown
                 self._cond.wait(0.05)
         return not self._stopping.is_set()

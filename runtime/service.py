@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import collections
 import dataclasses
+import os
 import signal
 import sys
 import threading
@@ -160,6 +161,8 @@ class Service:
         self._threads: list[threading.Thread] = []
         self._closed = False
         self._malformed_log: dict[str, tuple[float, int]] = {}
+        # from here on the process must end however main ends (see _guard_exit)
+        _guard_exit(self)
 
         if threading.current_thread() is threading.main_thread():
             # before the liveliness token: a SIGTERM from then on must stop the service cleanly
@@ -284,11 +287,20 @@ class Service:
 
     # --- time
     def every(self, period_s: float, fn: Callable[[], Any], name: str = "timer") -> threading.Thread:
-        """Call fn every period_s of the service clock (sim or wall), on its own thread."""
+        """Call fn every period_s of the service clock (sim or wall), on its own thread.
+
+        The next deadline is always within one period of the clock's present: a clock that went
+        back (a plant restart, an NTP step) re-arms the timer instead of stalling it until the
+        old time comes round again, and one that jumped forward skips ticks instead of bursting.
+        """
 
         def loop() -> None:
             next_t = self.clock.now() + period_s
             while self.clock.sleep_until(next_t):
+                now = self.clock.now()
+                if now < next_t:  # woke early: the clock went back meanwhile
+                    next_t = min(next_t, now + period_s)
+                    continue
                 try:
                     fn()
                 except Exception:
@@ -296,7 +308,9 @@ class Service:
                     self.log.exception("timer failed", extra={"timer": name})
                 now = self.clock.now()
                 next_t += period_s
-                if next_t < now - period_s:  # fell behind (or the clock jumped): skip, don't burst
+                if next_t < now - period_s:  # fell behind (or the clock jumped ahead): skip, don't burst
+                    next_t = now + period_s
+                elif next_t > now + period_s:  # the clock went back during fn: re-arm
                     next_t = now + period_s
 
         thread = threading.Thread(target=loop, name=name, daemon=True)
@@ -328,7 +342,7 @@ class Service:
     def stop(self) -> None:
         self.status = "stopping"
         self.stopping.set()
-        if isinstance(self.clock, SimClock):
+        if isinstance(getattr(self, "clock", None), SimClock):  # no clock yet: __init__ failed early
             self.clock.wake()
 
     def close(self) -> None:
@@ -342,14 +356,64 @@ class Service:
             if thread is not threading.current_thread():
                 thread.join(timeout=2.0)
         # zenoh-python hangs at exit if a session with callback subscribers is left open
-        self.session.close()
+        session = getattr(self, "session", None)  # None: __init__ failed before opening it
+        if session is not None:
+            session.close()
         self.log.info("stopped", extra=dataclasses.asdict(self.counters))
+
+    def _fail(self, error: str) -> None:
+        """An exception escaped main: close the session and make sure the process ends with 1."""
+        self.status = "failed"
+        self.log.error("failed, exiting", extra={"error": error})
+        # if closing or the interpreter's exit should block anyway, still exit within seconds
+        threading.Thread(target=_exit_after, args=(EXIT_GRACE_S, 1), name="exit-watchdog", daemon=True).start()
+        self.close()
 
     def __enter__(self) -> "Service":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+EXIT_GRACE_S = 5.0  # most seconds a failed service may take to exit once main has raised
+
+
+def _exit_after(delay: float, code: int) -> None:
+    time.sleep(delay)
+    for stream in (sys.stderr, sys.stdout):
+        try:
+            stream.flush()
+        except Exception:  # noqa: BLE001 - exiting anyway
+            pass
+    os._exit(code)
+
+
+def _guard_exit(service: Service) -> None:
+    """Make a process whose main fails after building `service` exit at once, not hang.
+
+    zenoh-python runs every callback (subscribers, queryables, liveliness) on a non-daemon thread
+    that lives as long as the session, and the interpreter's exit joins non-daemon threads: a main
+    that raised, or returned or called sys.exit without run(), left a process that was neither
+    live nor gone, so neither the launcher nor compose restarted it. Two hooks close the session:
+    - sys.excepthook (main thread only): an uncaught exception is printed as usual, logged, the
+      service closed, and the process exits 1 (within EXIT_GRACE_S even if closing blocks);
+    - a threading atexit hook, which runs before non-daemon threads are joined: a main that ended
+      any other way (SystemExit, a plain return) closes the service and exits with its own code.
+    """
+    if threading.current_thread() is threading.main_thread():
+        previous = sys.excepthook
+
+        def excepthook(exc_type, exc, tb) -> None:
+            previous(exc_type, exc, tb)
+            if not service._closed:
+                service._fail(f"{exc_type.__name__}: {exc}")
+
+        sys.excepthook = excepthook
+    try:
+        threading._register_atexit(service.close)  # type: ignore[attr-defined]
+    except (AttributeError, RuntimeError):  # another Python, or already shutting down
+        pass
 
 
 class MalformedMessage(ValueError):

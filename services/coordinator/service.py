@@ -20,22 +20,9 @@ from schemas import codec, keys
 from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
                       RenderCommand)
 from .settings import Settings
+from .state_file import load_inventory, save_inventory
 
 T = codec.msgtype
-
-
-def load_inventory(path: str) -> Inventory | None:
-    if not path or not Path(path).exists():
-        return None
-    return Inventory(**json.loads(Path(path).read_text()))
-
-
-def save_inventory(path: str, inventory: Inventory) -> None:
-    if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(path).with_suffix(".tmp")
-        tmp.write_text(json.dumps(dataclasses.asdict(inventory)))
-        tmp.replace(path)
 
 
 def motion_grasp(command: MotionCommand):
@@ -52,7 +39,10 @@ def motion_grasp(command: MotionCommand):
 def main(argv=None):
     svc = Service("coordinator", Settings, argv)
     s = svc.settings
-    inventory = load_inventory(s.state_file)
+    inventory, problem = load_inventory(s.state_file)
+    if problem:  # a torn or corrupt file: count from zero rather than die or guess
+        svc.log.error("state file refused, starting a fresh inventory",
+                      extra={"state_file": s.state_file, "reason": problem})
     # Request ids from the wall clock: a restarted coordinator never reuses an old one.
     machine = CycleMachine(s, inventory, first_request_id=time.time_ns() // 1_000_000)
     lock = threading.RLock()
