@@ -133,18 +133,18 @@ class Script:
         self.t += 1.0
         return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
 
-    def load(self, target, held=1, counted_at_bunk=None):
-        """One cycle from the cluster step: grasp `target` (x, y), lift, count, unload."""
-        self.cluster()
+    def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
         self.finish_motion()                       # grasp executed and lifted
+        assert self.m.state == "verify" and self.last_motion().action == "face"
+        self.finish_motion()                       # the load turned to the camera
+
+    def load(self, target, held=1):
+        """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, unload."""
+        self.cluster()
+        self.lift_and_face(target)
         self.count(held)
         assert self.m.state == "unload", self.m.state
-        if counted_at_bunk is not None:
-            unload = self.last_motion()
-            self.feed(self.m.on_motion_status(status_msg(self.t, unload.request_id, "running", "count"), self.t))
-            for _ in range(3):
-                self.count(counted_at_bunk)
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
         self.finish_motion()                       # unloaded
 
@@ -170,7 +170,7 @@ def test_scan_then_load_every_log_then_the_area_is_clear():
     assert abs(unload.point[0] - bx) < 0.5 and abs(unload.point[1] - by) < 0.9   # a place on the bed
     assert s.m.state == "look"                     # it looks again where it grasped
     s.looks_until("cluster")
-    s.load(b, held=1, counted_at_bunk=2)           # the count at the bunk pose decides
+    s.load(b, held=2)
     s.looks_until("cluster")
     s.load(c, held=1)
     s.looks_until("done")
@@ -246,8 +246,7 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     s.looks_until("cluster")
     for _ in range(2):
         s.cluster()
-        s.render_and_grasp(x=target[0], y=target[1])
-        s.finish_motion()
+        s.lift_and_face(target)
         s.count(0)                                   # nothing held
         assert s.m.state == "look"                   # the grasp may have moved it: look again
         s.looks_until("cluster" if _ == 0 else "done")
@@ -257,14 +256,20 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
 
 
-def test_counting_uses_the_median_of_several_frames():
+def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     target = at_bearing(0.0)
     s = Script(yard=[target], verify_frames=5)
     s.feed(s.m.start(s.t))
     s.looks_until("cluster")
     s.cluster()
     s.render_and_grasp(x=target[0], y=target[1])
+    s.finish_motion()                                # lifted; now turning to the camera
+    s.count(3)                                       # a frame while it turns: not used
+    assert s.m.counts == []
     s.finish_motion()
+    s.t -= 0.8
+    s.count(3)                                       # before it settled: not used either
+    assert s.m.counts == []
     for n in (2, 0, 2, 3, 2):
         assert s.m.state == "verify"
         s.count(n)
@@ -327,8 +332,7 @@ def test_a_full_bunk_ends_the_job():
     s.feed(s.m.start(s.t))
     s.looks_until("cluster")
     s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
-    s.finish_motion()
+    s.lift_and_face(target)
     s.count(1)
     assert s.m.state == "done" and s.m.finish_reason.startswith("bunk full")
 

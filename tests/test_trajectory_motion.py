@@ -19,7 +19,7 @@ JOINTS = desc.ACTUATED_JOINTS
 
 @pytest.fixture(scope="module")
 def planner():
-    return MotionPlanner(Settings(count_hold_s=0.0))   # the count pose: tests/test_trajectory_yard.py
+    return MotionPlanner(Settings())
 
 
 def joints(q):

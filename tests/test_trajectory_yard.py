@@ -29,7 +29,7 @@ BESIDE_BUNK = ((2.0, -5.6, 2.2), math.pi / 2)
 
 @pytest.fixture(scope="module")
 def planner():
-    return MotionPlanner(Settings(count_hold_s=0.0))   # the count pose has its own test
+    return MotionPlanner(Settings())
 
 
 def dense(path, dt=0.05):
@@ -68,18 +68,16 @@ def test_look_at_a_non_finite_slew_is_refused(planner):
 # --- unload at a drop point
 
 
-def test_unload_holds_the_load_facing_the_crane_camera_to_count_it():
-    counting = MotionPlanner(Settings(count_hold_s=2.0))
-    steps = counting.plan("unload", lifted(counting), (1.2, -4.0, 1.6), 0.0)
-    assert [s.phase for s in steps] == ["transfer", "count", "transfer", "transfer", "open", "return", "return"]
-    facing, over = steps[0].end, steps[2].end
-    assert steps[1].path is None and steps[1].wait_s == 2.0
-    centre = counting.centre(facing)
-    np.testing.assert_allclose(centre, counting.centre(over), atol=1e-6)   # only the rotator turns
-    camera = counting.crane.camera_pose({"slew": float(facing[SLEW])})[:3, 3]
+def test_face_turns_the_held_load_to_the_crane_camera_where_it_hangs(planner):
+    start = lifted(planner)
+    (step,) = planner.plan("face", start, None, 0.0)
+    assert step.phase == "face" and step.grapple is None
+    facing = step.end
+    centre = planner.centre(facing)
+    np.testing.assert_allclose(centre, planner.centre(start), atol=0.02)   # only the rotator turns
+    camera = planner.crane.camera_pose({"slew": float(facing[SLEW])})[:3, 3]
     sight = math.atan2(centre[1] - camera[1], centre[0] - camera[0])
     assert abs(math.remainder(grapple_yaw(dict(zip(JOINTS, facing))) - sight, math.pi)) < 1e-6
-    assert abs(math.remainder(grapple_yaw(dict(zip(JOINTS, over))), math.pi)) < 1e-6   # then along the bunk
 
 
 def test_legacy_unload_drops_at_the_bed_centre(planner):
@@ -199,7 +197,7 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
             done, seen = wait_for(statuses, lambda m: m.request_id == 2 and m.state != "running", 60)
             assert done.state == "done", done.reason
             assert [m.phase for m in seen if m.request_id == 2 and m.state == "running"] == \
-                ["transfer", "count", "transfer", "open", "return"]
+                ["transfer", "open", "return"]
             assert grapple.get(timeout=2).command == OPEN and grapple.empty()
 
             send(request(3, "look", yaw=float("nan")))

@@ -1,7 +1,7 @@
 # Request from the cycle coordinator to the trajectory service.
 std_msgs/Header header
 uint64 request_id
-# grasp | unload | look | home | stop
+# grasp | unload | look | face | home | stop
 # grasp: take the log at grasp.position (base frame, m, on the logs' top surface), tongs closing
 #   across grasp.yaw.
 # unload: open the tongs with the grasp centre at grasp.position (base frame, m: over the bunk's
@@ -9,6 +9,8 @@ uint64 request_id
 #   x); grasp.position all zeros: the bed's centre, along the bunk. Then return home.
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into
 #   Table 4.2; the tongs keep what they do).
+# face: turn the held load where it hangs so that the tongs' opening faces the crane camera (to
+#   count it); grasp is not read.
 # home: return to the home pose. stop: stop the motion in progress.
 # A refusal's reason says "unreachable" when the crane cannot reach a pose, "collision" when the
 # collision model or the path planner blocks it.

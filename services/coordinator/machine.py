@@ -32,7 +32,7 @@ from .yard_map import YardMap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload")
 IDLE_STATES = ("idle", "done", "stopped")
-MOTION_STATES = ("home", "look", "execute", "unload")
+MOTION_STATES = ("home", "look", "execute", "verify", "unload")
 
 
 @dataclass
@@ -55,7 +55,7 @@ class RenderCommand:
 @dataclass
 class MotionCommand:
     request_id: int
-    action: str        # grasp | unload | look | home | stop
+    action: str        # grasp | unload | look | face | home | stop
     grasp: Any = None  # loader_msgs/Grasp for action grasp
     point: tuple[float, float, float] = (0.0, 0.0, 0.0)   # unload: drop point
     yaw: float = 0.0   # unload: log direction at the drop; look: the slew angle
@@ -114,9 +114,8 @@ class CycleMachine:
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
         self.held = 0
-        self.counts: list[int] = []         # counting frames after the lift
-        self.unload_counts: list[int] = []  # ... and at the unload's count pose
-        self.unload_phase = ""
+        self.counts: list[int] = []         # counting frames of the load, facing the camera
+        self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
         self._out: list = []
@@ -153,14 +152,17 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            self.unload_phase, self.unload_counts = "", []
             drop = self._drop()
             self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
         elif s == "verify":
-            self.counts = []
+            self.counts, self.counting_from = [], math.inf
             if self.settings.verify_source == "none":
                 self.held = 1
                 self._go("unload", now, "verification off: one log assumed")
+            elif self.settings.verify_source == "grapple_state":
+                self._out.append(MotionCommand(self._next_id(), "face"))
+            else:
+                self.counting_from = now
 
     def _new_cycle(self, now: float) -> None:
         self.cycle += 1
@@ -374,9 +376,10 @@ class CycleMachine:
     def on_motion_status(self, msg, now: float) -> list:
         if self.state not in MOTION_STATES or msg.request_id != self.request_id:
             return self._flush()
-        if msg.state == "running" and self.state == "unload":
-            if msg.phase != self.unload_phase:
-                self.unload_phase, self.unload_counts = msg.phase, []
+        if msg.state == "running":
+            pass
+        elif self.state == "verify":       # the load turned to the camera (or could not be): count it
+            self.counting_from = now + self.settings.perceive_settle_s
         elif msg.state == "refused":
             self._refused(now, msg.reason)
         elif msg.state == "failed":
@@ -423,16 +426,13 @@ class CycleMachine:
 
     def on_grapple_state(self, msg, now: float) -> list:
         s = self.settings
-        trusted = (s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
-                   and stamp_of(msg) >= self.entered + s.perceive_settle_s)
+        trusted = s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
         if not trusted:
             return self._flush()
-        if self.state == "verify":
+        if self.state == "verify" and stamp_of(msg) >= self.counting_from:
             self.counts.append(int(msg.log_count))
             if len(self.counts) >= s.verify_frames:
                 self._verified(now, median_count(self.counts), "grapple_state")
-        elif self.state == "unload" and self.unload_phase == "count":
-            self.unload_counts.append(int(msg.log_count))
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:
@@ -455,9 +455,10 @@ class CycleMachine:
         bridge, without whose joint_states it stalls)."""
         verify = {"grapple_state": ("counting",), "perception": ("perception",), "none": ()}
         motion = ("trajectory", "can_bridge")
+        counting = verify[self.settings.verify_source] + (motion if self.counting_from == math.inf else ())
         return {"home": motion, "look": motion, "perceive": ("perception",), "cluster": ("clustering",),
                 "render": ("rendering",), "grasp": ("grasp",), "execute": motion,
-                "verify": verify[self.settings.verify_source], "unload": motion
+                "verify": counting, "unload": motion
                 }.get(self.state, ())
 
     def _logs_left_in_pile(self, log_array) -> int:
@@ -485,8 +486,6 @@ class CycleMachine:
 
     def _tally(self, now: float) -> None:
         inv = self.inventory
-        if self.unload_counts:   # counted again at the count pose, facing the camera
-            self.held = max(median_count(self.unload_counts), 1)
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
         inv.grasps_succeeded += 1

@@ -5,11 +5,8 @@ comes back after a restart, the step is retried at once (its request sent again)
 """
 from __future__ import annotations
 
-import dataclasses
-import json
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import zenoh

@@ -22,7 +22,7 @@ from .timing import Limits, TimedPath, TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
 OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
-ACTIONS = ("grasp", "unload", "look", "home", "stop")
+ACTIONS = ("grasp", "unload", "look", "face", "home", "stop")
 # A start in collision rises straight up in steps of this much until it is clear, m.
 RISE_STEP_M = 0.2
 
@@ -221,26 +221,24 @@ class MotionPlanner:
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk")
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
-            *self.transfer_and_count(current, over),
+            Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
             Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
             Step("return", self.free_path(over, self.home_joints, self.free, "return home")),
         ]
 
-    def transfer_and_count(self, current, over) -> list[Step]:
-        """The loaded transfer to `over`, arriving with the tongs' opening turned to the crane
-        camera and held still for `count_hold_s` (phase "count": the counting service sees the
-        load side-on, as Table 5.2 counts), then turned to the drop yaw."""
+    def face(self, current) -> list[Step]:
+        """Turn the held load where it hangs so that the tongs' opening faces the crane camera
+        (the hinge axis along the line of sight), for the counting service to see it side-on as
+        Table 5.2 counts. Done over the pile: a log that slips out falls back where it came from."""
         s = self.settings
-        if s.count_hold_s <= 0:
-            return [Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s)]
-        centre = self.centre(over)
-        camera = self.crane.camera_pose({"slew": float(over[0])})[:3, 3]
-        facing = self.ik(centre, math.atan2(centre[1] - camera[1], centre[0] - camera[0]), over[4], "count pose")
-        return [Step("transfer", self.free_path(current, facing, self.loaded, "transfer"), wait_s=s.carry_settle_s),
-                Step("count", wait_s=s.count_hold_s),
-                Step("transfer", self.timed([facing, over], loaded=True))]
+        current = np.asarray(current, float)
+        centre = self.centre(current)
+        camera = self.crane.camera_pose({"slew": float(current[0])})[:3, 3]
+        sight = math.atan2(centre[1] - camera[1], centre[0] - camera[0])
+        facing = self.ik(centre, sight, current[4], "count pose")
+        return [Step("face", self.timed([current, facing], loaded=True), wait_s=s.carry_settle_s)]
 
     def look(self, current, slew: float) -> list[Step]:
         """The home pose turned to `slew` (clamped into Table 4.2), so the crane camera on the
@@ -265,6 +263,8 @@ class MotionPlanner:
             return self.unload(current, point, yaw)
         if action == "look":
             return self.look(current, yaw)
+        if action == "face":
+            return self.face(current)
         if action == "home":
             return self.home(current)
         raise RefusedError(f"unknown action {action!r} ({' | '.join(ACTIONS)})")

@@ -61,9 +61,6 @@ class Settings:
     # An unload at a requested drop point comes down to it from at least this far above it, m
     # (above the logs already loaded there).
     drop_approach_m: float = 0.6
-    # Over the bunk the load is first held facing the crane camera for this long, s, so the
-    # counting service sees it side-on (0: no count pose).
-    count_hold_s: float = 2.0
     # Logs go into the bunk along its length (base x): grapple yaw there, rad.
     bunk_yaw: float = 0.0
     # Carrying a load (lift, transfer, drop) the limits are scaled by this: a friction grasp lets
@@ -148,8 +145,6 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
-        if self.count_hold_s < 0:
-            raise ValueError(f"count_hold_s must not be negative, got {self.count_hold_s}")
         if self.drop_approach_m < 0:
             raise ValueError(f"drop_approach_m must not be negative, got {self.drop_approach_m}")
         if not 0 <= self.creep_m <= 0.5:
