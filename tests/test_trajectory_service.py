@@ -42,7 +42,7 @@ def request(rid, action, x=0.0, y=0.0, z=0.0, yaw=0.0):
         yaw=yaw, quality=1.0, image_x=0.0, image_y=0.0, image_angle=0.0, image_length=0.0,
         cluster_id=0, request_id=rid)
     return T("loader_msgs/msg/MotionRequest")(header=codec.header(time.time()), request_id=rid,
-                                              action=action, grasp=grasp)
+                                              action=action, grasp=grasp, return_slew=float("nan"))
 
 
 def follow(zs, stop: threading.Event, start):

@@ -223,3 +223,13 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
         stop.set()
         crane.join(timeout=2)
         zs.close()
+
+
+def test_unload_can_return_to_a_look_pose_instead_of_home(planner):
+    steps = planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0, return_slew=0.6)
+    goal = planner.home_joints.copy()
+    goal[SLEW] = 0.6
+    np.testing.assert_allclose(steps[-1].end, goal)
+    assert steps[-1].phase == "return"
+    np.testing.assert_allclose(planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0)[-1].end,
+                               planner.home_joints)

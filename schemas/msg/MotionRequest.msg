@@ -6,7 +6,8 @@ uint64 request_id
 #   across grasp.yaw.
 # unload: open the tongs with the grasp centre at grasp.position (base frame, m: over the bunk's
 #   bed between the stakes, not below the bed), the log along grasp.yaw (0 = along the bunk, base
-#   x); grasp.position all zeros: the bed's centre, along the bunk. Then return home.
+#   x); grasp.position all zeros: the bed's centre, along the bunk. Then return home, or to the
+#   look pose at return_slew when it is finite.
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into
 #   Table 4.2; the tongs keep what they do).
 # face: turn the held load where it hangs so that the tongs' opening faces the crane camera (to
@@ -16,3 +17,5 @@ uint64 request_id
 # collision model or the path planner blocks it.
 string action
 Grasp grasp
+# unload: where the crane goes after the drop: the look pose slewed to this (rad); NaN: home.
+float64 return_slew

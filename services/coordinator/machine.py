@@ -59,6 +59,7 @@ class MotionCommand:
     grasp: Any = None  # loader_msgs/Grasp for action grasp
     point: tuple[float, float, float] = (0.0, 0.0, 0.0)   # unload: drop point
     yaw: float = 0.0   # unload: log direction at the drop; look: the slew angle
+    return_slew: float = math.nan   # unload: go on to the look pose at this slew (NaN: home)
 
 
 @dataclass
@@ -153,7 +154,11 @@ class CycleMachine:
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
             drop = self._drop()
-            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
+            # from the bunk straight to where the next look sees the pile just grasped
+            back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
+                                            self.slew)
+            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw,
+                                           return_slew=back))
         elif s == "verify":
             self.counts, self.counting_from = [], math.inf
             if self.settings.verify_source == "none":

@@ -68,7 +68,7 @@ def main(argv=None):
             elif isinstance(a, MotionCommand):
                 outs["motion_request"].put(T("loader_msgs/msg/MotionRequest")(
                     header=codec.header(now, "base_link"), request_id=a.request_id, action=a.action,
-                    grasp=motion_grasp(a)))
+                    grasp=motion_grasp(a), return_slew=float(a.return_slew)))
             elif isinstance(a, MapUpdate):
                 outs["yard_map"].put(a.message)
             elif isinstance(a, CycleCommandOut):

@@ -200,7 +200,7 @@ class MotionPlanner:
                 Step(approach.phase, grapple=OPEN, wait_s=open_s),
                 Step(approach.phase, grapple=HOLD)]
 
-    def unload(self, current, point=None, yaw: float = 0.0) -> list[Step]:
+    def unload(self, current, point=None, yaw: float = 0.0, return_slew: float = math.nan) -> list[Step]:
         """Transfer over the bunk, lower, open, rise, return home. `point` is where the grasp
         centre opens the tongs (base frame, m) with the log along `yaw`; None or all zeros (the
         legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw."""
@@ -225,8 +225,14 @@ class MotionPlanner:
             Step("transfer", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
-            Step("return", self.free_path(over, self.home_joints, self.free, "return home")),
+            Step("return", self.free_path(over, self.look_pose(return_slew) if math.isfinite(return_slew)
+                                          else self.home_joints, self.free, "return")),
         ]
+
+    def look_pose(self, slew: float) -> np.ndarray:
+        goal = self.home_joints.copy()
+        goal[JOINTS.index("slew")] = desc.clamp_to_limits("slew", slew)
+        return goal
 
     def face(self, current) -> list[Step]:
         """Turn the held load where it hangs so that the tongs' opening faces the crane camera
@@ -245,22 +251,20 @@ class MotionPlanner:
         column sees another sector of the yard; the tongs keep whatever they are doing."""
         if not math.isfinite(slew):
             raise RefusedError(f"look slew is not finite: {slew}")
-        goal = self.home_joints.copy()
-        goal[JOINTS.index("slew")] = desc.clamp_to_limits("slew", slew)
-        return [Step("look", self.free_path(np.asarray(current, float), goal, self.free, "look"))]
+        return [Step("look", self.free_path(np.asarray(current, float), self.look_pose(slew), self.free, "look"))]
 
     def home(self, current) -> list[Step]:
         current = np.asarray(current, float)
         return [Step("return", self.free_path(current, self.home_joints, self.free, "return home"))]
 
-    def plan(self, action: str, current, point=None, yaw: float = 0.0) -> list[Step]:
+    def plan(self, action: str, current, point=None, yaw: float = 0.0, return_slew: float = math.nan) -> list[Step]:
         # Encoders read a hair outside Table 4.2 at an end stop (PD overshoot): start from the
         # range, or ruckig's range check refuses the first waypoint.
         current = np.array([desc.clamp_to_limits(j, float(v)) for j, v in zip(JOINTS, current)])
         if action == "grasp":
             return self.grasp(current, point, yaw)
         if action == "unload":
-            return self.unload(current, point, yaw)
+            return self.unload(current, point, yaw, return_slew)
         if action == "look":
             return self.look(current, yaw)
         if action == "face":

@@ -164,7 +164,7 @@ def main(argv=None):
         abort_current(f"preempted by request {msg.request_id} ({msg.action})")
         g = msg.grasp.position
         try:
-            steps = planner.plan(msg.action, start, (g.x, g.y, g.z), float(msg.grasp.yaw))
+            steps = planner.plan(msg.action, start, (g.x, g.y, g.z), float(msg.grasp.yaw), float(msg.return_slew))
         except RefusedError as exc:
             status(msg, "", "refused", str(exc))
             return

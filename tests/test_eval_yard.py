@@ -1,0 +1,69 @@
+"""The yard benchmark's scoring: where a log was left and why, attempts per target, the verdicts."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from crane import description as desc
+from schemas import codec
+from sim.eval_yard import (FAILURE_KINDS, classify_left, max_attempts_per_spot, score, verdict,
+                           verify_summary)
+from sim.scenes.yard import random_yard
+
+T = codec.msgtype
+
+
+def log(x, y, z=0.15):
+    return T("loader_msgs/msg/Log")(id=0, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0,
+                                    yaw=0.0, length=2.6, diameter=0.25, confidence=1.0, visible_fraction=1.0)
+
+
+def yard_map(logs=(), left=(), reasons=()):
+    return T("loader_msgs/msg/YardMap")(header=codec.header(0.0), logs=list(logs), left=list(left),
+                                        left_reasons=list(reasons), sector_bearings=np.zeros(0),
+                                        sector_seen=np.zeros(0), sector_clear=np.zeros(0, bool), area_clear=False)
+
+
+def test_a_left_log_is_classified_by_where_it_lies_and_the_map():
+    bx, by = desc.BUNK.centre
+    m = yard_map(logs=[log(4.0, 1.0)], left=[log(4.0, -1.0), log(5.0, 2.0)],
+                 reasons=["missed 2 times", "grasp refused: above-target pose in collision"])
+    assert classify_left((bx + 0.5, by - 2.0, 0.15), m, "area clear", False) == "dropped_in_carry"
+    assert classify_left((4.1, -1.0, 0.15), m, "area clear", False) == "grasp_missed"
+    assert classify_left((5.0, 2.2, 0.15), m, "area clear", False) == "unreachable"
+    assert classify_left((4.0, 1.1, 0.15), m, "bunk full: 30 logs loaded", False) == "bunk_full"
+    assert classify_left((4.0, 1.1, 0.15), m, "", True) == "timeout"
+    assert classify_left((4.0, 1.1, 0.15), m, "giving up after 6 failed cycles", False) == "grasp_missed"
+    assert classify_left((-3.0, 4.0, 0.15), m, "area clear", False) == "never_seen"
+
+
+def test_attempts_per_target_and_the_verdicts():
+    assert max_attempts_per_spot([(4.0, 1.0), (4.05, 1.02), (5.0, 1.0), (4.0, 0.98)]) == 3
+    assert max_attempts_per_spot([]) == 0
+    ev = SimpleNamespace(cycle=3, reason="2 log(s) held (grapple_state)")
+    grapple = SimpleNamespace(log_count=3)
+    assert verdict(ev, grapple) == {"cycle": 3, "counted": 2, "held_truth": 3}
+    missed = SimpleNamespace(cycle=4, reason="grasp missed: no log held (grapple_state)")
+    v = [verdict(ev, grapple), verdict(missed, SimpleNamespace(log_count=0)),
+         verdict(missed, SimpleNamespace(log_count=1)), verdict(ev, SimpleNamespace(log_count=2))]
+    assert verify_summary(v) == {"misses_empty": 1, "misses_holding": 1, "held_counted_right": 1, "held_counted": 2}
+
+
+def test_score_counts_the_bunk_and_the_reachable_logs_from_truth():
+    scene = random_yard(7)
+    b = desc.BUNK
+    truth = T("loader_msgs/msg/LogArray")(header=codec.header(0.0), logs=[
+        log(b.centre[0], b.centre[1], b.bed_height + 0.2),      # in the bunk
+        log(4.0, 0.5),                                          # reachable, left (never seen)
+        log(9.0, 0.0)])                                         # beyond reach
+    inventory = T("loader_msgs/msg/Inventory")(header=codec.header(0.0), cycles=1, grasps_attempted=2,
+                                               grasps_succeeded=1, logs_loaded=1, cycle_times=np.array([60.0]))
+    listener = SimpleNamespace(latest={"sim_truth_logs": truth, "inventory": inventory, "yard_map": yard_map()},
+                               sim_time=lambda: 360.0)
+    finish = SimpleNamespace(reason="area clear: every sector seen empty since it last changed")
+    r = score(scene, listener, [], finish, 100.0, timed_out=False)
+    assert (r["reachable_logs_truth"], r["logs_in_bunk_truth"], r["inventory_count"]) == (2, 1, 1)
+    assert r["failures"]["never_seen"] == 1 and set(FAILURE_KINDS) <= set(r["failures"])
+    assert r["area_clear_with_reachable_left"] and r["logs_per_sim_hour"] == 10.0
+    assert [l["reason"] for l in r["left"]] == ["never_seen", "beyond reach (truth)"]

@@ -1,0 +1,35 @@
+"""A small yard cleared by the whole stack as processes (the main job's code): the scan finds a log
+60 deg off the home view, the counting service verifies each load and the counted inventory
+equals the plant's truth; a log out of reach is reported as left."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from crane import description as desc
+from sim.eval_yard import run_yard
+from sim.scenes import LogSpec, Scene
+
+AXIS_X = desc.DH_TABLE[0].a
+
+
+def ground_log(i, bearing_deg, r, yaw, diameter=0.24):
+    b = math.radians(bearing_deg)
+    return LogSpec(i, 2.6, diameter, (AXIS_X + r * math.cos(b), r * math.sin(b), 0.5 * diameter + 0.002),
+                   (0.0, 0.0, yaw), pile=i)
+
+
+@pytest.mark.slow
+def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
+    scene = Scene("yard_test", (ground_log(0, 5.0, 4.2, 0.4), ground_log(1, 62.0, 4.4, -0.7),
+                                ground_log(2, 30.0, 7.8, 0.0)), "two logs in reach, one beyond", "test")
+    record = run_yard(scene, tmp_path / "yard", seed=1, timeout_s=420.0, echo=lambda *_: None)
+    assert record["finished"], (tmp_path / "yard" / "events.txt").read_text()[-3000:]
+    assert record["finish_reason"].startswith("area clear")
+    assert record["reachable_logs_truth"] == 2 and record["reachable_in_bunk_truth"] == 2, record["left"]
+    assert record["inventory_count"] == record["logs_in_bunk_truth"] == 2, record["verdicts"]
+    assert not record["area_clear_with_reachable_left"]
+    (left,) = record["left_reported"]
+    assert "beyond reach" in left
+    assert record["max_attempts_per_target"] <= 2
