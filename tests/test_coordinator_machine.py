@@ -276,6 +276,36 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     assert s.m.state == "unload" and s.m.held == 2
 
 
+def test_a_log_lost_in_the_carry_is_not_loaded():
+    a, b = at_bearing(0.0), at_bearing(20.0)
+    s = Script(yard=[a, b])
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.cluster()
+    s.lift_and_face(a)
+    s.count(2)
+    unload = s.last_motion()
+    assert unload.action == "unload" and not np.isnan(unload.return_slew)   # then straight to a look pose
+    for phase, counts in (("transfer", [2]), ("hold", [1, 1, 1]), ("lower", [])):
+        s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
+        for n in counts:
+            s.count(n)
+    s.finish_motion()
+    assert s.m.inventory.logs_loaded == 1 and "1 of 2 log(s) lost in the carry" in s.events("check")[0].reason
+    s.looks_until("cluster")
+    s.cluster()
+    s.lift_and_face(b)
+    s.count(1)
+    unload = s.last_motion()
+    for phase in ("hold", "lower"):
+        s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
+        for _ in range(3 if phase == "hold" else 0):
+            s.count(0)
+    s.finish_motion()
+    assert s.m.inventory.logs_loaded == 1 and s.m.inventory.grasps_succeeded == 1
+    assert "lost in the carry" in s.events("abort")[-1].reason
+
+
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
     s = Script(yard=pile)

@@ -117,6 +117,8 @@ class CycleMachine:
         self.held = 0
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
+        self.unload_phase = ""
+        self.arrived: list[int] = []        # counts over the bunk before the drop
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
         self._out: list = []
@@ -153,6 +155,7 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
+            self.unload_phase, self.arrived = "", []
             drop = self._drop()
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
@@ -382,7 +385,11 @@ class CycleMachine:
         if self.state not in MOTION_STATES or msg.request_id != self.request_id:
             return self._flush()
         if msg.state == "running":
-            pass
+            if self.state == "unload" and msg.phase != self.unload_phase:
+                self.unload_phase = msg.phase
+                self.counting_from = now + self.settings.perceive_settle_s if msg.phase == "hold" else math.inf
+                if msg.phase == "lower":
+                    self._arrived(now)
         elif self.state == "verify":       # the load turned to the camera (or could not be): count it
             self.counting_from = now + self.settings.perceive_settle_s
         elif msg.state == "refused":
@@ -438,6 +445,8 @@ class CycleMachine:
             self.counts.append(int(msg.log_count))
             if len(self.counts) >= s.verify_frames:
                 self._verified(now, median_count(self.counts), "grapple_state")
+        elif self.state == "unload" and stamp_of(msg) >= self.counting_from:
+            self.arrived.append(int(msg.log_count))
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:
@@ -489,7 +498,21 @@ class CycleMachine:
                 self.map.leave(entry, f"missed {entry.attempts} times")
         self._abort(now, f"grasp missed: no log held ({source})")
 
+    def _arrived(self, now: float) -> None:
+        """Counted again over the bunk, before the drop: logs lost in the carry are not loaded. The
+        side view there counts less surely than facing, so it may only lower the count."""
+        if len(self.arrived) < 2:
+            return
+        arrived = median_count(self.arrived)
+        if arrived < self.held:
+            self._emit("check", self.state, f"{self.held - arrived} of {self.held} log(s) lost in the carry "
+                                            f"(counted {arrived} over the bunk)")
+            self.held = arrived
+
     def _tally(self, now: float) -> None:
+        if self.held == 0:
+            self._abort(now, "unload: the whole load was lost in the carry")
+            return
         inv = self.inventory
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
