@@ -129,6 +129,10 @@ def verdict(ev, truth_grapple) -> dict:
             "held_truth": int(truth_grapple.log_count) if truth_grapple is not None else -1}
 
 
+def bunk_count(truth) -> int:
+    return sum(in_bunk(p) for p, _ in truth_positions(truth)) if truth else -1
+
+
 def verify_summary(verdicts: list[dict]) -> dict:
     """How the verification in the loop did: misses that held nothing, misses that held logs
     (the count said 0), and counts of a held load against the truth."""
@@ -242,6 +246,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 events.append(ev)
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
                     verdicts.append(verdict(ev, listener.latest.get("sim_truth_grapple")))
+                elif ev.to_state == "tally" and verdicts:   # what the load added to the bunk
+                    verdicts[-1]["bunk_truth_after"] = bunk_count(listener.latest.get("sim_truth_logs"))
                 line = f"{listener.sim_time():7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"
                 log.write(line + "\n")
                 log.flush()
