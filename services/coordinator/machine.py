@@ -387,7 +387,8 @@ class CycleMachine:
         if msg.state == "running":
             if self.state == "unload" and msg.phase != self.unload_phase:
                 self.unload_phase = msg.phase
-                self.counting_from = now + self.settings.perceive_settle_s if msg.phase == "hold" else math.inf
+                # the crane has just stopped over the bunk: let the load settle a little
+                self.counting_from = now + 0.5 * self.settings.perceive_settle_s if msg.phase == "hold" else math.inf
                 if msg.phase == "lower":
                     self._arrived(now)
         elif self.state == "verify":       # the load turned to the camera (or could not be): count it

@@ -30,8 +30,9 @@ class Settings:
     # Held-log check after the lift: the counting service's grapple_state, re-perceiving whether
     # the pile shrank, or none (assume one log).
     verify_source: Literal["grapple_state", "perception", "none"] = "grapple_state"
-    # grapple_state with less count confidence than this is not trusted (wait for the next).
-    min_count_confidence: float = 0.5
+    # grapple_state with less count confidence than this is not trusted (wait for the next; at 0.5
+    # a load held in a pile grasp timed the verification out: the median of several frames decides).
+    min_count_confidence: float = 0.3
     # Re-perception: logs whose centroid is lower than this count as still on the ground, m, and
     # within this radius of the pile centre as still in the pile.
     ground_log_max_height_m: float = 0.8

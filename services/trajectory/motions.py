@@ -223,7 +223,7 @@ class MotionPlanner:
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer")),
             # held still over the bunk: the coordinator counts again what arrived
-            Step("hold", wait_s=s.carry_settle_s),
+            Step("hold", wait_s=s.bunk_hold_s),
             Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),
