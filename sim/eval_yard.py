@@ -1,7 +1,7 @@
 """The yard benchmark: the whole stack (counting service included) clears random yards, and the
 plant's truth scores what ended in the bunk.
 
-    python -m sim.eval_yard [--yards 20] [--first-seed 0] [--chaos] [--speed 2] [--out DIR]
+    python -m sim.eval_yard [--yards 20] [--first-seed 0] [--chaos] [--speed 3] [--record] [--out DIR]
                             [--set SECTION.KEY=VALUE]
 
 Each yard (sim/scenes/yard.py): 2-4 piles anywhere over the crane's slewing range, 8-20 logs,
@@ -203,7 +203,8 @@ def score(scene: Scene, listener: Listener, events: list, finish, wall_s: float,
 # --- one yard ----------------------------------------------------------------------------------
 
 def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_s: float = 1200.0,
-             overrides: dict | None = None, chaos_period_s: float = 0.0, echo=print) -> dict:
+             overrides: dict | None = None, chaos_period_s: float = 0.0, record: bool = True,
+             echo=print) -> dict:
     """Run the whole stack on `scene` until the coordinator is done (or `timeout_s` of wall
     time); the yard's record, also written to out/record.json."""
     out.mkdir(parents=True, exist_ok=True)
@@ -230,6 +231,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
     verdicts: list = []
     finish = None
     kills: list = []
+    if not record:   # the benchmark's yards need no MCAP (0.2-0.3 GB and a third of a core each)
+        excluded = [*excluded, "recorder"]
     with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session)
@@ -271,9 +274,10 @@ def main(argv=None) -> int:
     ap.add_argument("--yards", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--chaos", action="store_true", help="SIGKILL a random pipeline service every 60 sim s")
-    ap.add_argument("--speed", type=float, default=2.0, help="plant speed, x real time")
+    ap.add_argument("--speed", type=float, default=3.0, help="plant speed, x real time")
     ap.add_argument("--timeout-s", type=float, default=900.0, help="wall-clock limit per yard")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--record", action="store_true", help="run the recorder too (MCAP per yard)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a setting of config/sim.toml (repeatable)")
     args = ap.parse_args(argv)
@@ -292,7 +296,7 @@ def main(argv=None) -> int:
               flush=True)
         records.append(run_yard(scene, args.out / f"yard_{seed}", seed=seed, speed=args.speed,
                                 timeout_s=args.timeout_s, overrides=overrides,
-                                chaos_period_s=60.0 if args.chaos else 0.0))
+                                chaos_period_s=60.0 if args.chaos else 0.0, record=args.record))
         print_progress(i + 1, args.yards, records[-1])
         write_summary(records, args.out, meta)   # a partial summary after every yard
     totals = write_summary(records, args.out, meta)

@@ -89,3 +89,15 @@ def typed_pub(zsession, name: str, **fields):
 
 def query_health(zsession, service: str, timeout: float = 2.0):
     return health(zsession, service, timeout)
+
+
+def health_when(zsession, service: str, predicate, timeout: float = 10.0):
+    """Poll a service's health until predicate(health) holds; fail loudly with the last one."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        last = query_health(zsession, service)
+        if last is not None and predicate(last):
+            return last
+        time.sleep(0.1)
+    raise AssertionError(f"{service} health never matched within {timeout:.0f} s; last: {last}")

@@ -21,7 +21,7 @@ def test_clustering_service_publishes_piles_and_target(zenoh_ns, wall_config):
         with procs.running("services.clustering", "--config", str(wall_config), zsession=z) as proc:
             bad = log_array([make_log(float("nan"), 0.0)])
             send(bad)
-            time.sleep(0.5)   # the service keeps only the newest logs message: let it see this one
+            procs.health_when(z, "clustering", lambda h: h.malformed == 1)   # it keeps only the newest
             send(log_array([make_log(8.0, 0.0, ident=0), make_log(8.5, 0.5, ident=1),
                             make_log(3.0, 3.0, ident=2), make_log(3.4, 2.0, ident=3)]))
             msg = clusters.get(timeout=10)

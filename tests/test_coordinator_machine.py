@@ -276,34 +276,38 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     assert s.m.state == "unload" and s.m.held == 2
 
 
-def test_a_log_lost_in_the_carry_is_not_loaded():
-    a, b = at_bearing(0.0), at_bearing(20.0)
-    s = Script(yard=[a, b])
+def test_a_log_lost_in_the_carry_is_taken_off_when_the_map_agrees():
+    a, b, c = at_bearing(0.0), at_bearing(0.5, 4.8), at_bearing(1.5, 4.2)
+    s = Script(yard=[a, b, c])
     s.feed(s.m.start(s.t))
     s.looks_until("cluster")
+
+    def unload_counting(over_bunk, took):
+        unload = s.last_motion()
+        assert unload.action == "unload" and not np.isnan(unload.return_slew)   # then straight to a look pose
+        for phase, counts in (("transfer", [2]), ("hold", over_bunk), ("lower", [])):
+            s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
+            for n in counts:
+                s.count(n)
+        s.yard = [p for p in s.yard if p not in took]
+        s.finish_motion()
+
+    # two lifted, one over the bunk, and one of them fell back on the pile: 1 loaded
     s.cluster()
     s.lift_and_face(a)
     s.count(2)
-    unload = s.last_motion()
-    assert unload.action == "unload" and not np.isnan(unload.return_slew)   # then straight to a look pose
-    for phase, counts in (("transfer", [2]), ("hold", [1, 1, 1]), ("lower", [])):
-        s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
-        for n in counts:
-            s.count(n)
-    s.finish_motion()
-    assert s.m.inventory.logs_loaded == 1 and "1 of 2 log(s) lost in the carry" in s.events("check")[0].reason
+    unload_counting([1, 1, 1], took=[a])
+    assert s.m.inventory.logs_loaded == 2 and "perhaps lost" in s.events("check")[0].reason
     s.looks_until("cluster")
+    assert s.m.inventory.logs_loaded == 1 and "recounted -1" in s.events("check")[-1].reason
+    # the side view over the bunk says 0, but both logs left the pile: the count stands
     s.cluster()
     s.lift_and_face(b)
-    s.count(1)
-    unload = s.last_motion()
-    for phase in ("hold", "lower"):
-        s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
-        for _ in range(3 if phase == "hold" else 0):
-            s.count(0)
-    s.finish_motion()
-    assert s.m.inventory.logs_loaded == 1 and s.m.inventory.grasps_succeeded == 1
-    assert "lost in the carry" in s.events("abort")[-1].reason
+    s.count(2)
+    unload_counting([0, 0, 0], took=[b, c])
+    s.looks_until("done")
+    assert s.m.inventory.logs_loaded == 3
+    assert "disagreement" not in " ".join(e.reason for e in s.events("check"))
 
 
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():

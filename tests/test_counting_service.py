@@ -1,5 +1,4 @@
 """The counting service as a real process over real Zenoh, with the shipped weights."""
-import time
 
 import numpy as np
 import pytest
@@ -33,9 +32,9 @@ def test_counting_service_answers_frames_and_refuses_malformed_ones(zenoh_ns, wa
                 rgbd_frame(good_rgb[:64, :64], good_depth[:64, :64], 2.0),
                 rgbd_frame(good_rgb, np.full_like(good_depth, np.nan), 3.0),
             ]
-            for msg in malformed:
+            for k, msg in enumerate(malformed, 1):   # one at a time: the service keeps only the newest
                 send(msg)
-                time.sleep(0.3)
+                procs.health_when(z, "counting", lambda h, k=k: h.malformed == k)
             answers, right = [], 0
             for i in range(len(samples["count"])):
                 send(rgbd_frame(samples["rgb"][i], samples["depth"][i], 10.0 + i))

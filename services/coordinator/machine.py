@@ -119,7 +119,8 @@ class CycleMachine:
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.unload_phase = ""
         self.arrived: list[int] = []        # counts over the bunk before the drop
-        self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
+        self.arrived_count = 0
+        self.last_load: tuple[list[int], int, int] | None = None   # (pile ids, counted, over the bunk) to check
         self.finish_reason = ""
         self._out: list = []
 
@@ -155,7 +156,7 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            self.unload_phase, self.arrived = "", []
+            self.unload_phase, self.arrived, self.arrived_count = "", [], self.held
             drop = self._drop()
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
@@ -257,19 +258,24 @@ class CycleMachine:
         """Perception's second opinion of the last load: logs of its pile gone from the map."""
         if self.last_load is None:
             return
-        ids, counted = self.last_load
+        ids, counted, arrived = self.last_load
         self.last_load = None
         gone = sum(1 for i in ids if i not in self.map.entries)
         if gone == counted:
             return
         top = self.settings.count_top_class
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
-            self.inventory.logs_loaded += gone - counted
-            self._out.append(self.inventory)
-            self._emit("check", self.state, f"recounted: {counted} counted is the top class, "
-                                            f"{gone} logs left the pile; inventory {self.inventory.logs_loaded}")
+            self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
+        elif gone < counted and arrived < counted:   # both say logs fell back: not loaded
+            self._correct(max(gone, arrived) - counted, f"counted {counted} at the lift, {arrived} over "
+                                                        f"the bunk, {gone} gone from the pile")
         else:
             self._emit("check", self.state, f"disagreement: counted {counted}, {gone} logs left the pile")
+
+    def _correct(self, change: int, why: str) -> None:
+        self.inventory.logs_loaded += change
+        self._out.append(self.inventory)
+        self._emit("check", self.state, f"recounted {change:+d}: {why}; inventory {self.inventory.logs_loaded}")
 
     def _target_entry(self):
         """The mapped log the grasp was aimed at (nearest the grasp point in the target pile)."""
@@ -500,20 +506,14 @@ class CycleMachine:
         self._abort(now, f"grasp missed: no log held ({source})")
 
     def _arrived(self, now: float) -> None:
-        """Counted again over the bunk, before the drop: logs lost in the carry are not loaded. The
-        side view there counts less surely than facing, so it may only lower the count."""
-        if len(self.arrived) < 2:
-            return
-        arrived = median_count(self.arrived)
-        if arrived < self.held:
-            self._emit("check", self.state, f"{self.held - arrived} of {self.held} log(s) lost in the carry "
-                                            f"(counted {arrived} over the bunk)")
-            self.held = arrived
+        """Counted again over the bunk, before the drop (the side view there, less sure than
+        facing): fewer than were lifted is a suspected loss in the carry, for the map to confirm."""
+        self.arrived_count = median_count(self.arrived) if len(self.arrived) >= 2 else self.held
+        if self.arrived_count < self.held:
+            self._emit("check", self.state, f"{self.held - self.arrived_count} of {self.held} log(s) "
+                                            f"perhaps lost in the carry (counted {self.arrived_count} over the bunk)")
 
     def _tally(self, now: float) -> None:
-        if self.held == 0:
-            self._abort(now, "unload: the whole load was lost in the carry")
-            return
         inv = self.inventory
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
@@ -525,7 +525,7 @@ class CycleMachine:
         self.cycle_start = None
         pile = [log.id for log in self.target.logs]
         self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
-        self.last_load = (pile, self.held)
+        self.last_load = (pile, self.held, self.arrived_count)
         self.revisit = (self.grasp.position.x, self.grasp.position.y)
         self._emit("transition", "decide", f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
         self._decide(now)
