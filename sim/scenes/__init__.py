@@ -5,6 +5,7 @@
     scene = load_scene("crossed_pair")                      # ... or a configuration (attempt 0)
     scene = table43_scene(3, attempt=2, seed=7)
     scene = random_scene(seed=5, piles=(2, 4))
+    scene = random_yard(seed=12)                            # a yard of the yard benchmark
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from .generate import random_scene
 from .layout import config_number, log_ends, table43_scene, templates
 from .model import (LogSpec, OperatorChoice, Scene, SceneError, load_scene_file, scene_from_dict,
                     scene_to_dict, scene_to_json)
+from .yard import random_yard, reachable, reachable_logs
 
 DATA_DIR = Path(__file__).with_name("data")
 
@@ -34,4 +36,5 @@ def load_scene(spec: str | Path, seed: int = 0) -> Scene:
 
 __all__ = ["LogSpec", "OperatorChoice", "Scene", "SceneError", "load_scene", "load_scene_file",
            "scene_from_dict", "scene_to_dict", "scene_to_json", "table43_scene", "random_scene",
-           "templates", "config_number", "log_ends", "DATA_DIR"]
+           "templates", "config_number", "log_ends", "DATA_DIR", "random_yard", "reachable",
+           "reachable_logs"]
