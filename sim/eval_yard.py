@@ -36,14 +36,13 @@ from schemas import codec, keys
 from sim.deployment import in_bunk, merge, namespace_env, parse_overrides, run_config, verification_plan
 from sim.scenes import Scene, scene_to_json
 from sim.scenes.yard import random_yard, reachable
+from sim.yard_report import FAILURE_KINDS, print_progress, write_summary
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "sim" / "results" / "yard"
 # What --chaos may kill: the pipeline, not the plant (the crane) or the recorder.
 CHAOS_SERVICES = ("perception", "clustering", "rendering", "grasp", "trajectory", "can_bridge",
                   "counting", "coordinator")
-FAILURE_KINDS = ("never_seen", "grasp_missed", "dropped_in_carry", "unreachable", "unload_refused",
-                 "bunk_full", "timeout")
 GRASP_AT = re.compile(r"grasp at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)")
 
 
@@ -281,7 +280,6 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a setting of config/sim.toml (repeatable)")
     args = ap.parse_args(argv)
-    from sim.yard_report import print_progress, write_summary   # matplotlib only for the benchmark
     if args.yards < 1 or args.first_seed < 0:
         raise SystemExit("eval_yard: --yards must be >= 1 and --first-seed >= 0")
     overrides = parse_overrides(args.set)

@@ -4,7 +4,7 @@ import time
 import numpy as np
 import pytest
 
-from schemas import codec
+from schemas import codec, keys
 
 from tests import procs
 from tests.test_clustering_piles import log_array, make_log
@@ -46,7 +46,10 @@ def test_clustering_of_the_yard_map(zenoh_ns, wall_config):
         clusters_sub, clusters = procs.typed_sub(z, "clusters")
         send = procs.typed_pub(z, "yard_map")
         with procs.running("services.clustering", "--config", str(wall_config), zsession=z):
-            time.sleep(0.3)
+            # a malformed map is counted and changes nothing
+            z.declare_publisher(keys.lookup("yard_map").expr).put(b"\x00\x01 not a yard map")
+            procs.health_when(z, "clustering", lambda h: h.malformed == 1)
+            assert clusters.empty()
             logs = log_array([make_log(8.0, 0.0, ident=4), make_log(3.0, 3.0, ident=5), make_log(3.4, 2.0, ident=6)])
             left = log_array([make_log(3.2, 2.5, ident=9)])   # left in the yard: not a target
             send(codec.msgtype("loader_msgs/msg/YardMap")(

@@ -256,6 +256,21 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
 
 
+def test_a_target_whose_verification_times_out_twice_is_left_too():
+    target, other = at_bearing(0.0), at_bearing(40.0)
+    s = Script(yard=[target, other], max_retries=0)
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    for k in range(2):
+        s.cluster()
+        s.lift_and_face(target)
+        s.advance(s.m.settings.timeouts_s["verify"] + 1.0)   # no counting frames
+        assert s.events("abort")[-1].reason.startswith("verify: timeout")
+        s.looks_until("cluster")
+    assert [l.pose.position.x for l in s.last_map().logs] == [pytest.approx(other[0])]
+    assert "missed 2 times" in s.last_map().left_reasons[0]
+
+
 def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     target = at_bearing(0.0)
     s = Script(yard=[target], verify_frames=5)

@@ -200,10 +200,19 @@ class CycleMachine:
             self._emit("abort", "done", reason)
             self._finish(now, f"pick failed: {reason}")
         else:
-            if self.grasp is not None:    # the grasp may have disturbed the pile: see it again
+            if self.grasp is not None:    # a grasp failed: count it, and see the pile again
+                self._attempt_failed()
                 self.revisit = (self.grasp.position.x, self.grasp.position.y)
             self._emit("abort", "decide", reason)
             self._decide(now)
+
+    def _attempt_failed(self) -> None:
+        """Every failed grasp at a target counts: after max_attempts_per_target it is left."""
+        entry = self._target_entry()
+        if entry is not None:
+            entry.attempts += 1
+            if entry.attempts >= self.settings.max_attempts_per_target:
+                self.map.leave(entry, f"missed {entry.attempts} times (held nothing, or was not verified)")
 
     def _finish(self, now: float, reason: str, to: str = "done") -> None:
         self._emit("done", to, reason)
@@ -498,11 +507,6 @@ class CycleMachine:
                 return
             self._go("unload", now, f"{held} log(s) held ({source})")
             return
-        entry = self._target_entry()
-        if entry is not None:
-            entry.attempts += 1
-            if entry.attempts >= self.settings.max_attempts_per_target:
-                self.map.leave(entry, f"missed {entry.attempts} times")
         self._abort(now, f"grasp missed: no log held ({source})")
 
     def _arrived(self, now: float) -> None:
