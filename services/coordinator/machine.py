@@ -147,6 +147,9 @@ class CycleMachine:
             self._out.append(MotionCommand(self._next_id(), "home"))
         elif s == "look":
             self._out.append(MotionCommand(self._next_id(), "look", yaw=self.look_slew))
+        elif s == "cluster":
+            # clustering answers each map (a restarted clustering service too, on a retry)
+            self._publish_map(now)
         elif s == "render" or (s == "grasp" and self.attempt > 0):
             # a grasp retry renders again: the grasp service answers each render afresh
             self._out.append(RenderCommand(self._next_id(), self.target))
@@ -243,7 +246,6 @@ class CycleMachine:
             return
         if m.targets():
             self._new_cycle(now)
-            self._publish_map(now)
             self._go("cluster", now, f"{len(m.targets())} logs to load in the yard map")
             return
         stale = m.stale_sectors()
