@@ -256,6 +256,27 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
 
 
+def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.feed(s.m.start(s.t))
+    s.looks_until("cluster")
+    s.cluster()
+    s.lift_and_face(target)
+    s.count(0)
+    s.yard = [(target[0] + 0.7, target[1])]        # seen 0.7 m off: a new map entry
+    s.looks_until("cluster")
+    s.cluster()
+    s.lift_and_face(target)                        # the grasp goes where it failed before
+    s.count(0)
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])   # a third time there: refused before moving
+    assert s.events("skip")[-1].reason.endswith("failed 2 times already: target left")
+    assert s.m.state == "done" and "missed 2 times" in s.m.finish_reason
+    assert len([m for m in s.motions() if m.action == "grasp"]) == 2
+
+
 def test_a_target_whose_verification_times_out_twice_is_left_too():
     target, other = at_bearing(0.0), at_bearing(40.0)
     s = Script(yard=[target, other], max_retries=0)

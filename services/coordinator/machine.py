@@ -110,6 +110,7 @@ class CycleMachine:
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
+        self.failed_spots: list[tuple[float, float]] = []  # where grasps failed, this job
         self.map_stamp = -math.inf
         self.logs = None            # LogArray of the latest view
         self.target = None          # LogCluster being loaded
@@ -210,12 +211,22 @@ class CycleMachine:
             self._decide(now)
 
     def _attempt_failed(self) -> None:
-        """Every failed grasp at a target counts: after max_attempts_per_target it is left."""
-        entry = self._target_entry()
-        if entry is not None:
-            entry.attempts += 1
-            if entry.attempts >= self.settings.max_attempts_per_target:
-                self.map.leave(entry, f"missed {entry.attempts} times (held nothing, or was not verified)")
+        """Every failed grasp counts where it was aimed (a log re-observed after a miss may come
+        back as a new map entry): a target with max_attempts_per_target failures there is left."""
+        self.failed_spots.append((self.grasp.position.x, self.grasp.position.y))
+        self._leave_if_tried(self._target_entry(), self.grasp)
+
+    def _failures_at(self, grasp) -> int:
+        r = self.settings.attempt_radius_m
+        return sum(1 for x, y in self.failed_spots
+                   if math.hypot(x - grasp.position.x, y - grasp.position.y) <= r)
+
+    def _leave_if_tried(self, entry, grasp) -> bool:
+        n = self._failures_at(grasp)
+        if entry is None or n < self.settings.max_attempts_per_target:
+            return False
+        self.map.leave(entry, f"missed {n} times (held nothing, or was not verified)")
+        return True
 
     def _finish(self, now: float, reason: str, to: str = "done") -> None:
         self._emit("done", to, reason)
@@ -311,6 +322,7 @@ class CycleMachine:
             self.finish_reason = ""
             if self.settings.mode == "pick":
                 self.map.clear()   # each pick is a fresh scene
+                self.failed_spots = []
                 self._go("home", now, "start")
             else:
                 self.looks = self.map.scan_plan(self.slew)
@@ -394,6 +406,12 @@ class CycleMachine:
                 if self.state == "render":
                     self._go("grasp", now, "grasp arrived with the render")
                 self.grasp = msg
+                if self.settings.mode == "load" and self._leave_if_tried(self._target_entry(), msg):
+                    self.grasp = None
+                    self._emit("skip", "decide", f"grasp at ({p.x:.2f}, {p.y:.2f}) failed "
+                                                 f"{self.settings.max_attempts_per_target} times already: target left")
+                    self._abort_quietly(now)
+                    return self._flush()
                 self._go("execute", now, f"grasp at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) yaw "
                                          f"{msg.yaw:.2f} quality {msg.quality:.2f}")
         return self._flush()

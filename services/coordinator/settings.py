@@ -21,8 +21,9 @@ class Settings:
     timeouts_s: dict[str, float] = field(default_factory=_default_timeouts)
     # Times a step is retried (request sent again) before the cycle is aborted.
     max_retries: int = 2
-    # Consecutive aborted or empty-handed cycles after which loading stops.
-    max_failed_cycles: int = 6
+    # Consecutive aborted or empty-handed cycles after which loading stops (each target has its
+    # own max_attempts_per_target; this ends a job that gets nowhere at all).
+    max_failed_cycles: int = 12
     # Camera frames must be this much newer than the crane coming to rest, s.
     perceive_settle_s: float = 0.5
     # Consecutive empty perceptions that mean the area is clear.
@@ -55,8 +56,9 @@ class Settings:
     map_moved_m: float = 0.3
     # Views that should have seen a mapped log and did not, before it leaves the map.
     map_miss_limit: int = 2
-    # A target whose grasp missed this many times is left in the yard.
+    # A target whose grasps failed this many times within attempt_radius_m is left in the yard.
     max_attempts_per_target: int = 2
+    attempt_radius_m: float = 0.3
     # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
     # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
     bunk_drop_clearance_m: float = 0.85

@@ -29,7 +29,6 @@ class MapLog:
     last_seen: float
     seen: int = 1
     misses: int = 0
-    attempts: int = 0           # grasps aimed at this log that missed
     left_reason: str = ""       # set: left in the yard, no longer a target
 
     @property
