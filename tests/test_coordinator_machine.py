@@ -312,38 +312,16 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     assert s.m.state == "unload" and s.m.held == 2
 
 
-def test_a_log_lost_in_the_carry_is_taken_off_when_the_map_agrees():
-    a, b, c = at_bearing(0.0), at_bearing(0.5, 4.8), at_bearing(1.5, 4.2)
-    s = Script(yard=[a, b, c])
+def test_the_unload_goes_on_to_the_look_pose_of_the_pile_just_grasped():
+    target = at_bearing(30.0)
+    s = Script(yard=[target])
     s.feed(s.m.start(s.t))
     s.looks_until("cluster")
-
-    def unload_counting(over_bunk, took):
-        unload = s.last_motion()
-        assert unload.action == "unload" and not np.isnan(unload.return_slew)   # then straight to a look pose
-        for phase, counts in (("transfer", [2]), ("hold", over_bunk), ("lower", [])):
-            s.feed(s.m.on_motion_status(status_msg(s.t, unload.request_id, "running", phase), s.t))
-            for n in counts:
-                s.count(n)
-        s.yard = [p for p in s.yard if p not in took]
-        s.finish_motion()
-
-    # two lifted, one over the bunk, and one of them fell back on the pile: 1 loaded
-    s.cluster()
-    s.lift_and_face(a)
-    s.count(2)
-    unload_counting([1, 1, 1], took=[a])
-    assert s.m.inventory.logs_loaded == 2 and "perhaps lost" in s.events("check")[0].reason
-    s.looks_until("cluster")
-    assert s.m.inventory.logs_loaded == 1 and "recounted -1" in s.events("check")[-1].reason
-    # the side view over the bunk says 0, but both logs left the pile: the count stands
-    s.cluster()
-    s.lift_and_face(b)
-    s.count(2)
-    unload_counting([0, 0, 0], took=[b, c])
-    s.looks_until("done")
-    assert s.m.inventory.logs_loaded == 3
-    assert "disagreement" not in " ".join(e.reason for e in s.events("check"))
+    s.load(target)
+    unload = [m for m in s.motions() if m.action == "unload"][-1]
+    look = s.last_motion()
+    assert look.action == "look" and look.yaw == unload.return_slew
+    assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), unload.return_slew)[0]
 
 
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():

@@ -196,9 +196,8 @@ def test_vertical_moves_stay_on_the_vertical_line(planner):
 
 def test_unload_ends_home_over_the_bunk_yaw(planner):
     steps = planner.unload(planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end)
-    assert [s.phase for s in steps] == ["transfer", "hold", "lower", "open", "return", "return"]
-    assert steps[1].path is None and steps[1].wait_s == planner.settings.bunk_hold_s
-    drop = steps[2].end
+    assert [s.phase for s in steps] == ["transfer", "lower", "open", "return", "return"]
+    drop = steps[1].end
     b = desc.BUNK
     np.testing.assert_allclose(planner.centre(drop)[:2], b.centre, atol=1e-6)
     assert abs(math.remainder(grapple_yaw(joints(drop)) - planner.settings.bunk_yaw, math.pi)) < 1e-6

@@ -83,7 +83,7 @@ def test_face_turns_the_held_load_to_the_crane_camera_where_it_hangs(planner):
 def test_legacy_unload_drops_at_the_bed_centre(planner):
     s = planner.settings
     steps = planner.plan("unload", lifted(planner), (0.0, 0.0, 0.0), 0.7)   # the yaw is ignored
-    drop = steps[2].end
+    drop = steps[1].end
     np.testing.assert_allclose(planner.centre(drop), (*B.centre, B.bed_height + s.bunk_drop_height_m), atol=1e-6)
     assert abs(math.remainder(grapple_yaw(dict(zip(JOINTS, drop))) - s.bunk_yaw, math.pi)) < 1e-6
 
@@ -94,16 +94,16 @@ def test_legacy_unload_drops_at_the_bed_centre(planner):
 ])
 def test_unload_lowers_to_the_requested_point_and_opens_there(planner, point, yaw, over_z):
     steps = planner.plan("unload", lifted(planner), point, yaw)
-    assert [s.phase for s in steps] == ["transfer", "hold", "lower", "open", "return", "return"]
-    over, drop = steps[0].end, steps[2].end
+    assert [s.phase for s in steps] == ["transfer", "lower", "open", "return", "return"]
+    over, drop = steps[0].end, steps[1].end
     np.testing.assert_allclose(planner.centre(over), (point[0], point[1], over_z), atol=1e-6)
     np.testing.assert_allclose(planner.centre(drop), point, atol=1e-6)
     assert abs(math.remainder(grapple_yaw(dict(zip(JOINTS, drop))) - yaw, math.pi)) < 1e-6
     tol = planner.settings.straight_line_tolerance_m
-    xy = np.array([planner.centre(q)[:2] for q in dense(steps[2].path)])
+    xy = np.array([planner.centre(q)[:2] for q in dense(steps[1].path)])
     assert np.max(np.linalg.norm(xy - point[:2], axis=1)) < 2.5 * tol   # lowered vertically
-    assert steps[3].grapple == OPEN
-    np.testing.assert_allclose(steps[4].end, over)
+    assert steps[2].grapple == OPEN
+    np.testing.assert_allclose(steps[3].end, over)
     np.testing.assert_allclose(steps[-1].end, planner.home_joints)
     assert all(planner.loaded.is_valid(q) for q in dense(steps[0].path))
 
@@ -121,7 +121,7 @@ def test_unload_point_off_the_bed_is_refused(planner, point, reason):
 
 def test_unload_point_on_the_bed_edge_is_accepted(planner):
     edge = (B.centre[0] + 0.5 * B.length, B.centre[1] + 0.5 * B.width - B.stake_section, 1.5)
-    np.testing.assert_allclose(planner.centre(planner.unload(lifted(planner), edge)[2].end), edge, atol=1e-6)
+    np.testing.assert_allclose(planner.centre(planner.unload(lifted(planner), edge)[1].end), edge, atol=1e-6)
 
 
 def test_drop_approach_must_not_be_negative():
@@ -197,7 +197,7 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
             done, seen = wait_for(statuses, lambda m: m.request_id == 2 and m.state != "running", 60)
             assert done.state == "done", done.reason
             assert [m.phase for m in seen if m.request_id == 2 and m.state == "running"] == \
-                ["transfer", "hold", "lower", "open", "return"]
+                ["transfer", "lower", "open", "return"]
             assert grapple.get(timeout=2).command == OPEN and grapple.empty()
 
             send(request(3, "look", yaw=float("nan")))

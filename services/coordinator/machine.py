@@ -118,10 +118,7 @@ class CycleMachine:
         self.held = 0
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
-        self.unload_phase = ""
-        self.arrived: list[int] = []        # counts over the bunk before the drop
-        self.arrived_count = 0
-        self.last_load: tuple[list[int], int, int] | None = None   # (pile ids, counted, over the bunk) to check
+        self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
         self._out: list = []
 
@@ -160,7 +157,6 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            self.unload_phase, self.arrived, self.arrived_count = "", [], self.held
             drop = self._drop()
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
@@ -280,7 +276,7 @@ class CycleMachine:
         """Perception's second opinion of the last load: logs of its pile gone from the map."""
         if self.last_load is None:
             return
-        ids, counted, arrived = self.last_load
+        ids, counted = self.last_load
         self.last_load = None
         gone = sum(1 for i in ids if i not in self.map.entries)
         if gone == counted:
@@ -288,9 +284,6 @@ class CycleMachine:
         top = self.settings.count_top_class
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
             self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
-        elif gone < counted and arrived < counted:   # both say logs fell back: not loaded
-            self._correct(max(gone, arrived) - counted, f"counted {counted} at the lift, {arrived} over "
-                                                        f"the bunk, {gone} gone from the pile")
         else:
             self._emit("check", self.state, f"disagreement: counted {counted}, {gone} logs left the pile")
 
@@ -417,16 +410,9 @@ class CycleMachine:
         return self._flush()
 
     def on_motion_status(self, msg, now: float) -> list:
-        if self.state not in MOTION_STATES or msg.request_id != self.request_id:
+        if self.state not in MOTION_STATES or msg.request_id != self.request_id or msg.state == "running":
             return self._flush()
-        if msg.state == "running":
-            if self.state == "unload" and msg.phase != self.unload_phase:
-                self.unload_phase = msg.phase
-                # the crane has just stopped over the bunk: let the load settle a little
-                self.counting_from = now + 0.5 * self.settings.perceive_settle_s if msg.phase == "hold" else math.inf
-                if msg.phase == "lower":
-                    self._arrived(now)
-        elif self.state == "verify":       # the load turned to the camera (or could not be): count it
+        if self.state == "verify":       # the load turned to the camera (or could not be): count it
             self.counting_from = now + self.settings.perceive_settle_s
         elif msg.state == "refused":
             self._refused(now, msg.reason)
@@ -481,8 +467,6 @@ class CycleMachine:
             self.counts.append(int(msg.log_count))
             if len(self.counts) >= s.verify_frames:
                 self._verified(now, median_count(self.counts), "grapple_state")
-        elif self.state == "unload" and stamp_of(msg) >= self.counting_from:
-            self.arrived.append(int(msg.log_count))
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:
@@ -529,14 +513,6 @@ class CycleMachine:
             return
         self._abort(now, f"grasp missed: no log held ({source})")
 
-    def _arrived(self, now: float) -> None:
-        """Counted again over the bunk, before the drop (the side view there, less sure than
-        facing): fewer than were lifted is a suspected loss in the carry, for the map to confirm."""
-        self.arrived_count = median_count(self.arrived) if len(self.arrived) >= 2 else self.held
-        if self.arrived_count < self.held:
-            self._emit("check", self.state, f"{self.held - self.arrived_count} of {self.held} log(s) "
-                                            f"perhaps lost in the carry (counted {self.arrived_count} over the bunk)")
-
     def _tally(self, now: float) -> None:
         inv = self.inventory
         self._emit("transition", "tally", "unloaded into the bunk")
@@ -549,7 +525,7 @@ class CycleMachine:
         self.cycle_start = None
         pile = [log.id for log in self.target.logs]
         self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
-        self.last_load = (pile, self.held, self.arrived_count)
+        self.last_load = (pile, self.held)
         self.revisit = (self.grasp.position.x, self.grasp.position.y)
         self._emit("transition", "decide", f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
         self._decide(now)

@@ -221,9 +221,7 @@ class MotionPlanner:
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk")
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
-            Step("transfer", self.free_path(current, over, self.loaded, "transfer")),
-            # held still over the bunk: the coordinator counts again what arrived
-            Step("hold", wait_s=s.bunk_hold_s),
+            Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
             Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([drop] + self.vertical(drop, over))),

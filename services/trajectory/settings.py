@@ -85,9 +85,6 @@ class Settings:
     # tongs and stop swinging (a thin log lies loose in closed tongs and tips out if the crane
     # slews while it still rocks), s.
     carry_settle_s: float = 1.0
-    # Held still over the bunk before lowering, s: the coordinator counts what arrived (a log
-    # that slipped out on the way is not in the bunk). Long enough for several counting frames.
-    bunk_hold_s: float = 2.0
     # A phase ends when every measured joint is within this of its target (rad or m), or after
     # tracking_timeout_s (then the motion fails with the tracking error as the reason).
     tracking_tolerance: float = 0.05
@@ -148,8 +145,6 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
-        if self.bunk_hold_s < 0:
-            raise ValueError(f"bunk_hold_s must not be negative, got {self.bunk_hold_s}")
         if self.drop_approach_m < 0:
             raise ValueError(f"drop_approach_m must not be negative, got {self.drop_approach_m}")
         if not 0 <= self.creep_m <= 0.5:
