@@ -122,6 +122,16 @@ class Script:
         self.t += 0.2
         return self.feed(self.m.on_clusters(msg, self.t))
 
+    def scan(self):
+        """Start loading and show the camera the yard from every view of the scan."""
+        self.feed(self.m.start(self.t))
+        self.looks_until("cluster")
+
+    def aim(self, target):
+        """Cluster the map, render, and get a grasp at `target` (x, y)."""
+        self.cluster()
+        return self.render_and_grasp(x=target[0], y=target[1])
+
     def render_and_grasp(self, **grasp):
         render = [a for a in self.out if isinstance(a, RenderCommand)][-1]
         self.t += 0.1
@@ -205,8 +215,7 @@ def test_stale_camera_frames_are_not_used():
 
 def test_timeouts_retry_then_abort_and_look_again():
     s = Script(yard=[at_bearing(0.0)], max_retries=2)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     assert s.m.state == "render"
     renders_before = len([a for a in s.out if isinstance(a, RenderCommand)])
@@ -224,8 +233,7 @@ def test_timeouts_retry_then_abort_and_look_again():
 def test_an_unreachable_target_is_left_after_one_refusal_and_the_next_pile_taken():
     near, other = at_bearing(0.0, 6.4), at_bearing(40.0, 4.0)
     s = Script(yard=[near, other])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     s.render_and_grasp(x=near[0], y=near[1])
     s.finish_motion("refused", "above-target pose in collision: carried_load-bunk 0.01 m")
@@ -242,8 +250,7 @@ def test_an_unreachable_target_is_left_after_one_refusal_and_the_next_pile_taken
 def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     target = at_bearing(0.0)
     s = Script(yard=[target], max_failed_cycles=5)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     for _ in range(2):
         s.cluster()
         s.lift_and_face(target)
@@ -259,8 +266,7 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
 def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     s.lift_and_face(target)
     s.count(0)
@@ -280,8 +286,7 @@ def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
 def test_a_target_whose_verification_times_out_twice_is_left_too():
     target, other = at_bearing(0.0), at_bearing(40.0)
     s = Script(yard=[target, other], max_retries=0)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     for k in range(2):
         s.cluster()
         s.lift_and_face(target)
@@ -295,10 +300,8 @@ def test_a_target_whose_verification_times_out_twice_is_left_too():
 def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     target = at_bearing(0.0)
     s = Script(yard=[target], verify_frames=5)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
-    s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
+    s.scan()
+    s.aim(target)
     s.finish_motion()                                # lifted; now turning to the camera
     s.count(3)                                       # a frame while it turns: not used
     assert s.m.counts == []
@@ -315,8 +318,7 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
 def test_the_unload_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     target = at_bearing(30.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.load(target)
     unload = [m for m in s.motions() if m.action == "unload"][-1]
     look = s.last_motion()
@@ -327,8 +329,7 @@ def test_the_unload_goes_on_to_the_look_pose_of_the_pile_just_grasped():
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
     s = Script(yard=pile)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.load(pile[0], held=3)
     s.yard = pile[4:]                               # four logs left with the grasp, counted 3 (the top class)
     s.looks_until("cluster")
@@ -339,10 +340,8 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
 def test_a_restarted_trajectory_service_resumes_the_grasp():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
-    s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
+    s.scan()
+    s.aim(target)
     first = s.last_motion()
     s.t += 2.0
     s.feed(s.m.on_service_back("perception", s.t))     # not what execute depends on
@@ -363,10 +362,8 @@ def test_a_restarted_trajectory_service_resumes_the_grasp():
 def test_failed_motion_is_retried():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
-    s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
+    s.scan()
+    s.aim(target)
     s.finish_motion("failed", "descend: joints did not reach the setpoint")
     assert s.m.state == "execute" and s.last_motion().action == "grasp"
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
@@ -377,8 +374,7 @@ def test_a_full_bunk_ends_the_job():
     inv = Inventory(cycles=20, grasps_attempted=20, grasps_succeeded=20, logs_loaded=70, cycle_times=[1.0] * 20)
     s = Script(yard=[target])
     s.m = CycleMachine(s.m.settings, inv)
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     s.lift_and_face(target)
     s.count(1)
@@ -388,8 +384,7 @@ def test_a_full_bunk_ends_the_job():
 def test_verification_by_re_perception_counts_the_logs_gone_from_the_pile():
     pile = [at_bearing(0.0), at_bearing(1.0, 4.8), at_bearing(-2.0)]
     s = Script(yard=pile, verify_source="perception")
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     s.render_and_grasp(x=pile[0][0], y=pile[0][1])
     s.finish_motion()
@@ -429,10 +424,8 @@ def test_pick_mode_area_clear_after_empty_views():
 def test_stop_pause_resume():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
-    s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
+    s.scan()
+    s.aim(target)
     s.feed(s.m.pause(s.t))
     assert s.m.state == "paused" and s.last_motion().action == "stop"
     s.advance(500.0)                         # no timeouts while paused
@@ -447,8 +440,7 @@ def test_stop_pause_resume():
 def test_non_finite_grasp_is_retried():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.feed(s.m.start(s.t))
-    s.looks_until("cluster")
+    s.scan()
     s.cluster()
     s.render_and_grasp(x=float("nan"))
     assert s.m.state == "grasp" and "not finite" in s.events("retry")[-1].reason
