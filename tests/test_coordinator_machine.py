@@ -185,6 +185,7 @@ def test_scan_then_load_every_log_then_the_area_is_clear():
     s.load(c, held=1)
     s.looks_until("done")
     assert "area clear" in s.m.finish_reason
+    assert any("a last sweep of the whole yard" in e.reason for e in s.events())
     inv = s.m.inventory
     assert (inv.cycles, inv.grasps_attempted, inv.grasps_succeeded, inv.logs_loaded) == (3, 3, 3, 4)
     assert len(inv.cycle_times) == 3 and all(t > 0 for t in inv.cycle_times)
@@ -279,7 +280,8 @@ def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
     s.cluster()
     s.render_and_grasp(x=target[0], y=target[1])   # a third time there: refused before moving
     assert s.events("skip")[-1].reason.endswith("failed 2 times already: target left")
-    assert s.m.state == "done" and "missed 2 times" in s.m.finish_reason
+    s.looks_until("done")                          # the last sweep of the yard
+    assert "missed 2 times" in s.m.finish_reason
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
 
 
@@ -462,3 +464,14 @@ def test_inventory_survives_as_given():
     inv = Inventory(cycles=3, grasps_attempted=4, grasps_succeeded=3, logs_loaded=5, cycle_times=[1, 2, 3])
     m = CycleMachine(Settings(), dataclasses.replace(inv))
     assert m.cycle == 3 and m.inventory.logs_loaded == 5
+
+
+def test_a_log_dropped_unannounced_is_found_by_the_last_sweep():
+    a, fell = at_bearing(10.0), at_bearing(-60.0, 5.0)
+    s = Script(yard=[a])
+    s.scan()
+    s.load(a)
+    s.yard = [fell]                     # a log lost in the carry, where nothing has changed
+    s.looks_until("cluster")            # not "done": the sweep before "area clear" sees it
+    (found,) = s.last_map().logs
+    assert found.pose.position.x == pytest.approx(fell[0])

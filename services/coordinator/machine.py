@@ -111,6 +111,7 @@ class CycleMachine:
         self.look_slew = 0.0
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
         self.failed_spots: list[tuple[float, float]] = []  # where grasps failed, this job
+        self.swept = False                  # the last sweep before "area clear" is done
         self.map_stamp = -math.inf
         self.logs = None            # LogArray of the latest view
         self.target = None          # LogCluster being loaded
@@ -252,12 +253,19 @@ class CycleMachine:
             self._look(now, m.look_for_sector(m.sectors.of(xy), self.slew), "looking again where the crane grasped")
             return
         if m.targets():
+            self.swept = False
             self._new_cycle(now)
             self._go("cluster", now, f"{len(m.targets())} logs to load in the yard map")
             return
         stale = m.stale_sectors()
         if stale.any():
             self._look(now, m.look_for_stale(self.slew), f"{int(stale.sum())} sectors not seen since they changed")
+            return
+        if not self.swept:   # a log dropped in a carry lands unannounced: sweep the yard once more
+            self.swept = True
+            m.sectors.changed[:] = now
+            self._emit("transition", "decide", "nothing left to load: a last sweep of the whole yard")
+            self._decide(now)
             return
         self._publish_map(now)
         left = m.left_report()
