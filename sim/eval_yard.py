@@ -33,6 +33,7 @@ import numpy as np
 from crane import description as desc
 from runtime.launcher import Stack
 from schemas import codec, keys
+from sim.eval_loading import Listener
 from sim.deployment import in_bunk, merge, namespace_env, parse_overrides, run_config, verification_plan
 from sim.scenes import Scene, scene_to_json
 from sim.scenes.yard import random_yard, reachable
@@ -46,42 +47,22 @@ CHAOS_SERVICES = ("perception", "clustering", "rendering", "grasp", "trajectory"
 GRASP_AT = re.compile(r"grasp at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)")
 
 
-class Listener:
-    """The harness's subscriptions: cycle events queued, the latest of every other key."""
-
-    def __init__(self, session, names=("inventory", "yard_map", "sim_truth_logs", "sim_truth_grapple", "sim_clock")):
-        self.events: queue.Queue = queue.Queue()
-        self.latest: dict = {}
-        self.subs = [self._sub(session, "cycle_events", self.events.put)]
-        for name in names:
-            self.subs.append(self._sub(session, name, lambda m, n=name: self.latest.__setitem__(n, m)))
-
-    @staticmethod
-    def _sub(session, name, handler):
-        key = keys.lookup(name)
-        return session.declare_subscriber(
-            key.expr, lambda s: handler(codec.decode(s.payload.to_bytes(), key.msgtype)))
-
-    def sim_time(self) -> float:
-        clock = self.latest.get("sim_clock")
-        return codec.seconds(clock.clock) if clock else 0.0
-
-    def close(self) -> None:
-        for s in self.subs:
-            s.undeclare()
+def sim_time(listener: Listener) -> float:
+    clock = listener.get("sim_clock")
+    return codec.seconds(clock.clock) if clock else 0.0
 
 
 def chaos_monkey(stack: Stack, listener: Listener, period_s: float, stop: threading.Event,
                  rng: random.Random, kills: list, echo) -> None:
     """SIGKILL a random pipeline service every `period_s` of simulated time."""
-    next_t = listener.sim_time() + period_s
+    next_t = sim_time(listener) + period_s
     while not stop.wait(0.5):
-        if listener.sim_time() >= next_t:
+        if sim_time(listener) >= next_t:
             name = rng.choice([n for n in CHAOS_SERVICES if n in stack.processes])
-            echo(f"  chaos: SIGKILL {name} at {listener.sim_time():.0f} s sim")
+            echo(f"  chaos: SIGKILL {name} at {sim_time(listener):.0f} s sim")
             stack.kill(name)
-            kills.append({"service": name, "sim_s": round(listener.sim_time(), 1)})
-            next_t = listener.sim_time() + period_s
+            kills.append({"service": name, "sim_s": round(sim_time(listener), 1)})
+            next_t = sim_time(listener) + period_s
 
 
 # --- scoring -----------------------------------------------------------------------------------
@@ -142,10 +123,10 @@ def verify_summary(verdicts: list[dict]) -> dict:
             "held_counted": len(held)}
 
 
-def score(scene: Scene, listener: Listener, events: list, finish, wall_s: float, timed_out: bool) -> dict:
-    truth = listener.latest.get("sim_truth_logs")
-    inventory = listener.latest.get("inventory")
-    yard_map = listener.latest.get("yard_map")
+def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s: float, timed_out: bool) -> dict:
+    truth = latest.get("sim_truth_logs")
+    inventory = latest.get("inventory")
+    yard_map = latest.get("yard_map")
     finish_reason = finish.reason if finish else "timed out"
     logs = truth_positions(truth) if truth else []
     bunk = [in_bunk(p) for p, _ in logs]
@@ -169,7 +150,6 @@ def score(scene: Scene, listener: Listener, events: list, finish, wall_s: float,
               if e.to_state == "execute" and e.kind == "transition" and (m := GRASP_AT.search(e.reason))]
     succeeded = int(inventory.grasps_succeeded) if inventory else 0
     counted = int(inventory.logs_loaded) if inventory else 0
-    sim_s = listener.sim_time()
     in_bunk_count = int(sum(bunk))
     return {
         "scene": scene.name,
@@ -234,7 +214,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         excluded = [*excluded, "recorder"]
     with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
                log_dir=out / "logs", echo=lambda *_: None) as stack:
-        listener = Listener(stack.session)
+        listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
+                                                   "sim_truth_grapple", "sim_clock"), queued=("cycle_events",))
         stop = threading.Event()
         if chaos_period_s > 0:
             threading.Thread(target=chaos_monkey, args=(stack, listener, chaos_period_s, stop,
@@ -242,15 +223,15 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         with (out / "events.txt").open("w") as log:
             while time.monotonic() - started < timeout_s:
                 try:
-                    ev = listener.events.get(timeout=1.0)
+                    ev = listener.queues["cycle_events"].get(timeout=1.0)
                 except queue.Empty:
                     continue
                 events.append(ev)
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
-                    verdicts.append(verdict(ev, listener.latest.get("sim_truth_grapple")))
+                    verdicts.append(verdict(ev, listener.get("sim_truth_grapple")))
                 elif ev.to_state == "tally" and verdicts:   # what the load added to the bunk
-                    verdicts[-1]["bunk_truth_after"] = bunk_count(listener.latest.get("sim_truth_logs"))
-                line = f"{listener.sim_time():7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"
+                    verdicts[-1]["bunk_truth_after"] = bunk_count(listener.get("sim_truth_logs"))
+                line = f"{sim_time(listener):7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"
                 log.write(line + "\n")
                 log.flush()
                 if ev.kind in ("done", "abort", "skip", "check") or ev.to_state in ("unload", "tally"):
@@ -261,7 +242,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         stop.set()
         time.sleep(1.5)   # the last truth frame after the final motion
         wall = time.monotonic() - started
-        record = score(scene, listener, events, finish, wall, timed_out=finish is None)
+        record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
+                       timed_out=finish is None)
         listener.close()
     record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts})
     (out / "record.json").write_text(json.dumps(record, indent=2))

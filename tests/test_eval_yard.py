@@ -59,11 +59,18 @@ def test_score_counts_the_bunk_and_the_reachable_logs_from_truth():
         log(9.0, 0.0)])                                         # beyond reach
     inventory = T("loader_msgs/msg/Inventory")(header=codec.header(0.0), cycles=1, grasps_attempted=2,
                                                grasps_succeeded=1, logs_loaded=1, cycle_times=np.array([60.0]))
-    listener = SimpleNamespace(latest={"sim_truth_logs": truth, "inventory": inventory, "yard_map": yard_map()},
-                               sim_time=lambda: 360.0)
+    latest = {"sim_truth_logs": truth, "inventory": inventory, "yard_map": yard_map()}
     finish = SimpleNamespace(reason="area clear: every sector seen empty since it last changed")
-    r = score(scene, listener, [], finish, 100.0, timed_out=False)
+    r = score(scene, latest, 360.0, [], finish, 100.0, timed_out=False)
     assert (r["reachable_logs_truth"], r["logs_in_bunk_truth"], r["inventory_count"]) == (2, 1, 1)
     assert r["failures"]["never_seen"] == 1 and set(FAILURE_KINDS) <= set(r["failures"])
     assert r["area_clear_with_reachable_left"] and r["logs_per_sim_hour"] == 10.0
     assert [l["reason"] for l in r["left"]] == ["never_seen", "beyond reach (truth)"]
+
+
+def test_the_benchmark_refuses_no_yards_and_a_negative_seed():
+    import pytest
+    from sim.eval_yard import main
+    for argv in (["--yards", "0"], ["--first-seed", "-1"]):
+        with pytest.raises(SystemExit, match="--yards must be >= 1 and --first-seed >= 0"):
+            main(argv)

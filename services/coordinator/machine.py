@@ -113,7 +113,6 @@ class CycleMachine:
         self.failed_spots: list[tuple[float, float]] = []  # where grasps failed, this job
         self.swept = False                  # the last sweep before "area clear" is done
         self.map_stamp = -math.inf
-        self.logs = None            # LogArray of the latest view
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
         self.held = 0
@@ -358,7 +357,6 @@ class CycleMachine:
     def on_logs(self, msg, now: float) -> list:
         fresh = stamp_of(msg) >= self.entered + self.settings.perceive_settle_s
         if self.state == "perceive" and fresh:
-            self.logs = msg
             if self.settings.mode == "pick":
                 self._observe(msg, now)
                 if self.map.targets():

@@ -25,8 +25,6 @@ from schemas import codec
 class MapLog:
     id: int
     log: Any                    # loader_msgs/Log, the latest observation (its id is the map's)
-    first_seen: float
-    last_seen: float
     seen: int = 1
     misses: int = 0
     left_reason: str = ""       # set: left in the yard, no longer a target
@@ -220,11 +218,11 @@ class YardMap:
                 self._changed(e.xy, before)
                 self._changed(observed[i], before)
             e.log = self._with_id(observed[i], eid)
-            e.last_seen, e.seen, e.misses = now, e.seen + 1, 0
+            e.seen, e.misses = e.seen + 1, 0
             if not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
                 e.left_reason = reach_problem(e.point, e.log.yaw)
         for i in sorted(unmatched):
-            e = self._add(observed[i], now, before)
+            e = self._add(observed[i], before)
             notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
                          + (f", {e.left_reason}" if e.left_reason else ""))
         if live:
@@ -254,8 +252,8 @@ class YardMap:
             where = (where.pose.position.x, where.pose.position.y)
         self.sectors.changed[self.sectors.of(where)] = now
 
-    def _add(self, log, now: float, changed_at: float) -> MapLog:
-        e = MapLog(self.next_id, self._with_id(log, self.next_id), now, now)
+    def _add(self, log, changed_at: float) -> MapLog:
+        e = MapLog(self.next_id, self._with_id(log, self.next_id))
         e.left_reason = reach_problem(e.point, e.log.yaw)
         self.entries[e.id] = e
         self.next_id += 1
