@@ -200,7 +200,9 @@ def solve_ik(point, yaw: float, rotator_hint: float = 0.0) -> IKSolution:
             f"at radius {radial:.3f} m, height {tip_z:.3f} m")
     rotator = wrap_angle(slew + math.pi / 2 - yaw)
     alternative = wrap_angle(rotator + math.pi)
-    if abs(wrap_angle(alternative - rotator_hint)) < abs(wrap_angle(rotator - rotator_hint)):
+    # The rotator turns within Table 4.2's [-pi, pi], it does not wrap: the nearer of the two is
+    # the one with the shorter travel inside that range, not the shorter angle around the circle.
+    if abs(alternative - rotator_hint) < abs(rotator - rotator_hint):
         rotator = alternative
     joints = {"slew": slew, "main_boom": float(theta2[best]), "outer_boom": float(theta3[best]),
               "telescope": float(d4[best]), "rotator": rotator}

@@ -120,7 +120,9 @@ def verify_summary(verdicts: list[dict]) -> dict:
     return {"misses_empty": sum(1 for v in verdicts if v["counted"] == 0 and v["held_truth"] == 0),
             "misses_holding": sum(1 for v in verdicts if v["counted"] == 0 and v["held_truth"] > 0),
             "held_counted_right": sum(1 for v in held if v["counted"] == v["held_truth"]),
-            "held_counted": len(held)}
+            "held_counted": len(held),
+            # loads that lost logs between the count at the pile and the bunk, by the truth
+            "lost_before_bunk": sum(1 for v in held if 0 <= v.get("arrived_truth", v["held_truth"]) < v["held_truth"])}
 
 
 def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s: float, timed_out: bool) -> dict:
@@ -229,6 +231,10 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 events.append(ev)
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
                     verdicts.append(verdict(ev, listener.get("sim_truth_grapple")))
+                elif ev.from_state == "recount" and ev.to_state == "release" and verdicts:
+                    truth_grapple = listener.get("sim_truth_grapple")   # what arrived over the bunk
+                    verdicts[-1].update(arrived_truth=int(truth_grapple.log_count) if truth_grapple else -1,
+                                        arrived=ev.reason)
                 elif ev.to_state == "tally" and verdicts:   # what the load added to the bunk
                     verdicts[-1]["bunk_truth_after"] = bunk_count(listener.get("sim_truth_logs"))
                 line = f"{sim_time(listener):7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"

@@ -20,7 +20,9 @@ from crane import description as desc
 from services.trajectory.executor import Executor
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
-from sim.deployment import parse_overrides
+from services.coordinator.bunk import next_drop
+from services.coordinator.settings import Settings as CoordinatorSettings
+from sim.deployment import in_bunk, parse_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
@@ -29,16 +31,32 @@ JOINTS = desc.ACTUATED_JOINTS
 MOTION_LIMIT_S = 60.0
 
 
-def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, grasp, seed: int = 0) -> int:
+def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, grasp, seed: int = 0,
+           unload: bool = False, drop_clearance: float = 0.85) -> dict[str, int]:
     """Logs held after grasping `grasp` (x, y, z, yaw) in attempt `attempt` of `config`, starting,
-    as the stack's cycle does, with a move to the trajectory's home."""
+    as the stack's cycle does, with a move to the trajectory's home: {"lift": n}. With `unload`,
+    the load then goes on as the yard's cycle takes it (face the camera, transfer over an empty
+    bunk, lower, open) and the counts after each are added: "face", "transfer" (held just before
+    the tongs open) and "bunk" (logs lying in the bunk afterwards), the tongs opening with the lowest log `drop_clearance` above the bed."""
     plant.reset(table43_scene(config, attempt, seed), seed)
     encoders = plant.encoder_joints()
     current = np.array([encoders[j] for j in JOINTS])
     home = execute(plant, planner, planner.plan("home", current), current)
-    execute(plant, planner, planner.plan("grasp", home, grasp[:3], grasp[3]), home)
+    last = execute(plant, planner, planner.plan("grasp", home, grasp[:3], grasp[3]), home)
     plant.step(int(1.0 / plant.dt))
-    return plant.grapple_truth().count
+    counts = {"lift": plant.grapple_truth().count}
+    if not unload or not counts["lift"]:
+        return counts
+    last = execute(plant, planner, planner.plan("face", last), last)
+    counts["face"] = plant.grapple_truth().count
+    diameter = float(np.mean([log.diameter for log in plant.logs()]))
+    drop = next_drop(0, 0, diameter, counts["face"], drop_clearance)
+    last = execute(plant, planner, planner.plan("unload", last, drop.point, drop.yaw), last)
+    counts["transfer"] = plant.grapple_truth().count
+    execute(plant, planner, planner.plan("release", last), last)
+    plant.step(int(2.0 / plant.dt))
+    counts["bunk"] = sum(in_bunk(log.position) for log in plant.logs())
+    return counts
 
 
 def execute(plant: Plant, planner: MotionPlanner, steps, start) -> np.ndarray:
@@ -67,14 +85,18 @@ def main(argv=None) -> None:
     ap.add_argument("table44", type=Path, help="a table44.json of sim.eval_loading")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a trajectory setting")
     ap.add_argument("--shift-mm", type=float, default=0.0, help="move every grasp this far in base x")
+    ap.add_argument("--unload", action="store_true",
+                    help="carry each load on into the bunk and count what each phase lost")
+    ap.add_argument("--limit", type=int, default=0, help="replay only the first N attempts")
     args = ap.parse_args(argv)
     overrides = parse_overrides(args.set)
+    known = {"trajectory": Settings.__dataclass_fields__, "coordinator": CoordinatorSettings.__dataclass_fields__}
     unknown = [f"{section}.{key}" for section, values in overrides.items() for key in values
-               if section != "trajectory" or key not in Settings.__dataclass_fields__]
+               if key not in known.get(section, ())]
     if unknown:
-        raise SystemExit(f"--set: not trajectory settings: {unknown}")
-    overrides = overrides.get("trajectory", {})
-    planner = MotionPlanner(Settings(**overrides))
+        raise SystemExit(f"--set: not trajectory or coordinator settings: {unknown}")
+    planner = MotionPlanner(Settings(**overrides.get("trajectory", {})))
+    coordinator = CoordinatorSettings(**overrides.get("coordinator", {}))
     try:
         attempts = [(int(a["config"]), int(a["attempt"]), [float(v) for v in a["grasp"]])
                     for a in json.loads(args.table44.read_text())["attempts"]]
@@ -82,17 +104,28 @@ def main(argv=None) -> None:
         raise SystemExit(f"{args.table44}: not a table44.json of sim.eval_loading "
                          f"(attempts with config, attempt, grasp): {exc!r}") from None
     plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    if args.limit > 0:
+        attempts = attempts[:args.limit]
     try:
         held = []
         for config, attempt, grasp in attempts:
             grasp[0] += args.shift_mm / 1000.0
-            held.append((config, attempt, replay(plant, planner, config, attempt, grasp)))
-            print(f"config {config} attempt {attempt}: {held[-1][2]} held", flush=True)
+            counts = replay(plant, planner, config, attempt, grasp, unload=args.unload,
+                            drop_clearance=coordinator.bunk_drop_clearance_m)
+            held.append((config, attempt, counts))
+            print(f"config {config} attempt {attempt}: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
+                  flush=True)
     finally:
         plant.close()
-    failed = [(c, k) for c, k, n in held if n == 0]
+    failed = [(c, k) for c, k, n in held if n["lift"] == 0]
     print(f"{overrides or 'defaults'}: held a log in {len(held) - len(failed)} of {len(held)}; none in {failed}")
-
+    if args.unload:
+        lifted = [n for _, _, n in held if n["lift"]]
+        for phase, before in (("face", "lift"), ("transfer", "face"), ("bunk", "transfer")):
+            lost = sum(n[before] > n[phase] for n in lifted)
+            print(f"  {phase}: lost logs in {lost} of {len(lifted)} loads "
+                  f"({sum(n[before] - n[phase] for n in lifted)} logs)")
+        print(f"  in the bunk: {sum(n['bunk'] for n in lifted)} of {sum(n['lift'] for n in lifted)} lifted logs")
 
 if __name__ == "__main__":
     main()

@@ -139,9 +139,9 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held):
+    def count(self, held, confidence=0.9):
         self.t += 1.0
-        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, confidence), self.t))
 
     def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
@@ -149,14 +149,19 @@ class Script:
         assert self.m.state == "verify" and self.last_motion().action == "face"
         self.finish_motion()                       # the load turned to the camera
 
-    def load(self, target, held=1):
-        """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, unload."""
+    def load(self, target, held=1, arrived=None):
+        """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, carry over
+        the bunk, count again (`arrived`, default `held`), release."""
         self.cluster()
         self.lift_and_face(target)
         self.count(held)
         assert self.m.state == "unload", self.m.state
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
-        self.finish_motion()                       # unloaded
+        self.finish_motion()                       # lowered over the bunk, still held
+        assert self.m.state == "recount", self.m.state
+        self.count(held if arrived is None else arrived, confidence=0.95)
+        assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
+        self.finish_motion()                       # released
 
 
 def at_bearing(deg, r=4.5):
@@ -317,15 +322,70 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     assert s.m.state == "unload" and s.m.held == 2
 
 
-def test_the_unload_goes_on_to_the_look_pose_of_the_pile_just_grasped():
+def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     target = at_bearing(30.0)
     s = Script(yard=[target])
     s.scan()
     s.load(target)
-    unload = [m for m in s.motions() if m.action == "unload"][-1]
+    release = [m for m in s.motions() if m.action == "release"][-1]
     look = s.last_motion()
-    assert look.action == "look" and look.yaw == unload.return_slew
-    assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), unload.return_slew)[0]
+    assert look.action == "look" and look.yaw == release.return_slew
+    assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
+
+
+def test_a_log_lost_on_the_way_to_the_bunk_is_not_loaded():
+    a, b = at_bearing(0.0), at_bearing(40.0)
+    s = Script(yard=[a, b], verify_frames=3)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    for _ in range(3):
+        s.count(2)
+    s.finish_motion()                               # over the bunk: one of the two fell off
+    for n, p in ((1, 0.97), (2, 0.5), (1, 0.95)):   # the unsure frame is outvoted
+        s.count(n, p)
+    assert s.m.state == "release" and s.m.held == 1
+    assert "1 log(s) over the bunk, 2 counted at the pile" in s.events("check")[-1].reason
+    s.finish_motion()
+    assert s.m.inventory.logs_loaded == 1
+
+
+def test_an_unsure_count_over_the_bunk_keeps_the_count_from_the_pile():
+    a = at_bearing(0.0)
+    s = Script(yard=[a], verify_frames=3)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    for _ in range(3):
+        s.count(2)
+    s.finish_motion()
+    for n, p in ((3, 0.6), (1, 0.95), (3, 0.7)):
+        s.count(n, p)
+    assert s.m.state == "release" and s.m.held == 2
+    assert "unsure (1 of 3 frames)" in s.events()[-1].reason
+
+
+def test_no_counting_frames_over_the_bunk_release_after_the_timeout():
+    a = at_bearing(0.0)
+    s = Script(yard=[a])
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    s.count(1)
+    s.finish_motion()
+    assert s.m.state == "recount"
+    s.advance(s.m.settings.timeouts_s["recount"] + 1.0)
+    assert s.m.state == "release" and s.m.held == 1
+
+
+def test_a_load_lost_whole_on_the_way_is_no_load_and_the_pile_is_seen_again():
+    a = at_bearing(0.0)
+    s = Script(yard=[a])
+    s.scan()
+    s.load(a, held=1, arrived=0)
+    assert s.m.inventory.logs_loaded == 0 and s.m.inventory.grasps_succeeded == 0
+    assert "dropped in carry" in s.events("abort")[-1].reason
+    assert s.m.state == "look"
 
 
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():

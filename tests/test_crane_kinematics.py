@@ -148,3 +148,11 @@ def test_tong_fingers_interleave_over_a_wide_jaw():
     assert [s for _, s in sides] in (["L", "R", "L", "R"], ["R", "L", "R", "L"])
     span = sides[-1][0] - sides[0][0] + g.tong_width
     assert span > 0.7, "a log held off its centre pitches out of a narrow jaw"
+
+
+def test_rotator_hint_counts_travel_inside_the_joint_range_not_around_the_circle():
+    # Over the bunk (slew about -1.39) the two rotator angles are about 0.18 and -2.96. From 1.82,
+    # -2.96 is 1.50 rad away around the circle but 4.78 rad of travel: the rotator does not wrap.
+    q = solve_ik((0.6, -3.6, 3.4), 0.0, rotator_hint=1.82).joints
+    assert abs(q["rotator"] - 1.82) < math.pi / 2 + 0.1
+    assert q["rotator"] == pytest.approx(wrap_angle(q["slew"] + math.pi / 2), abs=1e-9)

@@ -47,7 +47,10 @@ def test_attempts_per_target_and_the_verdicts():
     missed = SimpleNamespace(cycle=4, reason="grasp missed: no log held (grapple_state)")
     v = [verdict(ev, grapple), verdict(missed, SimpleNamespace(log_count=0)),
          verdict(missed, SimpleNamespace(log_count=1)), verdict(ev, SimpleNamespace(log_count=2))]
-    assert verify_summary(v) == {"misses_empty": 1, "misses_holding": 1, "held_counted_right": 1, "held_counted": 2}
+    assert verify_summary(v) == {"misses_empty": 1, "misses_holding": 1, "held_counted_right": 1, "held_counted": 2,
+                                 "lost_before_bunk": 0}
+    v[0]["arrived_truth"] = 1    # two of the three fell on the way to the bunk
+    assert verify_summary(v)["lost_before_bunk"] == 1
 
 
 def test_score_counts_the_bunk_and_the_reachable_logs_from_truth():

@@ -18,15 +18,25 @@ def test_a_grasp_on_the_single_log_lifts_it_and_one_beside_it_does_not():
     on_log = (x, y, z + log.diameter / 2, log.rpy[2])
     planner = MotionPlanner(Settings())
     with Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0)) as plant:
-        assert replay(plant, planner, 1, 0, on_log) == 1
+        assert replay(plant, planner, 1, 0, on_log) == {"lift": 1}
         yaw = log.rpy[2]   # 1 m to the side of the log
         beside = (x - math.sin(yaw), y + math.cos(yaw), on_log[2], yaw)
-        assert replay(plant, planner, 1, 0, beside) == 0
+        assert replay(plant, planner, 1, 0, beside) == {"lift": 0}
+
+
+@pytest.mark.slow
+def test_an_unloaded_single_log_ends_in_the_bunk():
+    log = table43_scene(1, 0, 0).logs[0]
+    x, y, z = log.position
+    planner = MotionPlanner(Settings())
+    with Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0)) as plant:
+        counts = replay(plant, planner, 1, 0, (x, y, z + log.diameter / 2, log.rpy[2]), unload=True)
+    assert counts == {"lift": 1, "face": 1, "transfer": 1, "bunk": 1}
 
 
 def test_only_trajectory_settings_can_be_set(tmp_path):
     (tmp_path / "t.json").write_text('{"attempts": []}')
-    with pytest.raises(SystemExit, match="not trajectory settings"):
+    with pytest.raises(SystemExit, match="not trajectory or coordinator settings"):
         main([str(tmp_path / "t.json"), "--set", "plant.speed=2"])
 
 

@@ -99,7 +99,8 @@ def test_planned_transfer_with_a_load_is_collision_free_everywhere(planner):
     grasp = planner.grasp(planner.home_joints, (4.5, 1.5, 0.15), 0.7)
     lifted = grasp[-1].end
     unload = planner.unload(lifted)
-    for step in unload[:1] + unload[-1:]:
+    release = planner.release(unload[-1].end)
+    for step in unload[:1] + release[-1:]:
         model = planner.loaded if step is unload[0] else planner.free
         _, samples = dense(step.path, 0.05)
         assert all(model.is_valid(p) for p, _, _ in samples)
@@ -194,14 +195,16 @@ def test_vertical_moves_stay_on_the_vertical_line(planner):
         assert np.max(np.linalg.norm(xy - np.array(target[:2]), axis=1)) < 2.5 * tol
 
 
-def test_unload_ends_home_over_the_bunk_yaw(planner):
+def test_unload_lowers_over_the_bunk_yaw_and_the_release_ends_home(planner):
     steps = planner.unload(planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end)
-    assert [s.phase for s in steps] == ["transfer", "lower", "open", "return", "return"]
+    assert [s.phase for s in steps] == ["transfer", "lower"]
     drop = steps[1].end
     b = desc.BUNK
     np.testing.assert_allclose(planner.centre(drop)[:2], b.centre, atol=1e-6)
     assert abs(math.remainder(grapple_yaw(joints(drop)) - planner.settings.bunk_yaw, math.pi)) < 1e-6
-    np.testing.assert_allclose(steps[-1].end, planner.home_joints)
+    release = planner.release(drop)
+    assert [s.phase for s in release] == ["open", "return", "return"]
+    np.testing.assert_allclose(release[-1].end, planner.home_joints)
 
 
 @pytest.mark.parametrize("target, reason", [

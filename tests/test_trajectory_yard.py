@@ -92,9 +92,10 @@ def test_legacy_unload_drops_at_the_bed_centre(planner):
     ((1.3, -4.2, 1.4), 0.3, B.bed_height + 2.4),   # low: over at the transfer height
     ((0.0, -3.1, 3.0), -0.2, 3.0 + 0.6),           # on a high load: 0.6 m above the point
 ])
-def test_unload_lowers_to_the_requested_point_and_opens_there(planner, point, yaw, over_z):
+def test_unload_lowers_to_the_requested_point_and_a_release_opens_there(planner, point, yaw, over_z):
     steps = planner.plan("unload", lifted(planner), point, yaw)
-    assert [s.phase for s in steps] == ["transfer", "lower", "open", "return", "return"]
+    assert [s.phase for s in steps] == ["transfer", "lower"]   # held there, to be counted
+    assert all(s.grapple is None for s in steps)
     over, drop = steps[0].end, steps[1].end
     np.testing.assert_allclose(planner.centre(over), (point[0], point[1], over_z), atol=1e-6)
     np.testing.assert_allclose(planner.centre(drop), point, atol=1e-6)
@@ -102,10 +103,12 @@ def test_unload_lowers_to_the_requested_point_and_opens_there(planner, point, ya
     tol = planner.settings.straight_line_tolerance_m
     xy = np.array([planner.centre(q)[:2] for q in dense(steps[1].path)])
     assert np.max(np.linalg.norm(xy - point[:2], axis=1)) < 2.5 * tol   # lowered vertically
-    assert steps[2].grapple == OPEN
-    np.testing.assert_allclose(steps[3].end, over)
-    np.testing.assert_allclose(steps[-1].end, planner.home_joints)
     assert all(planner.loaded.is_valid(q) for q in dense(steps[0].path))
+    release = planner.plan("release", drop)
+    assert [s.phase for s in release] == ["open", "return", "return"]
+    assert release[0].grapple == OPEN
+    np.testing.assert_allclose(planner.centre(release[1].end), planner.centre(over), atol=0.02)
+    np.testing.assert_allclose(release[-1].end, planner.home_joints)
 
 
 @pytest.mark.parametrize("point, reason", [
@@ -196,8 +199,13 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
             send(request(2, "unload", 1.2, -4.0, 1.3, 0.2))
             done, seen = wait_for(statuses, lambda m: m.request_id == 2 and m.state != "running", 60)
             assert done.state == "done", done.reason
-            assert [m.phase for m in seen if m.request_id == 2 and m.state == "running"] == \
-                ["transfer", "lower", "open", "return"]
+            assert [m.phase for m in seen if m.request_id == 2 and m.state == "running"] == ["transfer", "lower"]
+            assert grapple.empty()   # still held over the bunk
+
+            send(request(5, "release"))
+            done, seen = wait_for(statuses, lambda m: m.request_id == 5 and m.state != "running", 60)
+            assert done.state == "done", done.reason
+            assert [m.phase for m in seen if m.request_id == 5 and m.state == "running"] == ["open", "return"]
             assert grapple.get(timeout=2).command == OPEN and grapple.empty()
 
             send(request(3, "look", yaw=float("nan")))
@@ -225,11 +233,11 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
         zs.close()
 
 
-def test_unload_can_return_to_a_look_pose_instead_of_home(planner):
-    steps = planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0, return_slew=0.6)
+def test_release_can_return_to_a_look_pose_instead_of_home(planner):
+    lowered = planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0)[-1].end
+    steps = planner.plan("release", lowered, return_slew=0.6)
     goal = planner.home_joints.copy()
     goal[SLEW] = 0.6
     np.testing.assert_allclose(steps[-1].end, goal)
     assert steps[-1].phase == "return"
-    np.testing.assert_allclose(planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0)[-1].end,
-                               planner.home_joints)
+    np.testing.assert_allclose(planner.plan("release", lowered)[-1].end, planner.home_joints)

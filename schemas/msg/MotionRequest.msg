@@ -1,13 +1,15 @@
 # Request from the cycle coordinator to the trajectory service.
 std_msgs/Header header
 uint64 request_id
-# grasp | unload | look | face | home | stop
+# grasp | unload | release | look | face | home | stop
 # grasp: take the log at grasp.position (base frame, m, on the logs' top surface), tongs closing
 #   across grasp.yaw.
-# unload: open the tongs with the grasp centre at grasp.position (base frame, m: over the bunk's
-#   bed between the stakes, not below the bed), the log along grasp.yaw (0 = along the bunk, base
-#   x); grasp.position all zeros: the bed's centre, along the bunk. Then return home, or to the
-#   look pose at return_slew when it is finite.
+# unload: carry the load over the bunk and lower it until the grasp centre is at grasp.position
+#   (base frame, m: over the bunk's bed between the stakes, not below the bed), the log along
+#   grasp.yaw (0 = along the bunk, base x); grasp.position all zeros: the bed's centre, along the
+#   bunk. The load stays held there (to be counted) until a release.
+# release: open the tongs where they are, rise, and return home, or to the look pose at
+#   return_slew when it is finite; grasp is not read.
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into
 #   Table 4.2; the tongs keep what they do).
 # face: turn the held load where it hangs so that the tongs' opening faces the crane camera (to
@@ -17,5 +19,5 @@ uint64 request_id
 # collision model or the path planner blocks it.
 string action
 Grasp grasp
-# unload: where the crane goes after the drop: the look pose slewed to this (rad); NaN: home.
+# release: where the crane goes after the drop: the look pose slewed to this (rad); NaN: home.
 float64 return_slew

@@ -3,7 +3,7 @@
 Load mode clears the yard from one persistent yard map (yard_map.py):
 
     scan: look -> perceive -> look -> perceive ...   (views that together cover the reachable area)
-    cycle: cluster -> render -> grasp -> execute -> verify -> unload -> tally
+    cycle: cluster -> render -> grasp -> execute -> verify -> unload -> recount -> release -> tally
            then look again at the sector just grasped, and the next cycle from the map
 
 A target refused by the trajectory service (unreachable, in collision) or missed
@@ -30,9 +30,10 @@ from .bunk import next_drop
 from .settings import Settings
 from .yard_map import YardMap
 
-WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload")
+WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
+                  "recount", "release")
 IDLE_STATES = ("idle", "done", "stopped")
-MOTION_STATES = ("home", "look", "execute", "verify", "unload")
+MOTION_STATES = ("home", "look", "execute", "verify", "unload", "release")
 
 
 @dataclass
@@ -55,11 +56,11 @@ class RenderCommand:
 @dataclass
 class MotionCommand:
     request_id: int
-    action: str        # grasp | unload | look | face | home | stop
+    action: str        # grasp | unload | release | look | face | home | stop
     grasp: Any = None  # loader_msgs/Grasp for action grasp
     point: tuple[float, float, float] = (0.0, 0.0, 0.0)   # unload: drop point
     yaw: float = 0.0   # unload: log direction at the drop; look: the slew angle
-    return_slew: float = math.nan   # unload: go on to the look pose at this slew (NaN: home)
+    return_slew: float = math.nan   # release: go on to the look pose at this slew (NaN: home)
 
 
 @dataclass
@@ -117,6 +118,7 @@ class CycleMachine:
         self.grasp = None           # Grasp being executed
         self.held = 0
         self.counts: list[int] = []         # counting frames of the load, facing the camera
+        self.bunk_frames: list[tuple[int, float]] = []   # (count, confidence) over the bunk
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
@@ -158,11 +160,14 @@ class CycleMachine:
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
             drop = self._drop()
+            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
+        elif s == "recount":
+            self.bunk_frames, self.counting_from = [], now + self.settings.perceive_settle_s
+        elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
                                             self.slew)
-            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw,
-                                           return_slew=back))
+            self._out.append(MotionCommand(self._next_id(), "release", return_slew=back))
         elif s == "verify":
             self.counts, self.counting_from = [], math.inf
             if self.settings.verify_source == "none":
@@ -435,6 +440,11 @@ class CycleMachine:
                     self._finish(now, "picked: grasp executed and load lifted")
                 else:
                     self._go("verify", now, "grasp executed and lifted")
+            elif self.state == "unload":
+                if self.settings.verify_source == "grapple_state":
+                    self._go("recount", now, "load lowered over the bunk")
+                else:
+                    self._go("release", now, "load lowered over the bunk")
             else:
                 self._tally(now)
         return self._flush()
@@ -466,6 +476,11 @@ class CycleMachine:
 
     def on_grapple_state(self, msg, now: float) -> list:
         s = self.settings
+        if self.state == "recount" and stamp_of(msg) >= self.counting_from:
+            self.bunk_frames.append((int(msg.log_count), float(msg.count_confidence)))
+            if len(self.bunk_frames) >= s.verify_frames:
+                self._recounted(now)
+            return self._flush()
         trusted = s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
         if not trusted:
             return self._flush()
@@ -482,7 +497,10 @@ class CycleMachine:
         return self._flush()
 
     def tick(self, now: float) -> list:
-        if self.state in WAITING_STATES:
+        if self.state == "recount" and now - self.entered > self.settings.timeouts_s["recount"]:
+            self._emit("timeout", "release", "no counting frames over the bunk")
+            self._recounted(now)
+        elif self.state in WAITING_STATES:
             limit = self.settings.timeouts_s[self.state]
             if now - self.entered > limit:
                 self._emit("timeout", self.state, f"no answer within {limit:.0f} s")
@@ -498,8 +516,8 @@ class CycleMachine:
         counting = verify[self.settings.verify_source] + (motion if self.counting_from == math.inf else ())
         return {"home": motion, "look": motion, "perceive": ("perception",), "cluster": ("clustering",),
                 "render": ("rendering",), "grasp": ("grasp",), "execute": motion,
-                "verify": counting, "unload": motion
-                }.get(self.state, ())
+                "verify": counting, "unload": motion, "recount": verify[self.settings.verify_source],
+                "release": motion}.get(self.state, ())
 
     def _logs_left_in_pile(self, log_array) -> int:
         c = self.target.centre
@@ -519,8 +537,34 @@ class CycleMachine:
             return
         self._abort(now, f"grasp missed: no log held ({source})")
 
+    def _recounted(self, now: float) -> None:
+        """The count over the bunk, where the grapple fills the view, replaces the one from the
+        pile when most of its frames are sure of it: a log lost on the way is not loaded."""
+        sure = [c for c, p in self.bunk_frames if p >= self.settings.recount_confidence]
+        if sure and 2 * len(sure) > len(self.bunk_frames):
+            arrived = median_count(sure)
+            if arrived != self.held:
+                self._emit("check", "recount", f"{arrived} log(s) over the bunk, {self.held} counted at the pile")
+                self.held = arrived
+            reason = f"{arrived} log(s) over the bunk"
+        else:
+            reason = f"count over the bunk unsure ({len(sure)} of {len(self.bunk_frames)} frames): {self.held} kept"
+        self._go("release", now, reason)
+
     def _tally(self, now: float) -> None:
         inv = self.inventory
+        if self.held == 0:    # every log fell on the way: see the pile again, the map finds them
+            self.map.grasped_at((self.grasp.position.x, self.grasp.position.y),
+                                [log.id for log in self.target.logs], now)
+            self.revisit = (self.grasp.position.x, self.grasp.position.y)
+            self.failed_cycles += 1
+            if self.failed_cycles >= self.settings.max_failed_cycles:
+                self._emit("abort", "done", "dropped in carry: no log arrived over the bunk")
+                self._finish(now, f"giving up after {self.failed_cycles} failed cycles: dropped in carry")
+            else:
+                self._emit("abort", "decide", "dropped in carry: no log arrived over the bunk")
+                self._decide(now)
+            return
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
         inv.grasps_succeeded += 1

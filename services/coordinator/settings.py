@@ -8,7 +8,7 @@ from typing import Literal
 def _default_timeouts() -> dict[str, float]:
     # Service-clock seconds each step may wait before it is retried.
     return {"home": 60.0, "look": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
-            "execute": 90.0, "verify": 10.0, "unload": 120.0}
+            "execute": 90.0, "verify": 10.0, "unload": 120.0, "recount": 10.0, "release": 90.0}
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,11 @@ class Settings:
     # Held-log count: the median of this many counting frames (after the lift, and again at the
     # count pose of the unload when the trajectory has one).
     verify_frames: int = 5
+    # Over the bunk, before the tongs open, the load is counted again (verify_frames frames): a
+    # majority of frames at least this confident replaces the count from the pile, so a log lost
+    # on the way is not loaded into the inventory (there the grapple fills the view: at 0.9 that
+    # count was right in 28 of 28 replayed loads, the count at the pile in 27).
+    recount_confidence: float = 0.9
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory.
     count_top_class: int = 3

@@ -1,5 +1,6 @@
 """Motion requests as sequences of timed steps: grasp (above target, descend, close, lift),
-unload (transfer over the bunk, open, return), look (slew at the home pose) and home (return).
+unload (transfer over the bunk and lower, still holding), release (open, rise, return), look
+(slew at the home pose), face (turn the load to the camera) and home (return).
 
 Everything is planned before the first setpoint goes out, so an unreachable target or a blocked
 path is refused with its reason while the crane is still at rest.
@@ -22,7 +23,7 @@ from .timing import Limits, TimedPath, TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
 OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
-ACTIONS = ("grasp", "unload", "look", "face", "home", "stop")
+ACTIONS = ("grasp", "unload", "release", "look", "face", "home", "stop")
 # A start in collision rises straight up in steps of this much until it is clear, m.
 RISE_STEP_M = 0.2
 
@@ -200,10 +201,11 @@ class MotionPlanner:
                 Step(approach.phase, grapple=OPEN, wait_s=open_s),
                 Step(approach.phase, grapple=HOLD)]
 
-    def unload(self, current, point=None, yaw: float = 0.0, return_slew: float = math.nan) -> list[Step]:
-        """Transfer over the bunk, lower, open, rise, return home. `point` is where the grasp
-        centre opens the tongs (base frame, m) with the log along `yaw`; None or all zeros (the
-        legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw."""
+    def unload(self, current, point=None, yaw: float = 0.0) -> list[Step]:
+        """Transfer over the bunk and lower, the load still held: `point` is where the grasp
+        centre stops for the tongs to open (base frame, m) with the log along `yaw`; None or all
+        zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
+        load hangs there until a release, so that what arrived can be counted first."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
@@ -222,9 +224,21 @@ class MotionPlanner:
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
-            Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
+            Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True), wait_s=s.carry_settle_s),
+        ]
+
+    def release(self, current, return_slew: float = math.nan) -> list[Step]:
+        """Open the tongs where they are (over the bunk, after an unload), rise clear of the
+        stakes and the load, and go home, or to the look pose at `return_slew` when finite."""
+        s = self.settings
+        b = desc.BUNK
+        current = np.asarray(current, float)
+        x, y, z = self.centre(current)
+        over_z = max(b.bed_height + s.bunk_transfer_height_m, z + s.drop_approach_m)
+        over = self.ik((x, y, over_z), grapple_yaw(dict(zip(JOINTS, current))), current[4], "over the bunk")
+        return [
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
-            Step("return", self.timed([drop] + self.vertical(drop, over))),
+            Step("return", self.timed([current] + self.vertical(current, over))),
             Step("return", self.free_path(over, self.look_pose(return_slew) if math.isfinite(return_slew)
                                           else self.home_joints, self.free, "return")),
         ]
@@ -264,7 +278,9 @@ class MotionPlanner:
         if action == "grasp":
             return self.grasp(current, point, yaw)
         if action == "unload":
-            return self.unload(current, point, yaw, return_slew)
+            return self.unload(current, point, yaw)
+        if action == "release":
+            return self.release(current, return_slew)
         if action == "look":
             return self.look(current, yaw)
         if action == "face":
