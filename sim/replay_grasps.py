@@ -29,6 +29,8 @@ from sim.scenes import table43_scene
 
 JOINTS = desc.ACTUATED_JOINTS
 MOTION_LIMIT_S = 60.0
+# A log this far from the slew axis after an attempt was thrown by the physics (scenes lie within 9 m).
+FLUNG_M = 12.0
 
 
 def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, grasp, seed: int = 0,
@@ -46,7 +48,7 @@ def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, gras
     plant.step(int(1.0 / plant.dt))
     counts = {"lift": plant.grapple_truth().count}
     if not unload or not counts["lift"]:
-        return counts
+        return with_flung(plant, counts)
     last = execute(plant, planner, planner.plan("face", last), last)
     counts["face"] = plant.grapple_truth().count
     diameter = float(np.mean([log.diameter for log in plant.logs()]))
@@ -56,7 +58,13 @@ def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, gras
     execute(plant, planner, planner.plan("release", last), last)
     plant.step(int(2.0 / plant.dt))
     counts["bunk"] = sum(in_bunk(log.position) for log in plant.logs())
-    return counts
+    return with_flung(plant, counts)
+
+
+def with_flung(plant: Plant, counts: dict[str, int]) -> dict[str, int]:
+    """`counts`, with "flung": the logs thrown far off by a physics blow-up, if any."""
+    flung = sum(float(np.hypot(*log.position[:2])) > FLUNG_M for log in plant.logs())
+    return {**counts, "flung": flung} if flung else counts
 
 
 def execute(plant: Plant, planner: MotionPlanner, steps, start) -> np.ndarray:
@@ -125,7 +133,8 @@ def main(argv=None) -> None:
             lost = sum(n[before] > n[phase] for n in lifted)
             print(f"  {phase}: lost logs in {lost} of {len(lifted)} loads "
                   f"({sum(n[before] - n[phase] for n in lifted)} logs)")
-        print(f"  in the bunk: {sum(n['bunk'] for n in lifted)} of {sum(n['lift'] for n in lifted)} lifted logs")
+        print(f"  in the bunk: {sum(n['bunk'] for n in lifted)} of {sum(n['lift'] for n in lifted)} lifted logs; "
+              f"logs flung beyond {FLUNG_M:.0f} m: {sum(n.get('flung', 0) for _, _, n in held)}")
 
 if __name__ == "__main__":
     main()

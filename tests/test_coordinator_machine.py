@@ -290,6 +290,30 @@ def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
 
 
+def test_after_a_miss_the_second_grasp_goes_across_the_mapped_log_middle():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    off = (target[0] + 0.2, target[1] + 0.1)       # the network's grasp, beside the log's axis
+    s.cluster()
+    s.lift_and_face(off)
+    s.count(0)
+    s.looks_until("cluster")
+    s.cluster()
+    s.render_and_grasp(x=off[0], y=off[1])         # the same answer again
+    second = s.last_motion().grasp
+    assert (second.position.x, second.position.y) == pytest.approx(target, abs=1e-6)
+    assert second.position.z == pytest.approx(0.15 + 0.25 / 2)    # on top of the mapped log
+    assert second.yaw == 0.0                                       # along the log
+    assert "across the mapped log's middle" in s.events("retry")[-1].reason
+    s.finish_motion()
+    s.finish_motion()
+    s.count(0)                                     # missed again: the target is done with
+    s.looks_until("done")
+    assert "missed 2 times" in s.m.finish_reason
+    assert len([m for m in s.motions() if m.action == "grasp"]) == 2
+
+
 def test_a_target_whose_verification_times_out_twice_is_left_too():
     target, other = at_bearing(0.0), at_bearing(40.0)
     s = Script(yard=[target, other], max_retries=0)

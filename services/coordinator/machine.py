@@ -111,11 +111,13 @@ class CycleMachine:
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
-        self.failed_spots: list[tuple[float, float]] = []  # where grasps failed, this job
+        self.failed_spots: list[tuple[int, float, float]] = []  # (failure, x, y): where grasps failed
+        self.failed_targets: dict[int, int] = {}     # failed grasps per mapped log aimed at
         self.swept = False                  # the last sweep before "area clear" is done
         self.map_stamp = -math.inf
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
+        self.asked = None           # the grasp service's Grasp when the map's replaced it
         self.held = 0
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.bunk_frames: list[tuple[int, float]] = []   # (count, confidence) over the bunk
@@ -213,17 +215,26 @@ class CycleMachine:
 
     def _attempt_failed(self) -> None:
         """Every failed grasp counts where it was aimed (a log re-observed after a miss may come
-        back as a new map entry): a target with max_attempts_per_target failures there is left."""
-        self.failed_spots.append((self.grasp.position.x, self.grasp.position.y))
-        self._leave_if_tried(self._target_entry(), self.grasp)
+        back as a new map entry), where the grasp service had aimed when the map's grasp replaced
+        its answer, and at the mapped log: a target with max_attempts_per_target failures is left."""
+        attempt = len({k for k, _, _ in self.failed_spots})
+        for g in (self.grasp, self.asked):
+            if g is not None:
+                self.failed_spots.append((attempt, g.position.x, g.position.y))
+        entry = self._target_entry()
+        if entry is not None:
+            self.failed_targets[entry.id] = self.failed_targets.get(entry.id, 0) + 1
+        self._leave_if_tried(entry, self.grasp)
 
-    def _failures_at(self, grasp) -> int:
+    def _failures_at(self, grasp, entry=None) -> int:
+        """Failed grasps at this spot, or at the mapped log it aims at, whichever is more."""
         r = self.settings.attempt_radius_m
-        return sum(1 for x, y in self.failed_spots
-                   if math.hypot(x - grasp.position.x, y - grasp.position.y) <= r)
+        near = len({k for k, x, y in self.failed_spots
+                    if math.hypot(x - grasp.position.x, y - grasp.position.y) <= r})
+        return max(near, self.failed_targets.get(entry.id, 0) if entry is not None else 0)
 
     def _leave_if_tried(self, entry, grasp) -> bool:
-        n = self._failures_at(grasp)
+        n = self._failures_at(grasp, entry)
         if entry is None or n < self.settings.max_attempts_per_target:
             return False
         self.map.leave(entry, f"missed {n} times (held nothing, or was not verified)")
@@ -311,6 +322,23 @@ class CycleMachine:
         ids = {log.id for log in self.target.logs}
         pool = [e for e in self.map.targets() if e.id in ids]
         return self.map.nearest((self.grasp.position.x, self.grasp.position.y), pool)
+
+    def _grasp_from_map(self, grasp):
+        """A grasp across the middle of the top mapped log of the target near `grasp` (on its top
+        surface, the tongs closing across its axis)."""
+        ids = {log.id for log in self.target.logs}
+        pool = [e for e in self.map.targets() if e.id in ids]
+        xy = (grasp.position.x, grasp.position.y)
+        near = [e for e in pool if float(np.linalg.norm(e.xy - np.asarray(xy))) <= self.settings.map_match_m * 2]
+        entry = max(near, key=lambda e: e.point[2]) if near else self.map.nearest(xy, pool)
+        log = entry.log
+        x, y, z = entry.point
+        return codec.msgtype("loader_msgs/msg/Grasp")(
+            header=grasp.header, position=codec.msgtype("geometry_msgs/msg/Point")(
+                x=float(x), y=float(y), z=float(z + 0.5 * log.diameter)),
+            yaw=float(log.yaw), quality=float(grasp.quality), image_x=grasp.image_x, image_y=grasp.image_y,
+            image_angle=grasp.image_angle, image_length=grasp.image_length,
+            cluster_id=grasp.cluster_id, request_id=grasp.request_id)
 
     def _drop(self):
         s = self.settings
@@ -409,13 +437,21 @@ class CycleMachine:
             else:
                 if self.state == "render":
                     self._go("grasp", now, "grasp arrived with the render")
-                self.grasp = msg
-                if self.settings.mode == "load" and self._leave_if_tried(self._target_entry(), msg):
+                self.grasp, self.asked = msg, None
+                entry = self._target_entry() if self.settings.mode == "load" else None
+                if entry is not None and self._leave_if_tried(entry, msg):
                     self.grasp = None
                     self._emit("skip", "decide", f"grasp at ({p.x:.2f}, {p.y:.2f}) failed "
                                                  f"{self.settings.max_attempts_per_target} times already: target left")
                     self._abort_quietly(now)
                     return self._flush()
+                if entry is not None and self._failures_at(msg, entry):
+                    # the network's grasp here failed once: the second try takes the mapped log
+                    # itself, across its middle, where it hangs level
+                    self.asked, self.grasp = msg, self._grasp_from_map(msg)
+                    msg = self.grasp
+                    p = msg.position
+                    self._emit("retry", "execute", f"a grasp here failed before: across the mapped log's middle instead")
                 self._go("execute", now, f"grasp at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) yaw "
                                          f"{msg.yaw:.2f} quality {msg.quality:.2f}")
         return self._flush()

@@ -65,7 +65,9 @@ class Settings:
     bunk_yaw: float = 0.0
     # Carrying a load (lift, transfer, drop) the limits are scaled by this: a friction grasp lets
     # a log slip under hard accelerations. (Replayed, 60 Table 4.4 loads carried into the bunk
-    # lost no fewer logs at 0.3 or 0.5 than at 0.8: a pitched log creeps out with the time held.)
+    # lost more logs on the way at 0.3 (30) and 0.5 (21) than at 0.8 (12) or 1.0 (10): a log held
+    # pitched creeps out of the tongs with the time it is held. Bullet's friction anchors stopped
+    # the creep but threw 27 logs of the same scenes tens of metres: not used.)
     loaded_limit_scale: float = 0.8
     # Tongs opened this far for a grasp, cm (0: fully, 146.2), timed open-loop at tong_speed_rad_s
     # (the CAN map has no tong encoder): enough for a 0.3 m log and the grasp's lateral error.

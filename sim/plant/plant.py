@@ -160,7 +160,6 @@ class Plant:
         self._call(p.changeDynamics, body, -1, lateralFriction=s.log_friction,
                    rollingFriction=s.rolling_friction, spinningFriction=s.rolling_friction,
                    restitution=0.0, linearDamping=0.04, angularDamping=0.04,
-                   frictionAnchor=int(s.friction_anchor),
                    # Resting logs sleep (14x faster with 10 logs); a touch wakes them.
                    activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING)
         return body

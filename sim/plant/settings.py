@@ -26,10 +26,6 @@ class PlantSettings:
     # away; below 0.02 the bottom logs of 3-log piles roll apart under the top log.
     rolling_friction: float = 0.02
     solver_iterations: int = 60
-    # Bullet's friction anchors hold a contact where it first touched, as static friction does;
-    # without them a log held pitched in closed tongs creeps out over seconds at friction 1.0 (60
-    # replayed Table 4.4 loads carried to the bunk lost 12 logs on the way, with anchors 1).
-    friction_anchor: bool = True
     # PD gains of pybullet's position motors (normalised), for the actuated joints.
     position_gain: float = 0.3
     velocity_gain: float = 1.0
