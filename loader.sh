@@ -2,17 +2,23 @@
 # ./loader.sh main   create the environment if missing, then run the full stack loading logs in simulation
 # ./loader.sh test   create the environment if missing, then run the tests
 # ./loader.sh env    only create the environment
+# ./loader.sh run M  run `python -m M ...` in the environment (runtime.launcher, runtime.health,
+#                    runtime.recording, sim.eval_yard, ...)
 set -euo pipefail
 cd "$(dirname "$0")"
 venv=.venv
 stamp="$venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
-  echo "loader.sh: creating $venv (first run or pyproject.toml changed)" >&2
+  echo "loader.sh: creating $venv (first run or pyproject.toml changed)"
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+  echo "loader.sh: [1/3] pip"
   "$venv/bin/python" -m pip install -q --upgrade pip
   # the CPU build of torch first (it lies on disk here), so nothing pulls a CUDA build
+  echo "loader.sh: [2/3] torch 2.13.0 (CPU)"
   "$venv/bin/python" -m pip install -q torch==2.13.0
+  echo "loader.sh: [3/3] the project and its test tools (pyproject.toml)"
   "$venv/bin/python" -m pip install -q -e '.[test]'
+  echo "loader.sh: environment ready"
   rm -f "$venv"/.installed-*
   touch "$stamp"
 fi
@@ -23,5 +29,7 @@ case "$action" in
   main) exec "$venv/bin/python" -m sim.main_job "$@" ;;
   test) exec "$venv/bin/python" -m pytest "$@" ;;
   env) ;;
-  *) echo "usage: ./loader.sh main|test|env [args...]" >&2; exit 2 ;;
+  run) [ $# -gt 0 ] || { echo "usage: ./loader.sh run MODULE [args...]" >&2; exit 2; }
+       module="$1"; shift; exec "$venv/bin/python" -m "$module" "$@" ;;
+  *) echo "usage: ./loader.sh main|test|env|run [args...]" >&2; exit 2 ;;
 esac

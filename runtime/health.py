@@ -5,7 +5,9 @@
 """
 from __future__ import annotations
 
+import argparse
 import sys
+import time
 
 from schemas import codec, keys
 
@@ -13,13 +15,22 @@ from . import config as cfg
 from .session import open_session
 
 
-def live_services(session, timeout: float = 1.0) -> list[str]:
+def live_services(session, timeout: float = 1.0, settle_s: float = 3.0) -> list[str]:
+    """Names with a liveliness token. A session just opened has not met every peer yet, so one
+    query can miss some (2, 4 and 2 of 10 in three calls): query until two answers in a row
+    agree, or `settle_s` has passed, and keep every name seen."""
     prefix = keys.lookup("alive").format(service="")
-    names = []
-    for reply in session.liveliness().get(prefix + "*", timeout=timeout):
-        if reply.ok is not None:
-            names.append(str(reply.ok.key_expr)[len(prefix):])
-    return sorted(set(names))
+    names: set[str] = set()
+    previous = None
+    began = time.monotonic()
+    while True:
+        found = {str(reply.ok.key_expr)[len(prefix):]
+                 for reply in session.liveliness().get(prefix + "*", timeout=timeout) if reply.ok is not None}
+        names |= found
+        if (found and found == previous) or time.monotonic() - began > settle_s:
+            return sorted(names)
+        previous = found
+        time.sleep(0.2)
 
 
 def health(session, service: str, timeout: float = 2.0):
@@ -31,10 +42,13 @@ def health(session, service: str, timeout: float = 2.0):
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(prog="python -m runtime.health", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("services", nargs="*", help="check only these (exit 0 if every one is live and ok)")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     settings = cfg.zenoh_settings(cfg.load_file(), "health")
     with open_session(settings) as session:
-        names = argv or live_services(session)
+        names = args.services or live_services(session)
         ok = True
         print(f"{'service':<16} {'status':<9} {'in':>8} {'out':>8} {'malformed':>9} {'errors':>6} {'last ms':>8}")
         for name in names:

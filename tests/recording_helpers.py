@@ -43,11 +43,14 @@ def health_detail(zsession, service: str) -> dict[str, str]:
 
 
 def wait_detail(zsession, service: str, name: str, value: int, timeout: float = 15.0) -> dict:
+    """The service's health detail once its counter `name` reached `value`; fails on timeout."""
     deadline = time.monotonic() + timeout
     while True:
         detail = health_detail(zsession, service)
-        if int(detail[name]) >= value or time.monotonic() > deadline:
+        if int(detail[name]) >= value:
             return detail
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{service} {name} stayed at {detail[name]} (< {value}) for {timeout} s: {detail}")
         time.sleep(0.1)
 
 

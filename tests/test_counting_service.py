@@ -50,8 +50,10 @@ def test_counting_service_answers_frames_and_refuses_malformed_ones(zenoh_ns, wa
                 assert 0.0 <= state.opening_confidence <= 1.0
             assert right >= len(answers) - 1, [a.log_count for a in answers]
             errors = np.abs([a.opening_cm - o for a, o in zip(answers, samples["opening_cm"])])
-            assert np.median(errors) < 15.0, errors
-            health = procs.query_health(z, "counting")
+            # the README's Table 5.1 figures: RMSE 3.5 cm empty .. 8.2 cm with 3 logs
+            assert np.median(errors) < 3.5 and np.sqrt(np.mean(errors ** 2)) < 8.2, errors
+            # the answer goes out before the counter moves: wait for the counter, not race it
+            health = procs.health_when(z, "counting", lambda h: h.messages_out >= len(answers))
             assert health.malformed == 3 and health.messages_out == len(answers)
             assert proc.poll() is None
     finally:

@@ -152,17 +152,20 @@ def test_augment_moves_maps_and_rectangles_together():
     sample = make_sample(rng, kind="single", noise=False)
     x = normalise_depth(sample.depth)
     q0, _, _ = draw_maps(sample.rects, x.shape)
-    for seed in range(4):
+    checked = 0
+    for seed in range(8):
         # the same warp applied to the quality map must land on the redrawn map
         xa, ra = augment(np.stack([x, q0], axis=-1), sample.rects, np.random.default_rng(seed))
-        if not np.isfinite(ra[0, 0]):
+        if not np.isfinite(ra[0, 0]):   # the rectangle was warped out of the image
             continue
+        checked += 1
         warped_q = xa[..., 1] > 0.5
         qa, ca, sa = draw_maps(ra, x.shape)
         inter = (warped_q & (qa > 0)).sum()
         union = (warped_q | (qa > 0)).sum()
         assert inter / union > 0.7
         assert math.cos(2 * ra[0, 2]) == pytest.approx(float(ca[qa > 0][0]), abs=1e-6)
+    assert checked >= 4, f"only {checked} of 8 warps kept the rectangle in the image"
 
 
 def test_generated_samples_have_labels_noise_and_holes():

@@ -34,6 +34,8 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
                     if health and health.malformed >= n:
                         return
                     time.sleep(0.1)
+                raise AssertionError(f"perception counted {health.malformed if health else '?'} malformed "
+                                     f"frames, not {n}, within {timeout} s")
 
             send_frame(rgbd_message(depth, t=1.0))          # no encoder reading yet: pose unknown
             malformed_reaches(1)

@@ -9,7 +9,8 @@ import pytest
 
 from schemas import codec
 from sim.scenes import scene_to_json, table43_scene
-from tests.procs import query_health, running, session, typed_pub, typed_sub
+from tests import procs
+from tests.procs import running, session, typed_pub, typed_sub
 
 
 def next_message(inbox, timeout=20.0, where=lambda m: True):
@@ -78,9 +79,8 @@ def test_plant_process_publishes_cameras_truth_clock_and_obeys_commands(zenoh_ns
             next_message(subs["sim_truth_logs"][1], where=lambda m: len(m.logs) == 3)
             command(sim_command("reset", json.dumps({"name": "bad", "logs": [{"id": 0}]})))
             command(sim_command("explode"))
-            time.sleep(0.5)
-            health = query_health(z, "plant")
-            assert health is not None and health.malformed >= 2 and proc.poll() is None
+            health = procs.health_when(z, "plant", lambda h: h.malformed >= 2)
+            assert health.malformed == 2 and proc.poll() is None     # the two bad commands, no more
             next_message(subs["sim_truth_logs"][1], where=lambda m: len(m.logs) == 3)
         assert joint_states[1].empty(), "the plant must never publish joint_states"
         assert "logs[0].diameter: missing" in proc.output    # the refused field is named

@@ -1,6 +1,7 @@
 import dataclasses
 import time
 
+import numpy as np
 import pytest
 import zenoh
 from hypothesis import given, settings, strategies as st
@@ -74,19 +75,78 @@ def test_key_table_is_consistent():
     assert keys.by_expr("loader/health/perception").name == "health"
 
 
+NUMPY_BASE = {"float32": np.float32, "float64": np.float64, "int8": np.int8, "uint8": np.uint8,
+              "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
+              "int64": np.int64, "uint64": np.uint64}
+
+
+def sample_message(name: str, k: int = 1):
+    """An instance of `name` with every field set to a value that depends on `k` and the field,
+    sequences two long (numeric ones as numpy arrays, as the codec decodes them)."""
+    from rosbags.typesys.store import Nodetype
+    ts = codec.typestore()
+
+    def value(node, i):
+        kind, spec = node
+        if kind == Nodetype.NAME:
+            return sample_message(spec, k + i)
+        if kind == Nodetype.BASE:
+            base = spec[0]
+            if base == "string":
+                return f"s{k}-{i}"
+            if base == "bool":
+                return (k + i) % 2 == 0
+            return NUMPY_BASE[base](k + i) if base in NUMPY_BASE else k + i
+        inner, length = spec
+        n = length or 2
+        if inner[0] == Nodetype.BASE and inner[1][0] in NUMPY_BASE:
+            return np.arange(k + i, k + i + n).astype(NUMPY_BASE[inner[1][0]])
+        if inner[0] == Nodetype.BASE and inner[1][0] == "bool":
+            return np.arange(k + i, k + i + n) % 2 == 0
+        return [value(inner, i + j) for j in range(n)]
+
+    _, fields = ts.fielddefs[name]
+    return codec.msgtype(name)(**{f: value(node, i) for i, (f, node) in enumerate(fields)})
+
+
+def equal(a, b) -> bool:
+    if hasattr(a, "__dataclass_fields__"):
+        return type(a) is type(b) and all(equal(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
+    if isinstance(a, np.ndarray):
+        return a.dtype == np.asarray(b).dtype and np.array_equal(a, b)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(equal(x, y) for x, y in zip(a, b))
+    return a == b
+
+
 def test_every_message_type_round_trips():
-    for name in sorted(n for n in codec.typestore().types if n.startswith("loader_msgs/")):
+    names = sorted(n for n in codec.typestore().types if n.startswith("loader_msgs/"))
+    assert "loader_msgs/msg/YardMap" in names and "loader_msgs/msg/MotionRequest" in names
+    for name in names:
         assert codec.schema_text(name)
+        msg = sample_message(name)
+        back = codec.decode(bytes(codec.encode(msg)), name)
+        assert equal(msg, back), name
+        assert not equal(msg, sample_message(name, 2)), name   # the check can tell values apart
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=400))
 def test_decoding_garbage_raises_decode_error_only(payload):
+    # any other exception fails the test; bytes that do decode give a message that re-encodes
     for name in ("loader_msgs/msg/LogArray", "sensor_msgs/msg/Image", "loader_msgs/msg/RgbdFrame"):
         try:
-            codec.decode(payload, name)
+            msg = codec.decode(payload, name)
         except codec.DecodeError:
-            pass
+            continue
+        assert equal(codec.decode(bytes(codec.encode(msg)), name), msg)
+
+
+def test_decoding_a_truncated_message_raises_decode_error():
+    data = bytes(codec.encode(sample_message("loader_msgs/msg/YardMap")))
+    for cut in (0, 3, len(data) // 2, len(data) - 1):
+        with pytest.raises(codec.DecodeError):
+            codec.decode(data[:cut], "loader_msgs/msg/YardMap")
 
 
 def test_service_over_real_zenoh(zenoh_ns, wall_config):

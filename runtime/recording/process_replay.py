@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -183,13 +184,16 @@ class Run:
     service_output: str
 
 
+WALL_CONFIG = "wall.toml"   # the sim config on wall time, written per run and removed after it
+
+
 def _config_file(case: Case, override: Path | None) -> Path:
     if override is not None:
         return override
     if case.config:
         return case.directory / case.config
     text = (ROOT / "config" / "sim.toml").read_text().replace('source = "sim"', 'source = "wall"')
-    path = Path(tempfile.mkdtemp(prefix="process-replay-")) / "wall.toml"
+    path = Path(tempfile.mkdtemp(prefix="process-replay-")) / WALL_CONFIG
     path.write_text(text)
     return path
 
@@ -286,6 +290,8 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
         log.seek(0)
         output = log.read()
         log.close()
+        if config is None and not case.config:
+            shutil.rmtree(config_path.parent, ignore_errors=True)
     return Run(produced, inputs, proc.returncode, output)
 
 
