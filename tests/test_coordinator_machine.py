@@ -149,6 +149,12 @@ class Script:
         assert self.m.state == "verify" and self.last_motion().action == "face"
         self.finish_motion()                       # the load turned to the camera
 
+    def miss(self):
+        """The count says nothing is held: the tongs open over the pile before anything else."""
+        self.count(0)
+        assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
+        self.finish_motion()
+
     def load(self, target, held=1, arrived=None):
         """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, carry over
         the bunk, count again (`arrived`, default `held`), release."""
@@ -260,7 +266,7 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
     for _ in range(2):
         s.cluster()
         s.lift_and_face(target)
-        s.count(0)                                   # nothing held
+        s.miss()                                   # nothing held
         assert s.m.state == "look"                   # the grasp may have moved it: look again
         s.looks_until("cluster" if _ == 0 else "done")
     assert [e.reason for e in s.events("abort")] == ["grasp missed: no log held (grapple_state)"] * 2
@@ -275,12 +281,12 @@ def test_a_missed_log_seen_again_as_a_new_entry_is_still_tried_only_twice():
     s.scan()
     s.cluster()
     s.lift_and_face(target)
-    s.count(0)
+    s.miss()
     s.yard = [(target[0] + 0.7, target[1])]        # seen 0.7 m off: a new map entry
     s.looks_until("cluster")
     s.cluster()
     s.lift_and_face(target)                        # the grasp goes where it failed before
-    s.count(0)
+    s.miss()
     s.looks_until("cluster")
     s.cluster()
     s.render_and_grasp(x=target[0], y=target[1])   # a third time there: refused before moving
@@ -297,7 +303,7 @@ def test_after_a_miss_the_second_grasp_goes_across_the_mapped_log_middle():
     off = (target[0] + 0.2, target[1] + 0.1)       # the network's grasp, beside the log's axis
     s.cluster()
     s.lift_and_face(off)
-    s.count(0)
+    s.miss()
     s.looks_until("cluster")
     s.cluster()
     s.render_and_grasp(x=off[0], y=off[1])         # the same answer again
@@ -308,10 +314,25 @@ def test_after_a_miss_the_second_grasp_goes_across_the_mapped_log_middle():
     assert "across the mapped log's middle" in s.events("retry")[-1].reason
     s.finish_motion()
     s.finish_motion()
-    s.count(0)                                     # missed again: the target is done with
+    s.miss()                                     # missed again: the target is done with
     s.looks_until("done")
     assert "missed 2 times" in s.m.finish_reason
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
+
+
+def test_a_grasp_the_network_does_not_believe_in_goes_across_the_mapped_log():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    render = [a for a in s.out if isinstance(a, RenderCommand)][-1]
+    s.t += 0.1
+    s.feed(s.m.on_virtual_depth(depth_msg(s.t, render.request_id), s.t))
+    weak = dataclasses.replace(grasp_msg(s.t, render.request_id, x=target[0] + 0.4, y=target[1]), quality=0.01)
+    s.feed(s.m.on_grasp(weak, s.t))
+    grasp = s.last_motion().grasp
+    assert (grasp.position.x, grasp.position.y) == pytest.approx(target, abs=1e-6)
+    assert "grasp quality 0.01 below 0.2" in s.events("retry")[-1].reason
 
 
 def test_a_target_whose_verification_times_out_twice_is_left_too():

@@ -119,6 +119,7 @@ class CycleMachine:
         self.grasp = None           # Grasp being executed
         self.asked = None           # the grasp service's Grasp when the map's replaced it
         self.held = 0
+        self.miss = ""              # set while the tongs open after a miss: the reason
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.bunk_frames: list[tuple[int, float]] = []   # (count, confidence) over the bunk
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
@@ -185,7 +186,7 @@ class CycleMachine:
         if self.cycle_start is None:
             self.cycle_start = now
         self.target = self.grasp = None
-        self.held = 0
+        self.held, self.miss = 0, ""
         self._out.append(CycleCommandOut("start", self.cycle))
 
     def _retry(self, now: float, reason: str) -> None:
@@ -445,13 +446,16 @@ class CycleMachine:
                                                  f"{self.settings.max_attempts_per_target} times already: target left")
                     self._abort_quietly(now)
                     return self._flush()
-                if entry is not None and self._failures_at(msg, entry):
-                    # the network's grasp here failed once: the second try takes the mapped log
-                    # itself, across its middle, where it hangs level
+                failed_here = entry is not None and self._failures_at(msg, entry) > 0
+                if entry is not None and (failed_here or msg.quality < self.settings.min_grasp_quality):
+                    # the network's grasp here failed once (or it does not believe in it): take
+                    # the mapped log itself, across its middle, where it hangs level
+                    why = ("a grasp here failed before" if failed_here
+                           else f"grasp quality {msg.quality:.2f} below {self.settings.min_grasp_quality}")
                     self.asked, self.grasp = msg, self._grasp_from_map(msg)
                     msg = self.grasp
                     p = msg.position
-                    self._emit("retry", "execute", f"a grasp here failed before: across the mapped log's middle instead")
+                    self._emit("retry", "execute", f"{why}: across the mapped log's middle instead")
                 self._go("execute", now, f"grasp at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) yaw "
                                          f"{msg.yaw:.2f} quality {msg.quality:.2f}")
         return self._flush()
@@ -571,6 +575,12 @@ class CycleMachine:
                 return
             self._go("unload", now, f"{held} log(s) held ({source})")
             return
+        if self.settings.mode == "load" and source == "grapple_state":
+            # a count can miss a log that is held: open the tongs over the pile before moving on,
+            # so that whatever hangs there falls back where it came from, not on the way
+            self.held, self.miss = 0, f"grasp missed: no log held ({source})"
+            self._go("release", now, "no log counted: opening over the pile")
+            return
         self._abort(now, f"grasp missed: no log held ({source})")
 
     def _recounted(self, now: float) -> None:
@@ -589,6 +599,10 @@ class CycleMachine:
 
     def _tally(self, now: float) -> None:
         inv = self.inventory
+        if self.miss:
+            reason, self.miss = self.miss, ""
+            self._abort(now, reason)
+            return
         if self.held == 0:    # every log fell on the way: see the pile again, the map finds them
             self.map.grasped_at((self.grasp.position.x, self.grasp.position.y),
                                 [log.id for log in self.target.logs], now)

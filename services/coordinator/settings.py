@@ -63,6 +63,9 @@ class Settings:
     map_miss_limit: int = 2
     # A target whose grasps failed this many times within attempt_radius_m is left in the yard.
     max_attempts_per_target: int = 2
+    # A grasp the network rates below this (a yard run got 0.01, on the ground beside a log) is
+    # replaced by one across the middle of the mapped log it aims at, as after a miss.
+    min_grasp_quality: float = 0.2
     attempt_radius_m: float = 0.3
     # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
     # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
