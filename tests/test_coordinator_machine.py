@@ -34,10 +34,10 @@ def depth_msg(t, request_id):
         request_id=request_id)
 
 
-def grasp_msg(t, request_id, x=4.0, y=0.5, z=0.15, yaw=0.3):
+def grasp_msg(t, request_id, x=4.0, y=0.5, z=0.15, yaw=0.3, quality=0.9):
     return T("loader_msgs/msg/Grasp")(
         header=codec.header(t), position=T("geometry_msgs/msg/Point")(x=x, y=y, z=z), yaw=yaw,
-        quality=0.9, image_x=150.0, image_y=150.0, image_angle=0.0, image_length=40.0,
+        quality=quality, image_x=150.0, image_y=150.0, image_angle=0.0, image_length=40.0,
         cluster_id=0, request_id=request_id)
 
 
@@ -325,11 +325,7 @@ def test_a_grasp_the_network_does_not_believe_in_goes_across_the_mapped_log():
     s = Script(yard=[target])
     s.scan()
     s.cluster()
-    render = [a for a in s.out if isinstance(a, RenderCommand)][-1]
-    s.t += 0.1
-    s.feed(s.m.on_virtual_depth(depth_msg(s.t, render.request_id), s.t))
-    weak = dataclasses.replace(grasp_msg(s.t, render.request_id, x=target[0] + 0.4, y=target[1]), quality=0.01)
-    s.feed(s.m.on_grasp(weak, s.t))
+    s.render_and_grasp(x=target[0] + 0.4, y=target[1], quality=0.01)
     grasp = s.last_motion().grasp
     assert (grasp.position.x, grasp.position.y) == pytest.approx(target, abs=1e-6)
     assert "grasp quality 0.01 below 0.2" in s.events("retry")[-1].reason
