@@ -374,7 +374,7 @@ def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
 
 
-def test_a_log_lost_on_the_way_to_the_bunk_is_not_loaded():
+def test_a_different_count_over_the_bunk_is_a_check_event_not_a_change():
     a, b = at_bearing(0.0), at_bearing(40.0)
     s = Script(yard=[a, b], verify_frames=3)
     s.scan()
@@ -382,13 +382,13 @@ def test_a_log_lost_on_the_way_to_the_bunk_is_not_loaded():
     s.lift_and_face(a)
     for _ in range(3):
         s.count(2)
-    s.finish_motion()                               # over the bunk: one of the two fell off
+    s.finish_motion()                               # over the bunk
     for n, p in ((1, 0.97), (2, 0.5), (1, 0.95)):   # the unsure frame is outvoted
         s.count(n, p)
-    assert s.m.state == "release" and s.m.held == 1
+    assert s.m.state == "release" and s.m.held == 2
     assert "1 log(s) over the bunk, 2 counted at the pile" in s.events("check")[-1].reason
     s.finish_motion()
-    assert s.m.inventory.logs_loaded == 1
+    assert s.m.inventory.logs_loaded == 2
 
 
 def test_an_unsure_count_over_the_bunk_keeps_the_count_from_the_pile():
@@ -403,7 +403,7 @@ def test_an_unsure_count_over_the_bunk_keeps_the_count_from_the_pile():
     for n, p in ((3, 0.6), (1, 0.95), (3, 0.7)):
         s.count(n, p)
     assert s.m.state == "release" and s.m.held == 2
-    assert "unsure (1 of 3 frames)" in s.events()[-1].reason
+    assert "unsure (1 of 3 frames)" in s.events()[-1].reason and not s.events("check")
 
 
 def test_no_counting_frames_over_the_bunk_release_after_the_timeout():
@@ -417,16 +417,6 @@ def test_no_counting_frames_over_the_bunk_release_after_the_timeout():
     assert s.m.state == "recount"
     s.advance(s.m.settings.timeouts_s["recount"] + 1.0)
     assert s.m.state == "release" and s.m.held == 1
-
-
-def test_a_load_lost_whole_on_the_way_is_no_load_and_the_pile_is_seen_again():
-    a = at_bearing(0.0)
-    s = Script(yard=[a])
-    s.scan()
-    s.load(a, held=1, arrived=0)
-    assert s.m.inventory.logs_loaded == 0 and s.m.inventory.grasps_succeeded == 0
-    assert "dropped in carry" in s.events("abort")[-1].reason
-    assert s.m.state == "look"
 
 
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():

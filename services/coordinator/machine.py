@@ -584,17 +584,18 @@ class CycleMachine:
         self._abort(now, f"grasp missed: no log held ({source})")
 
     def _recounted(self, now: float) -> None:
-        """The count over the bunk, where the grapple fills the view, replaces the one from the
-        pile when most of its frames are sure of it: a log lost on the way is not loaded."""
+        """The count over the bunk is a second opinion, a `check` event when it differs: it does
+        not change the inventory. (Applied, a sure majority of its frames replaced the pile's
+        count, in yard runs it said 0 for loads that arrived, and its changes were wrong more
+        often than right; see the coordinator README.)"""
         sure = [c for c, p in self.bunk_frames if p >= self.settings.recount_confidence]
         if sure and 2 * len(sure) > len(self.bunk_frames):
             arrived = median_count(sure)
             if arrived != self.held:
                 self._emit("check", "recount", f"{arrived} log(s) over the bunk, {self.held} counted at the pile")
-                self.held = arrived
             reason = f"{arrived} log(s) over the bunk"
         else:
-            reason = f"count over the bunk unsure ({len(sure)} of {len(self.bunk_frames)} frames): {self.held} kept"
+            reason = f"count over the bunk unsure ({len(sure)} of {len(self.bunk_frames)} frames)"
         self._go("release", now, reason)
 
     def _tally(self, now: float) -> None:
@@ -602,18 +603,6 @@ class CycleMachine:
         if self.miss:
             reason, self.miss = self.miss, ""
             self._abort(now, reason)
-            return
-        if self.held == 0:    # every log fell on the way: see the pile again, the map finds them
-            self.map.grasped_at((self.grasp.position.x, self.grasp.position.y),
-                                [log.id for log in self.target.logs], now)
-            self.revisit = (self.grasp.position.x, self.grasp.position.y)
-            self.failed_cycles += 1
-            if self.failed_cycles >= self.settings.max_failed_cycles:
-                self._emit("abort", "done", "dropped in carry: no log arrived over the bunk")
-                self._finish(now, f"giving up after {self.failed_cycles} failed cycles: dropped in carry")
-            else:
-                self._emit("abort", "decide", "dropped in carry: no log arrived over the bunk")
-                self._decide(now)
             return
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1

@@ -41,10 +41,9 @@ class Settings:
     # Held-log count: the median of this many counting frames (after the lift, and again at the
     # count pose of the unload when the trajectory has one).
     verify_frames: int = 5
-    # Over the bunk, before the tongs open, the load is counted again (verify_frames frames): a
-    # majority of frames at least this confident replaces the count from the pile, so a log lost
-    # on the way is not loaded into the inventory (there the grapple fills the view: at 0.9 that
-    # count was right in 28 of 28 replayed loads, the count at the pile in 27).
+    # Over the bunk, before the tongs open, the load is counted again (verify_frames frames) as a
+    # second opinion: a sure majority of frames (at least this confident) that differs from the
+    # count at the pile is a `check` event.
     recount_confidence: float = 0.9
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory.
