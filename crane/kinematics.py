@@ -169,7 +169,8 @@ def solve_ik(point, yaw: float, rotator_hint: float = 0.0) -> IKSolution:
     """Joints that put the rotator flange (frame 7) at `point` with grapple yaw `yaw`.
 
     `yaw` is the direction of the tong hinge axis (the log direction), taken modulo pi; of the
-    two rotator angles that give it, the one nearer `rotator_hint` is chosen. Raises
+    two rotator angles that give it, the one with the shorter travel from `rotator_hint` inside the
+    rotator's range is chosen. Raises
     UnreachableError with the reason when no joint values inside Table 4.2 reach the point.
     """
     x, y, z = (float(c) for c in point)
