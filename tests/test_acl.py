@@ -103,7 +103,14 @@ def test_unknown_or_wrong_password_is_not_served(router):
             intruder.put("loader/crane/setpoints", b"intruder")
             time.sleep(0.3)
             intruder.close()
-        assert drain(inbox, 0.5) == []
+        # positive control in the same window: the real trajectory service's setpoints do arrive
+        trajectory = client(router, "trajectory")
+        try:
+            time.sleep(0.3)
+            trajectory.put("loader/crane/setpoints", b"from trajectory")
+            assert drain(inbox, 0.5) == [("loader/crane/setpoints", b"from trajectory")]
+        finally:
+            trajectory.close()
     finally:
         bridge.close()
 

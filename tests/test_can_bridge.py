@@ -284,5 +284,12 @@ def test_encoder_whose_scaling_disagrees_with_the_map_is_not_started(request, ze
             time.sleep(0.5)
             assert all("slew" not in m.name for m in Inbox(states).drain())  # never started, never reported
             assert devices.setpoints() is None  # the bridge commands nothing without every encoder
+            # positive control: a joint_states put in the same window does reach the inbox
+            procs.typed_pub(z, "joint_states")(codec.msgtype("sensor_msgs/msg/JointState")(
+                header=codec.header(0.0), name=["control"], position=np.zeros(1), velocity=np.zeros(0),
+                effort=np.zeros(0)))
+            seen = wait_for(lambda: next((m for m in Inbox(states).drain() if "control" in m.name), None),
+                            5.0, "the control joint_states")
+            assert list(seen.name) == ["control"]
     finally:
         z.close()
