@@ -71,12 +71,31 @@ def truth_positions(truth) -> list[tuple[tuple[float, float, float], float]]:
     return [((l.pose.position.x, l.pose.position.y, l.pose.position.z), float(l.yaw)) for l in truth.logs]
 
 
-def max_attempts_per_spot(grasps: list[tuple[float, float]], radius: float = 0.15) -> int:
-    """The most grasps aimed within `radius` of one another (a target attempted again)."""
+def max_attempts_per_target(grasps: list[tuple[float, float, bool]], radius: float = 0.15) -> int:
+    """The most grasps at one target: a grasp (x, y, loaded) and the failed ones aimed within
+    `radius` of it since the last load taken there (a load taken ends that target; the next
+    grasp at a stacked spot aims at another log)."""
     best = 0
-    for g in grasps:
-        best = max(best, sum(1 for h in grasps if math.dist(g, h) <= radius))
+    for i, (x, y, _) in enumerate(grasps):
+        tries = 1
+        for hx, hy, loaded in reversed(grasps[:i]):
+            if math.dist((x, y), (hx, hy)) <= radius:
+                if loaded:
+                    break
+                tries += 1
+        best = max(best, tries)
     return best
+
+
+def grasp_outcomes(events: list) -> list[tuple[float, float, bool]]:
+    """Each executed grasp (x, y) and whether its load was tallied, from the cycle events."""
+    grasps: list[list] = []
+    for e in events:
+        if e.to_state == "execute" and e.kind == "transition" and (m := GRASP_AT.search(e.reason)):
+            grasps.append([float(m.group(1)), float(m.group(2)), False])
+        elif e.to_state == "tally" and grasps:
+            grasps[-1][2] = True
+    return [tuple(g) for g in grasps]
 
 
 def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> str:
@@ -148,8 +167,6 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
         left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2), "reason": kind})
     failures["unload_refused_events"] = sum(1 for e in events if "unload refused" in e.reason)
     cycle_times = list(map(float, inventory.cycle_times)) if inventory else []
-    grasps = [(float(m.group(1)), float(m.group(2))) for e in events
-              if e.to_state == "execute" and e.kind == "transition" and (m := GRASP_AT.search(e.reason))]
     succeeded = int(inventory.grasps_succeeded) if inventory else 0
     counted = int(inventory.logs_loaded) if inventory else 0
     in_bunk_count = int(sum(bunk))
@@ -173,7 +190,7 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
         "finish_reason": finish_reason,
         "area_clear_with_reachable_left": finish_reason.startswith("area clear") and any(
             r and not b for b, r in zip(bunk, reach)),
-        "max_attempts_per_target": max_attempts_per_spot(grasps),
+        "max_attempts_per_target": max_attempts_per_target(grasp_outcomes(events)),
         "failures": failures,
         "left": left,
         "left_reported": [f"{l.pose.position.x:.1f}, {l.pose.position.y:.1f}: {why}"

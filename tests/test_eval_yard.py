@@ -7,7 +7,7 @@ import numpy as np
 
 from crane import description as desc
 from schemas import codec
-from sim.eval_yard import (FAILURE_KINDS, classify_left, max_attempts_per_spot, score, verdict,
+from sim.eval_yard import (FAILURE_KINDS, classify_left, grasp_outcomes, max_attempts_per_target, score, verdict,
                            verify_summary)
 from sim.scenes.yard import random_yard
 
@@ -39,8 +39,22 @@ def test_a_left_log_is_classified_by_where_it_lies_and_the_map():
 
 
 def test_attempts_per_target_and_the_verdicts():
-    assert max_attempts_per_spot([(4.0, 1.0), (4.05, 1.02), (5.0, 1.0), (4.0, 0.98)]) == 3
-    assert max_attempts_per_spot([]) == 0
+    missed = [(4.0, 1.0, False), (4.05, 1.02, False), (5.0, 1.0, True), (4.0, 0.98, False)]
+    assert max_attempts_per_target(missed) == 3
+    assert max_attempts_per_target([]) == 0
+    # a stacked spot: each load taken there ends a target, the next grasp aims at the log below
+    stacked = [(4.0, 1.0, True), (4.02, 1.0, False), (4.01, 1.01, True), (4.0, 1.0, True)]
+    assert max_attempts_per_target(stacked) == 2
+
+
+def test_grasp_outcomes_pair_each_grasp_with_its_tally():
+    ev = lambda to, reason, kind="transition": SimpleNamespace(to_state=to, kind=kind, reason=reason)
+    events = [ev("execute", "grasp at (4.00, 1.00, 0.20) yaw 0.1 quality 0.9"), ev("tally", "unloaded into the bunk"),
+              ev("execute", "grasp at (4.10, 1.00, 0.20) yaw 0.1 quality 0.9"),
+              ev("decide", "grasp missed: no log held (grapple_state)", "abort"),
+              ev("execute", "a grasp here failed before", "retry"),
+              ev("execute", "grasp at (-1.50, 2.00, 0.30) yaw 0.1 quality 0.9"), ev("tally", "unloaded into the bunk")]
+    assert grasp_outcomes(events) == [(4.0, 1.0, True), (4.1, 1.0, False), (-1.5, 2.0, True)]
     ev = SimpleNamespace(cycle=3, reason="2 log(s) held (grapple_state)")
     grapple = SimpleNamespace(log_count=3)
     assert verdict(ev, grapple) == {"cycle": 3, "counted": 2, "held_truth": 3}

@@ -233,6 +233,15 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
         zs.close()
 
 
+def test_a_release_far_out_rises_as_high_as_the_crane_reaches(planner):
+    # opened over a pile 6.9 m out after a miss: 3.4 m up is beyond reach there
+    far = planner.grasp(planner.home_joints, (3.3, -5.8, 0.15), -0.8)[-1].end
+    steps = planner.plan("release", far, return_slew=-1.0)
+    assert [s.phase for s in steps] == ["open", "return", "return"]
+    risen = planner.centre(steps[1].end)
+    assert planner.centre(far)[2] - 1e-6 <= risen[2] < desc.BUNK.bed_height + planner.settings.bunk_transfer_height_m
+
+
 def test_release_can_return_to_a_look_pose_instead_of_home(planner):
     lowered = planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0)[-1].end
     steps = planner.plan("release", lowered, return_slew=0.6)

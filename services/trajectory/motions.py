@@ -228,14 +228,18 @@ class MotionPlanner:
         ]
 
     def release(self, current, return_slew: float = math.nan) -> list[Step]:
-        """Open the tongs where they are (over the bunk, after an unload), rise clear of the
-        stakes and the load, and go home, or to the look pose at `return_slew` when finite."""
+        """Open the tongs where they are (over the bunk after an unload, or over the pile after a
+        miss), rise clear of the stakes and the load, and go home, or to the look pose at
+        `return_slew` when finite."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
         x, y, z = self.centre(current)
+        # up clear of the stakes and the load; opened over a pile after a miss, far out where the
+        # crane does not reach that high, as high as it does
         over_z = max(b.bed_height + s.bunk_transfer_height_m, z + s.drop_approach_m)
-        over = self.ik((x, y, over_z), grapple_yaw(dict(zip(JOINTS, current))), current[4], "over the bunk")
+        over = self.highest((x, y), over_z, z, grapple_yaw(dict(zip(JOINTS, current))), current[4],
+                            "rise after opening")
         return [
             Step("open", grapple=OPEN, wait_s=s.open_time_s),
             Step("return", self.timed([current] + self.vertical(current, over))),
