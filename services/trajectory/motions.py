@@ -83,7 +83,8 @@ class MotionPlanner:
         self.loaded = CollisionModel(loaded=True, **common)
         self.limits = Limits.from_tables(s.max_velocity, s.max_acceleration, s.max_jerk)
         self.loaded_limits = self.scaled_limits(s.loaded_limit_scale)
-        self.creep_limits = self.scaled_limits(s.loaded_limit_scale * s.creep_limit_scale)
+        self.lift_limits = self.scaled_limits(s.lift_limit_scale)
+        self.creep_limits = self.scaled_limits(s.lift_limit_scale * s.creep_limit_scale)
         self.home_joints = as_vector(s.home)
 
     def scaled_limits(self, k: float) -> Limits:
@@ -186,7 +187,8 @@ class MotionPlanner:
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
             *creep,
-            Step("lift", self.timed([crept] + self.vertical(crept, lifted), loaded=True), wait_s=s.carry_settle_s),
+            Step("lift", self.timed([crept] + self.vertical(crept, lifted), limits=self.lift_limits),
+                 wait_s=s.carry_settle_s),
         ]
 
     def open_for_grasp(self, approach: Step) -> list[Step]:

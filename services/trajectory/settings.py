@@ -69,6 +69,9 @@ class Settings:
     # pitched creeps out of the tongs with the time it is held. Bullet's friction anchors stopped
     # the creep but threw 27 logs of the same scenes tens of metres: not used.)
     loaded_limit_scale: float = 0.8
+    # The lift off the pile (and the creep before it, below) keeps the gentler scale: with the
+    # lift at 0.8 too, Table 4.4 fell from 58 to 54 of 60 (logs slipped out as they came free).
+    lift_limit_scale: float = 0.5
     # Tongs opened this far for a grasp, cm (0: fully, 146.2), timed open-loop at tong_speed_rad_s
     # (the CAN map has no tong encoder): enough for a 0.3 m log and the grasp's lateral error.
     grasp_opening_cm: float = 100.0
@@ -76,7 +79,7 @@ class Settings:
     # Tongs: time to close / open fully (open-loop), s.
     close_time_s: float = 2.5
     # After closing, the grasp centre first creeps up this far, with the tongs still closing,
-    # at creep_limit_scale of the loaded limits, m (0: lift at once). Tongs stopped half open on
+    # at creep_limit_scale of the lift's limits, m (0: lift at once). Tongs stopped half open on
     # the ground or a neighbouring log close under the target as the tips come free, where a
     # full-speed lift pulls them past it (the operator's float-up; no tong feedback needed).
     creep_m: float = 0.1
@@ -138,6 +141,8 @@ class Settings:
                              f"200 ms), got {self.control_rate_hz}")
         if not 0 < self.loaded_limit_scale <= 1:
             raise ValueError(f"loaded_limit_scale must be in (0, 1], got {self.loaded_limit_scale}")
+        if not 0 < self.lift_limit_scale <= 1:
+            raise ValueError(f"lift_limit_scale must be in (0, 1], got {self.lift_limit_scale}")
         if not 0 < self.lag_slow < self.lag_stop:
             raise ValueError(f"need 0 < lag_slow < lag_stop, got {self.lag_slow}, {self.lag_stop}")
         if not self.max_advance_s >= 1.0 / self.control_rate_hz:
