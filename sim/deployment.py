@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import signal
 import tomllib
 from pathlib import Path
 
@@ -114,3 +115,11 @@ def in_bunk(position) -> bool:
     x, y, z = position
     return (abs(x - b.centre[0]) <= 0.5 * b.length + 0.5 and abs(y - b.centre[1]) <= 0.5 * b.width
             and z >= b.bed_height - 0.05)
+
+
+def stop_on_sigterm() -> None:
+    """Turn SIGTERM into SystemExit, so that a harness stopped by `kill` leaves its `with Stack`
+    and stops the services it started (by default it died at once and left them all running)."""
+    def stop(signum, _frame):
+        raise SystemExit(128 + signum)
+    signal.signal(signal.SIGTERM, stop)

@@ -34,7 +34,8 @@ from crane import description as desc
 from runtime.launcher import Stack
 from schemas import codec, keys
 from sim.eval_loading import Listener
-from sim.deployment import in_bunk, merge, namespace_env, parse_overrides, run_config, verification_plan
+from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
+                            verification_plan)
 from sim.scenes import Scene, scene_to_json
 from sim.scenes.yard import random_yard, reachable
 from sim.yard_report import FAILURE_KINDS, print_progress, write_summary
@@ -274,6 +275,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
 
 
 def main(argv=None) -> int:
+    stop_on_sigterm()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--yards", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)

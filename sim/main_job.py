@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.deployment import ROOT, parse_overrides
+from sim.deployment import ROOT, parse_overrides, stop_on_sigterm
 from sim.eval_yard import run_yard
 from sim.scenes import Scene
 from sim.scenes.yard import random_yard
@@ -45,6 +45,7 @@ def job_scene(seed: int, max_logs: int | None) -> Scene:
 
 
 def main(argv=None) -> int:
+    stop_on_sigterm()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=int(time.time()) % 10000, help="yard seed (default: random)")
     ap.add_argument("--logs", type=int, default=None, help="at most this many logs (whole piles nearest the base)")

@@ -1,14 +1,19 @@
 """The yard benchmark's scoring: where a log was left and why, attempts per target, the verdicts."""
 from __future__ import annotations
 
+import os
+import signal
+import time
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from crane import description as desc
 from schemas import codec
 from sim.eval_yard import (FAILURE_KINDS, classify_left, grasp_outcomes, max_attempts_per_target, score, verdict,
                            verify_summary)
+from sim.deployment import stop_on_sigterm
 from sim.scenes.yard import random_yard
 
 T = codec.msgtype
@@ -86,8 +91,19 @@ def test_score_counts_the_bunk_and_the_reachable_logs_from_truth():
 
 
 def test_the_benchmark_refuses_no_yards_and_a_negative_seed():
-    import pytest
     from sim.eval_yard import main
     for argv in (["--yards", "0"], ["--first-seed", "-1"]):
         with pytest.raises(SystemExit, match="--yards must be >= 1 and --first-seed >= 0"):
             main(argv)
+
+
+def test_a_sigterm_becomes_systemexit_so_the_stack_is_stopped():
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        stop_on_sigterm()
+        with pytest.raises(SystemExit) as stopped:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)     # the handler runs at the next bytecode
+        assert stopped.value.code == 128 + signal.SIGTERM
+    finally:
+        signal.signal(signal.SIGTERM, before)
