@@ -249,10 +249,9 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 events.append(ev)
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
                     verdicts.append(verdict(ev, listener.get("sim_truth_grapple")))
-                elif ev.from_state == "recount" and ev.to_state == "release" and verdicts:
+                elif ev.from_state == "unload" and ev.to_state == "release" and verdicts:
                     truth_grapple = listener.get("sim_truth_grapple")   # what arrived over the bunk
-                    verdicts[-1].update(arrived_truth=int(truth_grapple.log_count) if truth_grapple else -1,
-                                        arrived=ev.reason)
+                    verdicts[-1]["arrived_truth"] = int(truth_grapple.log_count) if truth_grapple else -1
                 elif ev.to_state == "tally" and verdicts:   # what the load added to the bunk
                     verdicts[-1]["bunk_truth_after"] = bunk_count(listener.get("sim_truth_logs"))
                 line = f"{sim_time(listener):7.1f} s  cycle {ev.cycle:3d} {ev.kind:10s} {ev.from_state:>9s} -> {ev.to_state:<9s} {ev.reason}"

@@ -139,9 +139,9 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held, confidence=0.9):
+    def count(self, held):
         self.t += 1.0
-        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, confidence), self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
 
     def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
@@ -155,17 +155,15 @@ class Script:
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()
 
-    def load(self, target, held=1, arrived=None):
+    def load(self, target, held=1):
         """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, carry over
-        the bunk, count again (`arrived`, default `held`), release."""
+        the bunk, release."""
         self.cluster()
         self.lift_and_face(target)
         self.count(held)
         assert self.m.state == "unload", self.m.state
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
         self.finish_motion()                       # lowered over the bunk, still held
-        assert self.m.state == "recount", self.m.state
-        self.count(held if arrived is None else arrived, confidence=0.95)
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()                       # released
 
@@ -374,51 +372,6 @@ def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
 
 
-def test_a_different_count_over_the_bunk_is_a_check_event_not_a_change():
-    a, b = at_bearing(0.0), at_bearing(40.0)
-    s = Script(yard=[a, b], verify_frames=3)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
-    for _ in range(3):
-        s.count(2)
-    s.finish_motion()                               # over the bunk
-    for n, p in ((1, 0.97), (2, 0.5), (1, 0.95)):   # the unsure frame is outvoted
-        s.count(n, p)
-    assert s.m.state == "release" and s.m.held == 2
-    assert "1 log(s) over the bunk, 2 counted at the pile" in s.events("check")[-1].reason
-    s.finish_motion()
-    assert s.m.inventory.logs_loaded == 2
-
-
-def test_an_unsure_count_over_the_bunk_keeps_the_count_from_the_pile():
-    a = at_bearing(0.0)
-    s = Script(yard=[a], verify_frames=3)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
-    for _ in range(3):
-        s.count(2)
-    s.finish_motion()
-    for n, p in ((3, 0.6), (1, 0.95), (3, 0.7)):
-        s.count(n, p)
-    assert s.m.state == "release" and s.m.held == 2
-    assert "unsure (1 of 3 frames)" in s.events()[-1].reason and not s.events("check")
-
-
-def test_no_counting_frames_over_the_bunk_release_after_the_timeout():
-    a = at_bearing(0.0)
-    s = Script(yard=[a])
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
-    s.count(1)
-    s.finish_motion()
-    assert s.m.state == "recount"
-    s.advance(s.m.settings.timeouts_s["recount"] + 1.0)
-    assert s.m.state == "release" and s.m.held == 1
-
-
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
     s = Script(yard=pile)
@@ -545,6 +498,8 @@ def test_non_finite_grasp_is_retried():
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="timeouts_s lacks"):
         Settings(timeouts_s={"home": 1.0})
+    with pytest.raises(ValueError, match=r"min_grasp_quality must be in \[0, 1\], got 1.5"):
+        Settings(min_grasp_quality=1.5)
     with pytest.raises(ValueError):
         Settings(max_failed_cycles=0)
     with pytest.raises(ValueError, match="yard_radius_m"):

@@ -74,7 +74,7 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
         "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1,
                         "timeouts_s": {"home": 80.0, "look": 80.0, "perceive": 80.0, "cluster": 80.0, "render": 80.0,
                                        "grasp": 80.0, "execute": 120.0, "verify": 80.0, "unload": 120.0,
-                                       "recount": 80.0, "release": 120.0}},
+                                       "release": 120.0}},
         "rendering": {"render_on_target": False},
         **({"grasp": {"weights": weights}} if weights else {}),
     })

@@ -7,7 +7,7 @@ uint64 request_id
 # unload: carry the load over the bunk and lower it until the grasp centre is at grasp.position
 #   (base frame, m: over the bunk's bed between the stakes, not below the bed), the log along
 #   grasp.yaw (0 = along the bunk, base x); grasp.position all zeros: the bed's centre, along the
-#   bunk. The load stays held there (to be counted) until a release.
+#   bunk. The load stays held there until a release.
 # release: open the tongs where they are, rise, and return home, or to the look pose at
 #   return_slew when it is finite; grasp is not read.
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into

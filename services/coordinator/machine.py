@@ -3,7 +3,7 @@
 Load mode clears the yard from one persistent yard map (yard_map.py):
 
     scan: look -> perceive -> look -> perceive ...   (views that together cover the reachable area)
-    cycle: cluster -> render -> grasp -> execute -> verify -> unload -> recount -> release -> tally
+    cycle: cluster -> render -> grasp -> execute -> verify -> unload -> release -> tally
            then look again at the sector just grasped, and the next cycle from the map
 
 A target refused by the trajectory service (unreachable, in collision) or missed
@@ -31,7 +31,7 @@ from .settings import Settings
 from .yard_map import YardMap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
-                  "recount", "release")
+                  "release")
 IDLE_STATES = ("idle", "done", "stopped")
 MOTION_STATES = ("home", "look", "execute", "verify", "unload", "release")
 
@@ -121,7 +121,6 @@ class CycleMachine:
         self.held = 0
         self.miss = ""              # set while the tongs open after a miss: the reason
         self.counts: list[int] = []         # counting frames of the load, facing the camera
-        self.bunk_frames: list[tuple[int, float]] = []   # (count, confidence) over the bunk
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
@@ -164,8 +163,6 @@ class CycleMachine:
         elif s == "unload":
             drop = self._drop()
             self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
-        elif s == "recount":
-            self.bunk_frames, self.counting_from = [], now + self.settings.perceive_settle_s
         elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
@@ -481,10 +478,7 @@ class CycleMachine:
                 else:
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
-                if self.settings.verify_source == "grapple_state":
-                    self._go("recount", now, "load lowered over the bunk")
-                else:
-                    self._go("release", now, "load lowered over the bunk")
+                self._go("release", now, "load lowered over the bunk")
             else:
                 self._tally(now)
         return self._flush()
@@ -516,11 +510,6 @@ class CycleMachine:
 
     def on_grapple_state(self, msg, now: float) -> list:
         s = self.settings
-        if self.state == "recount" and stamp_of(msg) >= self.counting_from:
-            self.bunk_frames.append((int(msg.log_count), float(msg.count_confidence)))
-            if len(self.bunk_frames) >= s.verify_frames:
-                self._recounted(now)
-            return self._flush()
         trusted = s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
         if not trusted:
             return self._flush()
@@ -537,10 +526,7 @@ class CycleMachine:
         return self._flush()
 
     def tick(self, now: float) -> list:
-        if self.state == "recount" and now - self.entered > self.settings.timeouts_s["recount"]:
-            self._emit("timeout", "release", "no counting frames over the bunk")
-            self._recounted(now)
-        elif self.state in WAITING_STATES:
+        if self.state in WAITING_STATES:
             limit = self.settings.timeouts_s[self.state]
             if now - self.entered > limit:
                 self._emit("timeout", self.state, f"no answer within {limit:.0f} s")
@@ -556,8 +542,7 @@ class CycleMachine:
         counting = verify[self.settings.verify_source] + (motion if self.counting_from == math.inf else ())
         return {"home": motion, "look": motion, "perceive": ("perception",), "cluster": ("clustering",),
                 "render": ("rendering",), "grasp": ("grasp",), "execute": motion,
-                "verify": counting, "unload": motion, "recount": verify[self.settings.verify_source],
-                "release": motion}.get(self.state, ())
+                "verify": counting, "unload": motion, "release": motion}.get(self.state, ())
 
     def _logs_left_in_pile(self, log_array) -> int:
         c = self.target.centre
@@ -582,21 +567,6 @@ class CycleMachine:
             self._go("release", now, "no log counted: opening over the pile")
             return
         self._abort(now, f"grasp missed: no log held ({source})")
-
-    def _recounted(self, now: float) -> None:
-        """The count over the bunk is a second opinion, a `check` event when it differs: it does
-        not change the inventory. (Applied, a sure majority of its frames replaced the pile's
-        count, in yard runs it said 0 for loads that arrived, and its changes were wrong more
-        often than right; see the coordinator README.)"""
-        sure = [c for c, p in self.bunk_frames if p >= self.settings.recount_confidence]
-        if sure and 2 * len(sure) > len(self.bunk_frames):
-            arrived = median_count(sure)
-            if arrived != self.held:
-                self._emit("check", "recount", f"{arrived} log(s) over the bunk, {self.held} counted at the pile")
-            reason = f"{arrived} log(s) over the bunk"
-        else:
-            reason = f"count over the bunk unsure ({len(sure)} of {len(self.bunk_frames)} frames)"
-        self._go("release", now, reason)
 
     def _tally(self, now: float) -> None:
         inv = self.inventory

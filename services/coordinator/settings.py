@@ -8,7 +8,7 @@ from typing import Literal
 def _default_timeouts() -> dict[str, float]:
     # Service-clock seconds each step may wait before it is retried.
     return {"home": 60.0, "look": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
-            "execute": 90.0, "verify": 10.0, "unload": 120.0, "recount": 10.0, "release": 90.0}
+            "execute": 90.0, "verify": 10.0, "unload": 120.0, "release": 90.0}
 
 
 @dataclass(frozen=True)
@@ -41,10 +41,6 @@ class Settings:
     # Held-log count: the median of this many counting frames (after the lift, and again at the
     # count pose of the unload when the trajectory has one).
     verify_frames: int = 5
-    # Over the bunk, before the tongs open, the load is counted again (verify_frames frames) as a
-    # second opinion: a sure majority of frames (at least this confident) that differs from the
-    # count at the pile is a `check` event.
-    recount_confidence: float = 0.9
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory.
     count_top_class: int = 3
@@ -89,3 +85,5 @@ class Settings:
         if not 0 < lo < hi or self.sector_deg <= 0 or self.look_step_deg <= 0 or self.camera_range_m <= 0:
             raise ValueError(f"yard_radius_m must be 0 < inner < outer (got {self.yard_radius_m}); "
                              "sector_deg, look_step_deg and camera_range_m positive")
+        if not 0 <= self.min_grasp_quality <= 1:
+            raise ValueError(f"min_grasp_quality must be in [0, 1], got {self.min_grasp_quality}")

@@ -207,7 +207,7 @@ class MotionPlanner:
         """Transfer over the bunk and lower, the load still held: `point` is where the grasp
         centre stops for the tongs to open (base frame, m) with the log along `yaw`; None or all
         zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
-        load hangs there until a release, so that what arrived can be counted first."""
+        load hangs there until a release."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
@@ -226,7 +226,7 @@ class MotionPlanner:
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
-            Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True), wait_s=s.carry_settle_s),
+            Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
         ]
 
     def release(self, current, return_slew: float = math.nan) -> list[Step]:
