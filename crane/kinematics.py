@@ -165,12 +165,13 @@ def _margin(values: np.ndarray, joint: str) -> np.ndarray:
     return np.minimum(values - lo, hi - values) / (hi - lo)
 
 
-def solve_ik(point, yaw: float, rotator_hint: float = 0.0) -> IKSolution:
+def solve_ik(point, yaw: float, rotator_hint: float = 0.0, directed: bool = False) -> IKSolution:
     """Joints that put the rotator flange (frame 7) at `point` with grapple yaw `yaw`.
 
     `yaw` is the direction of the tong hinge axis (the log direction), taken modulo pi; of the
     two rotator angles that give it, the one with the shorter travel from `rotator_hint` inside the
-    rotator's range is chosen. Raises
+    rotator's range is chosen. `directed`: the hinge axis points along `yaw` itself (placing a
+    load held off its centre needs to know which way it hangs). Raises
     UnreachableError with the reason when no joint values inside Table 4.2 reach the point.
     """
     x, y, z = (float(c) for c in point)
@@ -203,7 +204,7 @@ def solve_ik(point, yaw: float, rotator_hint: float = 0.0) -> IKSolution:
     alternative = wrap_angle(rotator + math.pi)
     # The rotator turns within Table 4.2's [-pi, pi], it does not wrap: the nearer of the two is
     # the one with the shorter travel inside that range, not the shorter angle around the circle.
-    if abs(alternative - rotator_hint) < abs(rotator - rotator_hint):
+    if not directed and abs(alternative - rotator_hint) < abs(rotator - rotator_hint):
         rotator = alternative
     joints = {"slew": slew, "main_boom": float(theta2[best]), "outer_boom": float(theta3[best]),
               "telescope": float(d4[best]), "rotator": rotator}
@@ -215,7 +216,7 @@ GROUND_CLEARANCE = 0.01
 
 
 def solve_grasp_ik(point, yaw: float, rotator_hint: float = 0.0, ground_z: float = 0.0,
-                   clearance: float = GROUND_CLEARANCE) -> IKSolution:
+                   clearance: float = GROUND_CLEARANCE, directed: bool = False) -> IKSolution:
     """Joints that put the grapple's grasp centre on `point` (a point on a log's axis), tongs
     closing across `yaw`. Frame 7 is raised where needed so that the closing tongs sweep
     `clearance` above `ground_z` instead of digging in (for logs on the ground the grasp centre
@@ -223,4 +224,4 @@ def solve_grasp_ik(point, yaw: float, rotator_hint: float = 0.0, ground_z: float
     x, y, z = (float(c) for c in point)
     g = desc.GRAPPLE
     height = max(z + g.grasp_depth, ground_z + g.sweep_depth + clearance)
-    return solve_ik((x, y, height), yaw, rotator_hint)
+    return solve_ik((x, y, height), yaw, rotator_hint, directed)

@@ -521,3 +521,39 @@ def test_a_log_dropped_unannounced_is_found_by_the_last_sweep():
     s.looks_until("cluster")            # not "done": the sweep before "area clear" sees it
     (found,) = s.last_map().logs
     assert found.pose.position.x == pytest.approx(fell[0])
+    # ground seen empty before the load swung over it: the log fell from the load, counted with it
+    (fallen,) = [e for e in s.events("check") if "fell from the load of cycle 1" in e.reason]
+    assert s.m.inventory.logs_loaded == 0
+
+
+def test_a_log_found_away_from_the_loads_way_stays_on_the_inventory():
+    a = at_bearing(10.0)
+    for found, forget in ((at_bearing(60.0, 5.0), False), (at_bearing(-60.0, 5.0), True)):
+        s = Script(yard=[a])
+        s.scan()
+        if forget:                                   # its ground never seen before the load:
+            s.m.map.sectors.point_seen[:] = -np.inf  # a log first seen on the load's way is a find
+        s.load(a)
+        s.yard = [found]
+        s.looks_until("cluster")
+        assert len(s.last_map().logs) == 1
+        assert s.m.inventory.logs_loaded == 1 and not [e for e in s.events("check") if "fell" in e.reason]
+
+
+def test_a_log_held_off_its_centre_is_placed_by_its_centre():
+    target = at_bearing(0.0)                         # its axis along base x (yaw 0)
+    for rotator, way in ((np.pi / 2, 0.0), (-2.5, np.pi)):
+        s = Script(yard=[target])
+        s.scan()
+        s.aim((target[0] + 0.6, target[1]))          # grasped 0.6 m from the log's middle
+        s.m.on_slew(0.0, np.pi / 2)                  # the tongs' hinge axis along the log
+        s.finish_motion()
+        s.m.on_slew(0.0, rotator)                    # after the face: the rotator turned
+        s.finish_motion()
+        s.count(1)
+        unload = s.last_motion()
+        assert unload.action == "unload" and abs(unload.yaw - way) % (2 * np.pi) == pytest.approx(0.0, abs=1e-9)
+        centre = np.array(unload.point[:2]) + s.m.load_offset * np.array([np.cos(unload.yaw), np.sin(unload.yaw)])
+        assert s.m.load_offset == pytest.approx(-0.6, abs=1e-6)
+        assert centre == pytest.approx(desc.BUNK.centre, abs=1e-6)
+        assert [e for e in s.events("check") if "off its centre" in e.reason]

@@ -209,6 +209,15 @@ def test_unload_lowers_over_the_bunk_yaw_and_the_release_ends_home(planner):
     np.testing.assert_allclose(release[-1].end, planner.home_joints)
 
 
+def test_an_unload_points_the_hinge_axis_the_way_asked_not_modulo_pi(planner):
+    """The coordinator places a load held off its centre by which way the tongs point."""
+    lifted = planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end
+    b = desc.BUNK
+    for yaw in (0.0, math.pi, -math.pi / 2 + 0.3):
+        drop = planner.unload(lifted, (b.centre[0], b.centre[1], b.bed_height + 1.5), yaw)[-1].end
+        assert abs(math.remainder(grapple_yaw(joints(drop)) - yaw, 2 * math.pi)) < 1e-6, yaw
+
+
 @pytest.mark.parametrize("target, reason", [
     ((9.0, 0.0, 0.2), "beyond"),
     ((-3.0, -0.5, 0.2), "slew"),

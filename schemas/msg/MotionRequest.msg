@@ -5,9 +5,10 @@ uint64 request_id
 # grasp: take the log at grasp.position (base frame, m, on the logs' top surface), tongs closing
 #   across grasp.yaw.
 # unload: carry the load over the bunk and lower it until the grasp centre is at grasp.position
-#   (base frame, m: over the bunk's bed between the stakes, not below the bed), the log along
-#   grasp.yaw (0 = along the bunk, base x); grasp.position all zeros: the bed's centre, along the
-#   bunk. The load stays held there until a release.
+#   (base frame, m: over the bunk's bed between the stakes, not below the bed), the tong hinge
+#   axis pointing along grasp.yaw (directed, not modulo pi: 0 = along base x, pi = against it, so
+#   that a load held off its centre can be placed by it); grasp.position all zeros: the bed's
+#   centre, along the bunk. The load stays held there until a release.
 # release: open the tongs where they are, rise, and return home, or to the look pose at
 #   return_slew when it is finite; grasp is not read.
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into

@@ -24,11 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from crane import description as desc
+from crane.kinematics import grapple_yaw, wrap_angle
 from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import YardMap
+from .yard_map import YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -75,6 +77,18 @@ class MapUpdate:
 
 
 @dataclass
+class Carry:
+    """A tallied load, until every log it may have lost on the way is accounted for: a log that
+    appears later in ground seen empty before, along its way from the pile to the bunk or beside
+    the bunk, fell from it (and was counted with it)."""
+    cycle: int
+    start: tuple[float, float]    # where it was grasped, base frame
+    end: tuple[float, float]      # where it was dropped
+    counted: int                  # logs counted in it, not yet found fallen
+    tallied_at: float
+
+
+@dataclass
 class Inventory:
     cycles: int = 0
     grasps_attempted: int = 0
@@ -85,6 +99,18 @@ class Inventory:
 
 def stamp_of(msg) -> float:
     return codec.seconds(msg.header.stamp)
+
+
+def _polar_gap(xy, start, end, samples: int = 40) -> float:
+    """Distance from `xy` to the way a load swings from `start` to `end` about the slew axis
+    (radius and bearing changing together), m."""
+    axis = desc.DH_TABLE[0].a
+    r0, r1 = (math.hypot(p[0] - axis, p[1]) for p in (start, end))
+    b0, b1 = (math.atan2(p[1], p[0] - axis) for p in (start, end))
+    t = np.linspace(0.0, 1.0, samples)
+    r, b = r0 + (r1 - r0) * t, b0 + (b1 - b0) * t
+    way = np.column_stack([axis + r * np.cos(b), r * np.sin(b)])
+    return float(np.min(np.linalg.norm(way - np.asarray(xy, float)[:2], axis=1)))
 
 
 def median_count(counts: list[int]) -> int:
@@ -108,6 +134,10 @@ class CycleMachine:
         self.request_id = first_request_id - 1
         self.paused_state = ""
         self.slew = 0.0             # measured slew (joint_states), for the view a frame was taken from
+        self.rotator = 0.0          # measured rotator: which way the tongs' hinge axis points
+        self.load_offset = 0.0      # the held log's centre from the grasp centre along the hinge axis, m
+        self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
+        self.dropped_at = (0.0, 0.0)        # where the last unload was sent
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
@@ -161,8 +191,9 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            drop = self._drop()
-            self._out.append(MotionCommand(self._next_id(), "unload", point=drop.point, yaw=drop.yaw))
+            point, yaw = self._placed(self._drop())
+            self.dropped_at = (point[0], point[1])
+            self._out.append(MotionCommand(self._next_id(), "unload", point=point, yaw=yaw))
         elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
             back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
@@ -286,12 +317,48 @@ class CycleMachine:
                      + (f"; {len(left)} logs left: " + "; ".join(left) if left else ""))
 
     def _observe(self, msg, now: float) -> None:
+        first_new, seen_before = self.map.next_id, self.map.sectors.point_seen.copy()
         notes = self.map.observe(msg, self.slew, now)
         if notes:
             self._emit("transition", self.state, "map: " + "; ".join(notes[:6])
                        + (f" (+{len(notes) - 6} more)" if len(notes) > 6 else ""))
         self._check_last_load()
+        self._find_fallen([e for e in self.map.entries.values() if e.id >= first_new], seen_before)
         self._publish_map(now)
+
+    def _find_fallen(self, new_entries, seen_before: np.ndarray) -> None:
+        """New logs that fell from a tallied load come off the inventory (they were counted with
+        it; picked up again, they are counted again)."""
+        for e in new_entries:
+            carry = self._fallen_from(e.xy, seen_before)
+            if carry is not None:
+                carry.counted -= 1
+                self._correct(-1, f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f}) fell from the load "
+                                  f"of cycle {carry.cycle}")
+        self.carries = [c for c in self.carries if c.counted > 0]
+
+    def _fallen_from(self, xy, seen_before: np.ndarray) -> Carry | None:
+        """The latest load that a new log at `xy` fell from: ground seen empty before that load
+        went over it and not since, on its way from the pile (clear of the pile, whose own logs
+        roll when grasped) to the bunk, or beside the bunk; None: a log found, not lost."""
+        s = self.settings
+        b = desc.BUNK
+        xy = np.asarray(xy, float)
+        beside_bunk = bool(np.all(np.abs(xy - np.asarray(b.centre)) <= np.array(
+            [0.5 * b.length, 0.5 * b.width]) + s.fallen_bunk_margin_m))
+        pts = self.map.points[:, :2]
+        gap = np.linalg.norm(pts - xy, axis=1)
+        nearest = int(np.argmin(gap)) if len(gap) else -1
+        last_seen = float(seen_before[nearest]) if nearest >= 0 and gap[nearest] <= 0.5 else math.nan
+        for carry in reversed(self.carries):
+            if float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m:
+                continue
+            seen_empty = math.isfinite(last_seen) and last_seen < carry.tallied_at
+            if beside_bunk and (seen_empty or math.isnan(last_seen)):
+                return carry          # off the bunk (no area right beside it: only loads go there)
+            if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:
+                return carry
+        return None
 
     def _check_last_load(self) -> None:
         """Perception's second opinion of the last load: logs of its pile gone from the map."""
@@ -338,6 +405,36 @@ class CycleMachine:
             image_angle=grasp.image_angle, image_length=grasp.image_length,
             cluster_id=grasp.cluster_id, request_id=grasp.request_id)
 
+    def _held_offset(self) -> float:
+        """How far along the tongs' hinge axis the centre of the log aimed at lies from the grasp
+        centre (its mapped centroid; 0 when the tongs did not close across it)."""
+        entry = self._target_entry()
+        if entry is None:
+            return 0.0
+        hinge = grapple_yaw({"slew": self.slew, "rotator": self.rotator})
+        if yaw_gap(entry.log.yaw, hinge) > self.settings.load_axis_tolerance_rad:
+            return 0.0
+        along = entry.xy - np.array([self.grasp.position.x, self.grasp.position.y])
+        half = 0.5 * entry.log.length
+        return float(np.clip(along @ np.array([math.cos(hinge), math.sin(hinge)]), -half, half))
+
+    def _placed(self, drop) -> tuple[tuple[float, float, float], float]:
+        """The drop point and directed hinge yaw that put the held log's centre, not the grasp
+        centre, where `drop` plans the load: of the two ways along the bunk, the one the rotator
+        turns less to. A log held off its centre would otherwise lie on one bolster and tip off."""
+        b = desc.BUNK
+        bearing = math.atan2(drop.point[1], drop.point[0] - desc.DH_TABLE[0].a)
+        ways = (wrap_angle(drop.yaw), wrap_angle(drop.yaw + math.pi))
+        yaw = min(ways, key=lambda w: abs(wrap_angle(bearing + math.pi / 2 - w) - self.rotator))
+        limit = 0.5 * b.length - self.settings.drop_end_margin_m
+        x = drop.point[0] - self.load_offset * math.cos(yaw)
+        y = drop.point[1] - self.load_offset * math.sin(yaw)
+        x = float(np.clip(x, b.centre[0] - limit, b.centre[0] + limit))
+        if abs(self.load_offset) >= 0.05:
+            self._emit("check", self.state, f"log held {self.load_offset:+.2f} m off its centre: dropped at "
+                                            f"x {x:.2f} instead of {drop.point[0]:.2f}")
+        return (x, y, drop.point[2]), yaw
+
     def _drop(self):
         s = self.settings
         diameters = [log.diameter for log in self.target.logs] if self.target is not None else []
@@ -382,8 +479,10 @@ class CycleMachine:
         return self._flush()
 
     # --- inputs --------------------------------------------------------------------------------
-    def on_slew(self, slew: float) -> None:
+    def on_slew(self, slew: float, rotator: float | None = None) -> None:
         self.slew = float(slew)
+        if rotator is not None:
+            self.rotator = float(rotator)
 
     def on_logs(self, msg, now: float) -> list:
         fresh = stamp_of(msg) >= self.entered + self.settings.perceive_settle_s
@@ -476,6 +575,7 @@ class CycleMachine:
                 if self.settings.mode == "pick":
                     self._finish(now, "picked: grasp executed and load lifted")
                 else:
+                    self.load_offset = self._held_offset()
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
                 self._go("release", now, "load lowered over the bunk")
@@ -585,6 +685,8 @@ class CycleMachine:
         pile = [log.id for log in self.target.logs]
         self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
         self.last_load = (pile, self.held)
+        self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
+                                  self.dropped_at, self.held, now))
         self.revisit = (self.grasp.position.x, self.grasp.position.y)
         self._emit("transition", "decide", f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
         self._decide(now)

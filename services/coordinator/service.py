@@ -127,8 +127,10 @@ def main(argv=None):
 
     def on_joint_states(msg) -> None:
         if "slew" in msg.name and len(msg.position) == len(msg.name):
+            names = list(msg.name)
+            rotator = float(msg.position[names.index("rotator")]) if "rotator" in names else None
             with lock:
-                machine.on_slew(float(msg.position[list(msg.name).index("slew")]))
+                machine.on_slew(float(msg.position[names.index("slew")]), rotator)
 
     svc.subscribe("joint_states", on_joint_states, latest=True)
     token_expr = keys.lookup("alive").format(service="*")

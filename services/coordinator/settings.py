@@ -1,6 +1,7 @@
 """[coordinator] settings."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -65,6 +66,18 @@ class Settings:
     # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
     # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
     bunk_drop_clearance_m: float = 0.85
+    # A load is placed by the centre of the log aimed at (its mapped centroid, when the tongs
+    # closed within this angle of its axis), not by the grasp centre, and no nearer than this to
+    # the bed's ends, m.
+    load_axis_tolerance_rad: float = 0.35
+    drop_end_margin_m: float = 0.3
+    # A log that appears after a load in ground seen empty before the load went over it counts as
+    # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
+    # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
+    # pile's own logs roll when grasped), or within fallen_bunk_margin_m of the bunk, m.
+    fallen_corridor_m: float = 1.2
+    fallen_pile_clearance_m: float = 2.0
+    fallen_bunk_margin_m: float = 1.5
     # Assumed log diameter for the bunk's fill when the map has none, m.
     bunk_log_diameter_m: float = 0.22
     # Inventory kept across restarts of the coordinator ("" = not kept).
@@ -85,5 +98,10 @@ class Settings:
         if not 0 < lo < hi or self.sector_deg <= 0 or self.look_step_deg <= 0 or self.camera_range_m <= 0:
             raise ValueError(f"yard_radius_m must be 0 < inner < outer (got {self.yard_radius_m}); "
                              "sector_deg, look_step_deg and camera_range_m positive")
+        if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
+            raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
+                             f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
+        if min(self.fallen_corridor_m, self.fallen_pile_clearance_m, self.fallen_bunk_margin_m) < 0:
+            raise ValueError("fallen_corridor_m, fallen_pile_clearance_m and fallen_bunk_margin_m must be >= 0")
         if not 0 <= self.min_grasp_quality <= 1:
             raise ValueError(f"min_grasp_quality must be in [0, 1], got {self.min_grasp_quality}")

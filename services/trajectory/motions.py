@@ -98,9 +98,11 @@ class MotionPlanner:
         """Grasp centre (where a held log's axis sits) for actuated joints q, grapple plumb."""
         return self.crane.grapple_centre(dict(zip(JOINTS, map(float, q))))
 
-    def ik(self, point, yaw: float, rotator_hint: float, what: str, clearance: float = GROUND_CLEARANCE) -> np.ndarray:
+    def ik(self, point, yaw: float, rotator_hint: float, what: str, clearance: float = GROUND_CLEARANCE,
+           directed: bool = False) -> np.ndarray:
         try:
-            return as_vector(solve_grasp_ik(point, yaw, rotator_hint, clearance=clearance).actuated())
+            return as_vector(solve_grasp_ik(point, yaw, rotator_hint, clearance=clearance,
+                                            directed=directed).actuated())
         except UnreachableError as exc:
             p = ", ".join(f"{c:.2f}" for c in point)
             raise RefusedError(f"{what} ({p}) unreachable: {exc}") from None
@@ -205,7 +207,8 @@ class MotionPlanner:
 
     def unload(self, current, point=None, yaw: float = 0.0) -> list[Step]:
         """Transfer over the bunk and lower, the load still held: `point` is where the grasp
-        centre stops for the tongs to open (base frame, m) with the log along `yaw`; None or all
+        centre stops for the tongs to open (base frame, m) with the tong hinge axis pointing along
+        `yaw` (directed, not modulo pi); None or all
         zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
         load hangs there until a release."""
         s = self.settings
@@ -222,8 +225,9 @@ class MotionPlanner:
                 raise RefusedError(problem)
             # high enough for the load to pass above the stakes and the logs already loaded
             over_z = max(over_z, z + s.drop_approach_m)
-        over = self.ik((x, y, over_z), yaw, current[4], "over the bunk")
-        drop = self.ik((x, y, z), yaw, over[4], "bunk drop point")
+        # the hinge axis points along yaw itself: the coordinator places a load held off its centre
+        over = self.ik((x, y, over_z), yaw, current[4], "over the bunk", directed=True)
+        drop = self.ik((x, y, z), yaw, over[4], "bunk drop point", directed=True)
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
             Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
