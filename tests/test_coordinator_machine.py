@@ -543,7 +543,7 @@ def test_a_log_found_away_from_the_loads_way_stays_on_the_inventory():
 def test_a_log_held_off_its_centre_is_placed_by_its_centre():
     target = at_bearing(0.0)                         # its axis along base x (yaw 0)
     for rotator, way in ((np.pi / 2, 0.0), (-2.5, np.pi)):
-        s = Script(yard=[target])
+        s = Script(yard=[target], balance_grasps=False)
         s.scan()
         s.aim((target[0] + 0.6, target[1]))          # grasped 0.6 m from the log's middle
         s.m.on_slew(0.0, np.pi / 2)                  # the tongs' hinge axis along the log
@@ -557,3 +557,55 @@ def test_a_log_held_off_its_centre_is_placed_by_its_centre():
         assert s.m.load_offset == pytest.approx(-0.6, abs=1e-6)
         assert centre == pytest.approx(desc.BUNK.centre, abs=1e-6)
         assert [e for e in s.events("check") if "off its centre" in e.reason]
+
+
+def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_first():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    s.lift_and_face(target)
+    s.count(2)
+    assert s.m.state == "unload" and s.m.inventory.held_pending == 2
+    kept = dataclasses.replace(s.m.inventory)             # what the state file holds at the kill
+    s.m, s.out = CycleMachine(s.m.settings, kept), []
+    s.feed(s.m.start(s.t))
+    assert s.m.state == "unload" and s.last_motion().action == "unload"
+    s.finish_motion()
+    assert s.last_motion().action == "release"
+    s.finish_motion()
+    assert s.m.inventory.logs_loaded == 2 and s.m.inventory.held_pending == 0
+    assert s.m.state == "look"                            # then the scan
+
+
+def test_a_coordinator_restarted_during_a_grasp_opens_the_tongs_before_scanning():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.aim(target)                                         # executing: the tongs may close on a log
+    assert s.m.inventory.grasping
+    s.m, s.out = CycleMachine(s.m.settings, dataclasses.replace(s.m.inventory)), []
+    s.feed(s.m.start(s.t))
+    assert s.m.state == "release" and s.last_motion().action == "release"
+    s.finish_motion()
+    assert s.m.state == "look" and s.m.inventory.logs_loaded == 0 and not s.m.inventory.grasping
+
+
+def test_a_grasp_off_the_log_middle_slides_to_it_unless_another_log_lies_over_it():
+    target = at_bearing(0.0)                         # along base x, 2.5 m long
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    s.render_and_grasp(x=target[0] + 0.8, y=target[1], yaw=0.0)
+    grasp = s.last_motion().grasp
+    assert (grasp.position.x, grasp.position.y) == pytest.approx(target, abs=1e-6)
+    assert [e for e in s.events("check") if "slid 0.80 m" in e.reason]
+    # a second log lying across the first one's middle, higher: the grasp slides only part way
+    cross = (target[0], target[1], 0.4)
+    s = Script(yard=[target, cross])
+    s.scan()
+    s.m.map.entries[2].log.yaw = np.pi / 2
+    s.cluster()
+    s.render_and_grasp(x=target[0] + 0.8, y=target[1], yaw=0.0)
+    grasp = s.last_motion().grasp
+    assert target[0] + 0.3 < grasp.position.x < target[0] + 0.8

@@ -95,6 +95,10 @@ class Inventory:
     grasps_succeeded: int = 0
     logs_loaded: int = 0
     cycle_times: list[float] = field(default_factory=list)
+    # Logs counted in the tongs and not yet tallied (kept so that a restarted coordinator unloads
+    # them), and whether a grasp was under way (the tongs may hold an uncounted log).
+    held_pending: int = 0
+    grasping: bool = False
 
 
 def stamp_of(msg) -> float:
@@ -113,6 +117,15 @@ def _polar_gap(xy, start, end, samples: int = 40) -> float:
     return float(np.min(np.linalg.norm(way - np.asarray(xy, float)[:2], axis=1)))
 
 
+def _segment_gap(xy, entry) -> float:
+    """Horizontal distance from `xy` to a mapped log's axis, m."""
+    u = np.array([math.cos(entry.log.yaw), math.sin(entry.log.yaw)])
+    half = 0.5 * entry.log.length
+    d = np.asarray(xy, float) - entry.xy
+    t = float(np.clip(d @ u, -half, half))
+    return float(np.linalg.norm(d - t * u))
+
+
 def median_count(counts: list[int]) -> int:
     """The held count from several frames: the median, rounded down (a vote between two)."""
     return int(math.floor(float(np.median(counts)))) if counts else 0
@@ -123,6 +136,8 @@ class CycleMachine:
                  yard_map: YardMap | None = None):
         self.settings = settings
         self.inventory = inventory or Inventory()
+        # an inventory kept across a restart: whatever the tongs hold is dealt with first
+        self.resumed = inventory is not None
         self.map = yard_map or YardMap.from_settings(settings)
         self.state = "idle"
         self.cycle = self.inventory.cycles
@@ -188,6 +203,7 @@ class CycleMachine:
         elif s == "execute":
             if self.attempt == 0:
                 self.inventory.grasps_attempted += 1
+                self.inventory.grasping = self.settings.mode == "load"
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
@@ -196,8 +212,9 @@ class CycleMachine:
             self._out.append(MotionCommand(self._next_id(), "unload", point=point, yaw=yaw))
         elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
-            back = self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
-                                            self.slew)
+            back = (self.map.look_for_sector(self.map.sectors.of((self.grasp.position.x, self.grasp.position.y)),
+                                             self.slew) if self.grasp is not None
+                    else self.looks[0] if self.looks else math.nan)
             self._out.append(MotionCommand(self._next_id(), "release", return_slew=back))
         elif s == "verify":
             self.counts, self.counting_from = [], math.inf
@@ -228,6 +245,10 @@ class CycleMachine:
 
     def _abort(self, now: float, reason: str) -> None:
         """End this cycle unsuccessfully: decide afresh from the map, or finish."""
+        inv = self.inventory
+        if inv.held_pending or inv.grasping:
+            inv.held_pending, inv.grasping = 0, False
+            self._out.append(inv)
         self.failed_cycles += 1
         if self.failed_cycles >= self.settings.max_failed_cycles:
             self._emit("abort", "done", reason)
@@ -388,6 +409,36 @@ class CycleMachine:
         pool = [e for e in self.map.targets() if e.id in ids]
         return self.map.nearest((self.grasp.position.x, self.grasp.position.y), pool)
 
+    def _slid_to_balance(self, grasp, entry):
+        """The grasp moved along its tongs' axis towards the middle of the log it closes on, as
+        far (all, 3/4, 1/2 or 1/4 of the way) as no other mapped log lies over the log there; None:
+        already near the middle, not along the log, or no room. A log held off its middle hangs
+        pitched (40 deg at 0.5 m in the plant), creeps out of the tongs and tips off the bolsters."""
+        s = self.settings
+        if yaw_gap(entry.log.yaw, grasp.yaw) > s.load_axis_tolerance_rad:
+            return None
+        u = np.array([math.cos(grasp.yaw), math.sin(grasp.yaw)])
+        g = np.array([grasp.position.x, grasp.position.y])
+        along = float((entry.xy - g) @ u)
+        if abs(along) < s.balance_slide_min_m:
+            return None
+        top = float(entry.point[2] + 0.5 * entry.log.diameter)
+        others = [e for e in self.map.targets() if e.id != entry.id and e.point[2] > entry.point[2]]
+        for share in (1.0, 0.75, 0.5, 0.25):
+            xy = g + share * along * u
+            if abs(share * along) < s.balance_slide_min_m:
+                break
+            if not any(_segment_gap(xy, e) < 0.5 * (entry.log.diameter + e.log.diameter) + s.balance_clearance_m
+                       for e in others):
+                z = grasp.position.z + share * (top - grasp.position.z)
+                return codec.msgtype("loader_msgs/msg/Grasp")(
+                    header=grasp.header, position=codec.msgtype("geometry_msgs/msg/Point")(
+                        x=float(xy[0]), y=float(xy[1]), z=float(z)),
+                    yaw=float(grasp.yaw), quality=float(grasp.quality), image_x=grasp.image_x,
+                    image_y=grasp.image_y, image_angle=grasp.image_angle, image_length=grasp.image_length,
+                    cluster_id=grasp.cluster_id, request_id=grasp.request_id)
+        return None
+
     def _grasp_from_map(self, grasp):
         """A grasp across the middle of the top mapped log of the target near `grasp` (on its top
         surface, the tongs closing across its axis)."""
@@ -455,7 +506,18 @@ class CycleMachine:
             else:
                 self.looks = self.map.scan_plan(self.slew)
                 self._emit("transition", "decide", f"scanning the yard from {len(self.looks)} views")
-                self._decide(now)
+                resumed, self.resumed = self.resumed, False
+                inv = self.inventory
+                if resumed and inv.held_pending > 0:
+                    self._new_cycle(now)
+                    self.held = inv.held_pending
+                    self._go("unload", now, f"restarted holding {self.held} counted log(s): unloading them")
+                elif resumed and inv.grasping:
+                    self._new_cycle(now)
+                    self.miss = "restarted during a grasp: tongs opened where they were"
+                    self._go("release", now, "restarted during a grasp: opening the tongs first")
+                else:
+                    self._decide(now)
         return self._flush()
 
     def stop(self, now: float, reason: str = "stopped by operator") -> list:
@@ -552,6 +614,13 @@ class CycleMachine:
                     msg = self.grasp
                     p = msg.position
                     self._emit("retry", "execute", f"{why}: across the mapped log's middle instead")
+                elif entry is not None and self.settings.balance_grasps:
+                    slid = self._slid_to_balance(msg, entry)
+                    if slid is not None:
+                        self.asked, self.grasp = msg, slid
+                        self._emit("check", "grasp", f"grasp slid {math.dist((p.x, p.y), (slid.position.x, slid.position.y)):.2f} m "
+                                                     f"along log {entry.id} towards its middle")
+                        msg, p = slid, slid.position
                 self._go("execute", now, f"grasp at ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) yaw "
                                          f"{msg.yaw:.2f} quality {msg.quality:.2f}")
         return self._flush()
@@ -658,6 +727,9 @@ class CycleMachine:
                 self._emit("transition", "done", f"{held} log(s) held, no room for them")
                 self._finish(now, f"bunk full: {self.inventory.logs_loaded} logs loaded")
                 return
+            if self.settings.mode == "load":
+                self.inventory.held_pending, self.inventory.grasping = held, False
+                self._out.append(self.inventory)
             self._go("unload", now, f"{held} log(s) held ({source})")
             return
         if self.settings.mode == "load" and source == "grapple_state":
@@ -672,21 +744,26 @@ class CycleMachine:
         inv = self.inventory
         if self.miss:
             reason, self.miss = self.miss, ""
+            if inv.grasping:
+                inv.grasping = False
+                self._out.append(inv)
             self._abort(now, reason)
             return
         self._emit("transition", "tally", "unloaded into the bunk")
         inv.cycles += 1
         inv.grasps_succeeded += 1
         inv.logs_loaded += self.held
-        inv.cycle_times.append(now - self.cycle_start)
+        inv.held_pending, inv.grasping = 0, False
+        inv.cycle_times.append(now - (self.cycle_start if self.cycle_start is not None else now))
         self.failed_cycles = 0
         self._out.append(inv)
         self.cycle_start = None
-        pile = [log.id for log in self.target.logs]
-        self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
-        self.last_load = (pile, self.held)
-        self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
-                                  self.dropped_at, self.held, now))
-        self.revisit = (self.grasp.position.x, self.grasp.position.y)
+        if self.grasp is not None:     # None: a load a restarted coordinator found in the tongs
+            pile = [log.id for log in self.target.logs]
+            self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
+            self.last_load = (pile, self.held)
+            self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
+                                      self.dropped_at, self.held, now))
+            self.revisit = (self.grasp.position.x, self.grasp.position.y)
         self._emit("transition", "decide", f"{self.held} log(s) loaded, {inv.logs_loaded} in the bunk")
         self._decide(now)

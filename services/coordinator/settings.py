@@ -66,6 +66,12 @@ class Settings:
     # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
     # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
     bunk_drop_clearance_m: float = 0.85
+    # Load mode: a grasp is slid along the log it closes on towards the log's middle (where it
+    # hangs level) when it lies farther than balance_slide_min_m from it, as far as no other mapped
+    # log lies over the log (within balance_clearance_m of touching it), m.
+    balance_grasps: bool = True
+    balance_slide_min_m: float = 0.15
+    balance_clearance_m: float = 0.15
     # A load is placed by the centre of the log aimed at (its mapped centroid, when the tongs
     # closed within this angle of its axis), not by the grasp centre, and no nearer than this to
     # the bed's ends, m.
