@@ -129,6 +129,34 @@ def verdict(ev, truth_grapple) -> dict:
             "held_truth": int(truth_grapple.log_count) if truth_grapple is not None else -1}
 
 
+GRASP_AT = re.compile(r"grasp at \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) yaw ([-\d.]+)")
+
+
+def aimed_truth(reason: str, truth) -> dict:
+    """The true log nearest a grasp the coordinator sent (for a miss: what it was aimed at):
+    its diameter, how far its axis lies from the grasp point, the yaw between them, its pitch, and
+    how many logs lie over it there."""
+    m = GRASP_AT.search(reason)
+    if m is None or not truth or not truth.logs:
+        return {}
+    x, y, z, yaw = map(float, m.groups())
+    rows = []
+    for log in truth.logs:
+        p = log.pose.position
+        u = np.array([math.cos(log.yaw) * math.cos(log.pitch), math.sin(log.yaw) * math.cos(log.pitch)])
+        d = np.array([x - p.x, y - p.y])
+        along = float(d @ u) / max(float(u @ u), 1e-9)
+        lateral = float(np.linalg.norm(d - along * u))
+        rows.append((lateral, along, log))
+    lateral, along, log = min(rows, key=lambda r: r[0] + 0.1 * abs(r[1]))
+    over = sum(1 for lat, _, other in rows if other is not log and lat < 0.5 * (log.diameter + other.diameter)
+               and other.pose.position.z > log.pose.position.z)
+    gap = abs((yaw - log.yaw + math.pi / 2) % math.pi - math.pi / 2)
+    return {"diameter": round(log.diameter, 3), "lateral_m": round(lateral, 3), "along_m": round(along, 2),
+            "yaw_gap_deg": round(math.degrees(gap), 1), "pitch_deg": round(math.degrees(log.pitch), 1),
+            "centroid_z": round(log.pose.position.z, 3), "grasp_z": z, "logs_over": over}
+
+
 def bunk_count(truth) -> int:
     return sum(in_bunk(p) for p, _ in truth_positions(truth)) if truth else -1
 
@@ -228,6 +256,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
     started = time.monotonic()
     events: list = []
     verdicts: list = []
+    aimed: dict = {}
     finish = None
     kills: list = []
     if not record:   # the benchmark's yards need no MCAP (0.2-0.3 GB and a third of a core each)
@@ -247,8 +276,10 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 except queue.Empty:
                     continue
                 events.append(ev)
+                if ev.from_state == "grasp" and ev.to_state == "execute" and ev.kind == "transition":
+                    aimed = aimed_truth(ev.reason, listener.get("sim_truth_logs"))
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
-                    verdicts.append(verdict(ev, listener.get("sim_truth_grapple")))
+                    verdicts.append({**verdict(ev, listener.get("sim_truth_grapple")), "aimed": aimed})
                 elif ev.from_state == "unload" and ev.to_state == "release" and verdicts:
                     truth_grapple = listener.get("sim_truth_grapple")   # what arrived over the bunk
                     verdicts[-1]["arrived_truth"] = int(truth_grapple.log_count) if truth_grapple else -1

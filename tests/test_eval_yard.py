@@ -11,7 +11,7 @@ import pytest
 
 from crane import description as desc
 from schemas import codec
-from sim.eval_yard import (FAILURE_KINDS, classify_left, grasp_outcomes, max_attempts_per_target, score, verdict,
+from sim.eval_yard import (FAILURE_KINDS, aimed_truth, classify_left, grasp_outcomes, max_attempts_per_target, score, verdict,
                            verify_summary)
 from sim.deployment import stop_on_sigterm
 from sim.scenes.yard import random_yard
@@ -107,3 +107,18 @@ def test_a_sigterm_becomes_systemexit_so_the_stack_is_stopped():
         assert stopped.value.code == 128 + signal.SIGTERM
     finally:
         signal.signal(signal.SIGTERM, before)
+
+
+def test_a_grasp_is_matched_to_the_true_log_it_aimed_at():
+    def truth_log(x, y, z, yaw, d):
+        return codec.msgtype("loader_msgs/msg/Log")(
+            id=0, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0, yaw=yaw,
+            length=2.6, diameter=d, confidence=1.0, visible_fraction=1.0)
+    truth = codec.msgtype("loader_msgs/msg/LogArray")(
+        header=codec.header(0.0, "base"),
+        logs=[truth_log(4.0, 0.5, 0.06, 0.0, 0.11), truth_log(4.0, 0.5, 0.3, 1.5, 0.25), truth_log(6, 1, 0.1, 0, 0.2)])
+    aimed = aimed_truth("grasp at (4.10, 0.52, 0.12) yaw 0.20 quality 0.64", truth)
+    assert aimed["diameter"] == 0.11 and aimed["lateral_m"] == pytest.approx(0.02, abs=1e-3)
+    assert aimed["along_m"] == pytest.approx(0.1, abs=0.01) and aimed["yaw_gap_deg"] == pytest.approx(11.5, abs=0.1)
+    assert aimed["logs_over"] == 1
+    assert aimed_truth("grasp missed", truth) == {}
