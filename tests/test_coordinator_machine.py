@@ -269,6 +269,7 @@ def test_a_twice_missed_target_is_left_and_never_tried_a_third_time():
         s.looks_until("cluster" if _ == 0 else "done")
     assert [e.reason for e in s.events("abort")] == ["grasp missed: no log held (grapple_state)"] * 2
     assert "missed 2 times" in s.m.finish_reason
+    assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) within reach left")
     assert len([m for m in s.motions() if m.action == "grasp"]) == 2
     assert s.m.inventory.grasps_succeeded == 0 and s.m.inventory.grasps_attempted == 2
 

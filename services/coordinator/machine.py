@@ -30,7 +30,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import YardMap, yaw_gap
+from .yard_map import REACH_REASONS, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -334,8 +334,13 @@ class CycleMachine:
             return
         self._publish_map(now)
         left = m.left_report()
-        self._finish(now, "area clear: every sector seen empty since it last changed"
-                     + (f"; {len(left)} logs left: " + "; ".join(left) if left else ""))
+        within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
+        listing = f"; {len(left)} logs left: " + "; ".join(left) if left else ""
+        if within:   # logs it could reach but not load (missed, refused): the area is not clear
+            self._finish(now, f"yard done, not clear: {len(within)} log(s) within reach left that the crane "
+                              f"could not load; every sector seen since it last changed" + listing)
+        else:
+            self._finish(now, "area clear: every sector seen empty since it last changed" + listing)
 
     def _observe(self, msg, now: float) -> None:
         first_new, seen_before = self.map.next_id, self.map.sectors.point_seen.copy()
