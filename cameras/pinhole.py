@@ -68,10 +68,6 @@ class PinholeCamera:
         u, v = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
         return self.deproject(u, v, 1.0)
 
-    def metres_per_pixel(self, depth: float) -> float:
-        """Ground size of one pixel at a planar depth (horizontal direction)."""
-        return depth / self.fx
-
 
 def d435_depth(width: int = 300, height: int = 300) -> PinholeCamera:
     """Intel RealSense D435 depth optics: horizontal FOV about 87 degrees, square pixels.

@@ -38,7 +38,6 @@ DH_TABLE: tuple[DHRow, ...] = (
 )
 
 ARM_JOINTS: tuple[str, ...] = tuple(row.joint for row in DH_TABLE)
-BOOM_JOINTS = ("slew", "main_boom", "outer_boom", "telescope")
 PASSIVE_JOINTS = ("grapple_pitch", "grapple_roll")
 TONG_JOINTS = ("tong_left", "tong_right")
 # Actuated and encoded (one CANopen encoder node each); the tongs only take open/close.
@@ -80,10 +79,11 @@ class GrappleGeometry:
     tip-to-tip distance across the hinge axis, negative when the tips have crossed (the tongs
     interleave), as in the thesis' -72.8..146.2 cm range.
 
-    The tongs interleave as a 2 + 1 grapple's do: the left tong is two fingers near the ends of the
-    jaw, the right one finger between them. The 0.64 m the fingers span along the hinge axis is
-    what keeps a log off its centre from pitching out of the closed tongs (with one 0.22 m finger
-    per side, a log held 0.25 m from its centre tipped until an end touched the ground).
+    Each tong is two 0.22 m fingers, and the tongs interleave (finger_offsets): together they span
+    0.76 m along the hinge axis, which keeps a log held off its centre from pitching out of the
+    closed tongs (with one finger per side, a log held 0.25 m from its centre tipped until an end
+    touched the ground). It still hangs pitched: about 40 deg when held 0.5 m from its centre
+    (a plant probe), so the loading cycle grasps near the middle (coordinator balance_grasps).
     """
     head_size: tuple[float, float, float] = (0.40, 0.40, 0.26)   # x, y, z of the head box
     pivot: tuple[float, float] = (0.22, 0.28)        # across, below frame 7

@@ -46,11 +46,6 @@ class Pose:
     facing: bool
 
 
-def camera_bearing(plant: Plant, point) -> float:
-    """Base-frame yaw of the horizontal line from the camera to `point` (for slew = its IK)."""
-    return math.atan2(point[1] - plant.camera_pose()[1, 3], point[0] - plant.camera_pose()[0, 3])
-
-
 def random_pose(rng, facing: bool, swinging: bool) -> Pose:
     radius = rng.uniform(*desc.WORKING_AREA_RADIUS)
     bearing = rng.uniform(*desc.WORKING_AREA_BEARING)

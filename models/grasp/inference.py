@@ -106,13 +106,6 @@ def ridge_middle(q: np.ndarray, x: float, y: float, angle: float, threshold: flo
     return x + middle * step[0], y + middle * step[1]
 
 
-def predict_maps(model: torch.nn.Module, inputs: torch.Tensor) -> tuple[np.ndarray, ...]:
-    """(B, 1, H, W) normalised depth -> numpy quality, cos, sin maps, each (B, H, W)."""
-    with torch.no_grad():
-        out = model(inputs)
-    return tuple(o[:, 0].numpy() for o in out[:3])
-
-
 def evaluate_predictions(outputs, truths) -> list[bool]:
     """Per image: does the post-processed best grasp match one of its ground-truth rectangles?"""
     q, c, s = (o[:, 0].detach().cpu().numpy() for o in outputs[:3])
