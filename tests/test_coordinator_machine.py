@@ -522,9 +522,32 @@ def test_a_log_dropped_unannounced_is_found_by_the_last_sweep():
     s.looks_until("cluster")            # not "done": the sweep before "area clear" sees it
     (found,) = s.last_map().logs
     assert found.pose.position.x == pytest.approx(fell[0])
-    # ground seen empty before the load swung over it: the log fell from the load, counted with it
-    (fallen,) = [e for e in s.events("check") if "fell from the load of cycle 1" in e.reason]
-    assert s.m.inventory.logs_loaded == 0
+    # ground seen empty before the load swung over it: the log fell from the load, counted with it;
+    # confirmed when grasped (or seen again), it comes off the inventory and is counted again
+    assert list(s.m.fallen_pending) == [found.id] and s.m.inventory.logs_loaded == 1
+    s.load(fell)
+    (fallen,) = [e for e in s.events("check") if "fell from the load of cycle 1 (grasped again)" in e.reason]
+    assert s.m.inventory.logs_loaded == 1
+
+
+def test_a_phantom_seen_once_on_the_loads_way_does_not_change_the_inventory():
+    a, phantom = at_bearing(10.0), at_bearing(-60.0, 5.0)
+    s = Script(yard=[a])
+    s.scan()
+    s.load(a)
+    s.yard = [phantom]
+    s.looks_until("cluster")
+    assert s.m.fallen_pending
+    s.yard = []                                    # not there: the grasps at it miss, and
+    for _ in range(2):                             # the views after them find nothing
+        s.cluster()
+        s.lift_and_face(phantom)
+        s.miss()
+        s.looks_until("cluster" if s.m.map.targets() else "done")
+        if s.m.state == "done":
+            break
+    assert s.m.inventory.logs_loaded == 1 and not s.m.fallen_pending
+    assert not [e for e in s.events("check") if "fell" in e.reason]
 
 
 def test_a_log_found_away_from_the_loads_way_stays_on_the_inventory():

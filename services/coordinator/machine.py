@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from cameras.coverage import YardArea, in_bunk_area
 from crane import description as desc
 from crane.kinematics import grapple_yaw, wrap_angle
 from schemas import codec
@@ -152,6 +153,7 @@ class CycleMachine:
         self.rotator = 0.0          # measured rotator: which way the tongs' hinge axis points
         self.load_offset = 0.0      # the held log's centre from the grasp centre along the hinge axis, m
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
+        self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
@@ -356,13 +358,26 @@ class CycleMachine:
 
     def _find_fallen(self, new_entries, seen_before: np.ndarray) -> None:
         """New logs that fell from a tallied load come off the inventory (they were counted with
-        it; picked up again, they are counted again)."""
+        it; picked up again, they are counted again) once confirmed: seen a second time, or
+        grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
+        mapped elsewhere) that the next view does not find."""
         for e in new_entries:
             carry = self._fallen_from(e.xy, seen_before)
             if carry is not None:
-                carry.counted -= 1
-                self._correct(-1, f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f}) fell from the load "
-                                  f"of cycle {carry.cycle}")
+                self.fallen_pending[e.id] = carry
+        for eid, carry in list(self.fallen_pending.items()):
+            entry = self.map.entries.get(eid)
+            if entry is None:
+                del self.fallen_pending[eid]      # gone again: not a log
+            elif entry.seen >= 2:
+                self._fell(eid, "seen again")
+
+    def _fell(self, eid: int, confirmed: str) -> None:
+        carry = self.fallen_pending.pop(eid)
+        carry.counted -= 1
+        entry = self.map.entries.get(eid)
+        where = f" at ({entry.xy[0]:.2f}, {entry.xy[1]:.2f})" if entry is not None else ""
+        self._correct(-1, f"log {eid}{where} fell from the load of cycle {carry.cycle} ({confirmed})")
         self.carries = [c for c in self.carries if c.counted > 0]
 
     def _fallen_from(self, xy, seen_before: np.ndarray) -> Carry | None:
@@ -378,12 +393,15 @@ class CycleMachine:
         gap = np.linalg.norm(pts - xy, axis=1)
         nearest = int(np.argmin(gap)) if len(gap) else -1
         last_seen = float(seen_before[nearest]) if nearest >= 0 and gap[nearest] <= 0.5 else math.nan
+        right_beside = bool(in_bunk_area(np.array([[*xy, 0.0]]), YardArea.bunk_margin_m)[0])
         for carry in reversed(self.carries):
-            if float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m:
+            pending = sum(1 for c in self.fallen_pending.values() if c is carry)
+            if (carry.counted - pending <= 0
+                    or float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m):
                 continue
             seen_empty = math.isfinite(last_seen) and last_seen < carry.tallied_at
-            if beside_bunk and (seen_empty or math.isnan(last_seen)):
-                return carry          # off the bunk (no area right beside it: only loads go there)
+            if beside_bunk and (seen_empty or (math.isnan(last_seen) and right_beside)):
+                return carry          # off the bunk (right beside it is no area: only loads go there)
             if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:
                 return carry
         return None
@@ -789,6 +807,8 @@ class CycleMachine:
         self.cycle_start = None
         if self.grasp is not None:     # None: a load a restarted coordinator found in the tongs
             pile = [log.id for log in self.target.logs]
+            for eid in [i for i in pile if i in self.fallen_pending]:
+                self._fell(eid, "grasped again")
             self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
             self.last_load = (pile, self.held)
             self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
