@@ -659,3 +659,17 @@ def test_a_load_lost_on_the_way_is_not_tallied_and_its_pile_is_seen_again():
         if not loaded:                             # too few frames or a held opening: tallied
             assert [e for e in s.events("abort") if "load lost on the way" in e.reason]
             assert s.m.state == "look" and s.m.inventory.held_pending == 0
+
+
+def test_a_log_off_the_bunk_end_fell_only_where_the_ground_was_seen_empty_before():
+    a = at_bearing(10.0)
+    off_end = (desc.BUNK.centre[0] + 0.5 * desc.BUNK.length + 0.9, desc.BUNK.centre[1])
+    for forget, pending in ((False, 1), (True, 0)):
+        s = Script(yard=[a])
+        s.scan()
+        if forget:      # never seen there: a log lying there from the start, first seen now
+            s.m.map.watch_seen[:] = -np.inf
+        s.load(a)
+        s.yard = [off_end]
+        s.looks_until("cluster")
+        assert len(s.m.fallen_pending) == pending, forget

@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from cameras.coverage import YardArea, in_bunk_area
 from crane import description as desc
 from crane.kinematics import grapple_yaw, wrap_angle
 from schemas import codec
@@ -347,7 +346,7 @@ class CycleMachine:
             self._finish(now, "area clear: every sector seen empty since it last changed" + listing)
 
     def _observe(self, msg, now: float) -> None:
-        first_new, seen_before = self.map.next_id, self.map.sectors.point_seen.copy()
+        first_new, seen_before = self.map.next_id, self.map.seen_times()
         notes = self.map.observe(msg, self.slew, now)
         if notes:
             self._emit("transition", self.state, "map: " + "; ".join(notes[:6])
@@ -356,7 +355,7 @@ class CycleMachine:
         self._find_fallen([e for e in self.map.entries.values() if e.id >= first_new], seen_before)
         self._publish_map(now)
 
-    def _find_fallen(self, new_entries, seen_before: np.ndarray) -> None:
+    def _find_fallen(self, new_entries, seen_before) -> None:
         """New logs that fell from a tallied load come off the inventory (they were counted with
         it; picked up again, they are counted again) once confirmed: seen a second time, or
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
@@ -380,28 +379,26 @@ class CycleMachine:
         self._correct(-1, f"log {eid}{where} fell from the load of cycle {carry.cycle} ({confirmed})")
         self.carries = [c for c in self.carries if c.counted > 0]
 
-    def _fallen_from(self, xy, seen_before: np.ndarray) -> Carry | None:
+    def _fallen_from(self, xy, seen_before) -> Carry | None:
         """The latest load that a new log at `xy` fell from: ground seen empty before that load
-        went over it and not since, on its way from the pile (clear of the pile, whose own logs
-        roll when grasped) to the bunk, or beside the bunk; None: a log found, not lost."""
+        went over it and not since (`seen_before`: YardMap.seen_times before this view), on its
+        way from the pile (clear of the pile, whose own logs roll when grasped) to the bunk, or
+        beside the bunk; None: a log found, not lost (ground never seen may hold logs that lay
+        there from the start)."""
         s = self.settings
         b = desc.BUNK
         xy = np.asarray(xy, float)
         beside_bunk = bool(np.all(np.abs(xy - np.asarray(b.centre)) <= np.array(
             [0.5 * b.length, 0.5 * b.width]) + s.fallen_bunk_margin_m))
-        pts = self.map.points[:, :2]
-        gap = np.linalg.norm(pts - xy, axis=1)
-        nearest = int(np.argmin(gap)) if len(gap) else -1
-        last_seen = float(seen_before[nearest]) if nearest >= 0 and gap[nearest] <= 0.5 else math.nan
-        right_beside = bool(in_bunk_area(np.array([[*xy, 0.0]]), YardArea.bunk_margin_m)[0])
+        last_seen = self.map.last_seen(xy, seen_before)
         for carry in reversed(self.carries):
             pending = sum(1 for c in self.fallen_pending.values() if c is carry)
             if (carry.counted - pending <= 0
                     or float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m):
                 continue
             seen_empty = math.isfinite(last_seen) and last_seen < carry.tallied_at
-            if beside_bunk and (seen_empty or (math.isnan(last_seen) and right_beside)):
-                return carry          # off the bunk (right beside it is no area: only loads go there)
+            if seen_empty and beside_bunk:
+                return carry          # off the bunk
             if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:
                 return carry
         return None

@@ -111,6 +111,14 @@ class YardMap:
         keep = self.look_masks.any(axis=0)
         self.points, self.look_masks = self.points[keep], self.look_masks[:, keep]
         self.sectors = Sectors(edges, sector[keep])
+        # Ground around the bunk, outside the area (no targets there, the far end is past the
+        # slewing range): only when each point was last seen, to tell a log fallen off a load
+        # from one that lay there before.
+        b = desc.BUNK
+        xs = b.centre[0] + np.arange(-0.5 * b.length - 2.0, 0.5 * b.length + 2.0 + 1e-9, 0.25)
+        ys = b.centre[1] + np.arange(-0.5 * b.width - 2.0, 0.5 * b.width + 2.0 + 1e-9, 0.25)
+        around = np.array([(x, y, 0.0) for x in xs for y in ys])
+        self.watch_points = around[~in_bunk_area(around, 0.2)]
         self.clear()
 
     @classmethod
@@ -129,6 +137,7 @@ class YardMap:
         self.just_grasped: set[int] = set()     # ids of the pile last grasped: one miss removes them
         self.sectors.point_seen[:] = -math.inf
         self.sectors.changed[:] = 0.0
+        self.watch_seen = np.full(len(self.watch_points), -math.inf)
 
     # --- where to look
     def scan_plan(self, slew: float) -> list[float]:
@@ -237,7 +246,20 @@ class YardMap:
                     notes.append(f"log {e.id} gone")
         self.just_grasped -= {eid for eid in self.just_grasped if eid not in self.entries or eid in matched_entries}
         s.point_seen[in_view] = now
+        self.watch_seen[self.coverage.visible(self.watch_points, slew)] = now
         return notes
+
+    def seen_times(self) -> tuple[np.ndarray, np.ndarray]:
+        """A copy of when each ground point (the area's, then the bunk's surroundings) was last seen."""
+        return self.sectors.point_seen.copy(), self.watch_seen.copy()
+
+    def last_seen(self, xy, times: tuple[np.ndarray, np.ndarray], within: float = 0.5) -> float:
+        """When the ground point nearest `xy` was last seen, by `times` (seen_times); -inf: never,
+        NaN: no ground point within `within` m."""
+        pts = np.vstack([self.points[:, :2], self.watch_points[:, :2]])
+        gap = np.linalg.norm(pts - np.asarray(xy, float)[:2], axis=1)
+        k = int(np.argmin(gap))
+        return float(np.concatenate(times)[k]) if gap[k] <= within else math.nan
 
     def grasped_at(self, xy, pile_ids: list[int], now: float) -> None:
         """A grasp was made at xy: that sector changed, and the pile's logs must be seen again."""
