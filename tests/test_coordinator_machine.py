@@ -635,32 +635,6 @@ def test_a_grasp_off_the_log_middle_slides_to_it_unless_another_log_lies_over_it
     assert target[0] + 0.3 < grasp.position.x < target[0] + 0.8
 
 
-def opening_msg(t, opening_cm, confidence=0.9):
-    return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=opening_cm,
-                                             opening_confidence=confidence, log_count=0,
-                                             count_confidence=0.1, count_probabilities=np.zeros(0))
-
-
-def test_a_load_lost_on_the_way_is_not_tallied_and_its_pile_is_seen_again():
-    target = at_bearing(0.0)
-    for openings, loaded in (([-70.0, -72.0, -71.0], 0), ([14.0, -72.0, 15.0], 1), ([-70.0], 1)):
-        s = Script(yard=[target])
-        s.scan()
-        s.cluster()
-        s.lift_and_face(target)
-        s.count(1)
-        assert s.m.state == "unload"
-        for k, o in enumerate(openings):
-            s.feed(s.m.on_grapple_state(opening_msg(s.t + 0.1 * k, o), s.t + 0.1 * k))
-        s.finish_motion()                          # lowered over the bunk
-        assert s.last_motion().action == "release"
-        s.finish_motion()
-        assert s.m.inventory.logs_loaded == loaded, openings
-        if not loaded:                             # too few frames or a held opening: tallied
-            assert [e for e in s.events("abort") if "load lost on the way" in e.reason]
-            assert s.m.state == "look" and s.m.inventory.held_pending == 0
-
-
 def test_a_log_off_the_bunk_end_fell_only_where_the_ground_was_seen_empty_before():
     a = at_bearing(10.0)
     off_end = (desc.BUNK.centre[0] + 0.5 * desc.BUNK.length + 0.9, desc.BUNK.centre[1])

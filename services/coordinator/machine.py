@@ -168,7 +168,6 @@ class CycleMachine:
         self.miss = ""              # set while the tongs open after a miss: the reason
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
-        self.openings: list[float] = []     # tong openings seen during the unload (empty tongs: lost on the way)
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
         self._out: list = []
@@ -209,7 +208,6 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            self.openings = []
             point, yaw = self._placed(self._drop())
             self.dropped_at = (point[0], point[1])
             self._out.append(MotionCommand(self._next_id(), "unload", point=point, yaw=yaw))
@@ -478,20 +476,6 @@ class CycleMachine:
             image_angle=grasp.image_angle, image_length=grasp.image_length,
             cluster_id=grasp.cluster_id, request_id=grasp.request_id)
 
-    def _tongs_empty(self) -> str:
-        """Why the tongs held nothing at the end of the unload ("": they held the load, or fewer
-        than 3 frames to say): the median opening of the last frames is near fully closed. A thin log
-        that slips out after the count would otherwise be tallied, land by the pile and be counted
-        again."""
-        s = self.settings
-        last = self.openings[-max(3, s.verify_frames):]
-        if len(last) < 3:
-            return ""
-        opening = float(np.median(last))
-        if opening >= s.empty_opening_cm:
-            return ""
-        return f"opening {opening:.0f} cm (below {s.empty_opening_cm:.0f} cm) over {len(last)} frames"
-
     def _held_offset(self) -> float:
         """How far along the tongs' hinge axis the centre of the log aimed at lies from the grasp
         centre (its mapped centroid; 0 when the tongs did not close across it)."""
@@ -683,12 +667,7 @@ class CycleMachine:
                     self.load_offset = self._held_offset()
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
-                lost = self._tongs_empty()
-                if lost:
-                    self.held, self.miss = 0, f"load lost on the way: {lost}"
-                    self._go("release", now, f"the tongs came over the bunk empty: {lost}")
-                else:
-                    self._go("release", now, "load lowered over the bunk")
+                self._go("release", now, "load lowered over the bunk")
             else:
                 self._tally(now)
         return self._flush()
@@ -720,9 +699,6 @@ class CycleMachine:
 
     def on_grapple_state(self, msg, now: float) -> list:
         s = self.settings
-        if (self.state == "unload" and s.verify_source == "grapple_state"
-                and msg.opening_confidence >= s.min_opening_confidence and math.isfinite(msg.opening_cm)):
-            self.openings.append(float(msg.opening_cm))
         trusted = s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
         if not trusted:
             return self._flush()

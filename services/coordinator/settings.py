@@ -42,11 +42,6 @@ class Settings:
     # Held-log count: the median of this many counting frames (after the lift, and again at the
     # count pose of the unload when the trajectory has one).
     verify_frames: int = 5
-    # The tongs came over the bunk empty when the median tong opening of the last verify_frames
-    # (at least 3) grapple_state frames of the unload (with at least min_opening_confidence) is below this, cm:
-    # fully closed is -72.8, closed on the thinnest log (0.1 m) about +15 in the plant.
-    empty_opening_cm: float = -40.0
-    min_opening_confidence: float = 0.3
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory.
     count_top_class: int = 3
