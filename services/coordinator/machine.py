@@ -117,6 +117,16 @@ def _polar_gap(xy, start, end, samples: int = 40) -> float:
     return float(np.min(np.linalg.norm(way - np.asarray(xy, float)[:2], axis=1)))
 
 
+def _moved(grasp, point, yaw: float):
+    """`grasp` (loader_msgs/Grasp) aimed at `point` (base frame, m) along `yaw` instead."""
+    return codec.msgtype("loader_msgs/msg/Grasp")(
+        header=grasp.header, position=codec.msgtype("geometry_msgs/msg/Point")(
+            x=float(point[0]), y=float(point[1]), z=float(point[2])),
+        yaw=float(yaw), quality=float(grasp.quality), image_x=grasp.image_x, image_y=grasp.image_y,
+        image_angle=grasp.image_angle, image_length=grasp.image_length,
+        cluster_id=grasp.cluster_id, request_id=grasp.request_id)
+
+
 def _segment_gap(xy, entry) -> float:
     """Horizontal distance from `xy` to a mapped log's axis, m."""
     u = np.array([math.cos(entry.log.yaw), math.sin(entry.log.yaw)])
@@ -451,12 +461,7 @@ class CycleMachine:
             if not any(_segment_gap(xy, e) < 0.5 * (entry.log.diameter + e.log.diameter) + s.balance_clearance_m
                        for e in others):
                 z = grasp.position.z + share * (top - grasp.position.z)
-                return codec.msgtype("loader_msgs/msg/Grasp")(
-                    header=grasp.header, position=codec.msgtype("geometry_msgs/msg/Point")(
-                        x=float(xy[0]), y=float(xy[1]), z=float(z)),
-                    yaw=float(grasp.yaw), quality=float(grasp.quality), image_x=grasp.image_x,
-                    image_y=grasp.image_y, image_angle=grasp.image_angle, image_length=grasp.image_length,
-                    cluster_id=grasp.cluster_id, request_id=grasp.request_id)
+                return _moved(grasp, (xy[0], xy[1], z), grasp.yaw)
         return None
 
     def _grasp_from_map(self, grasp):
@@ -469,12 +474,7 @@ class CycleMachine:
         entry = max(near, key=lambda e: e.point[2]) if near else self.map.nearest(xy, pool)
         log = entry.log
         x, y, z = entry.point
-        return codec.msgtype("loader_msgs/msg/Grasp")(
-            header=grasp.header, position=codec.msgtype("geometry_msgs/msg/Point")(
-                x=float(x), y=float(y), z=float(z + 0.5 * log.diameter)),
-            yaw=float(log.yaw), quality=float(grasp.quality), image_x=grasp.image_x, image_y=grasp.image_y,
-            image_angle=grasp.image_angle, image_length=grasp.image_length,
-            cluster_id=grasp.cluster_id, request_id=grasp.request_id)
+        return _moved(grasp, (x, y, z + 0.5 * log.diameter), log.yaw)
 
     def _held_offset(self) -> float:
         """How far along the tongs' hinge axis the centre of the log aimed at lies from the grasp
