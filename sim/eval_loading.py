@@ -40,7 +40,7 @@ import numpy as np
 from tqdm import tqdm
 
 from runtime.launcher import Stack
-from schemas import codec, keys
+from schemas import codec, frames, keys
 from sim.deployment import merge, namespace_env, parse_overrides, run_config
 from sim.scenes import scene_to_json, table43_scene
 
@@ -530,7 +530,7 @@ def run_table411(args) -> dict:
                 for log in tqdm(logs, desc=f"table 4.11 {case}", unit="log"):
                     rid = 411_000 + (1000 if align else 0) + log.id
                     listener.put("render_request", T("loader_msgs/msg/RenderRequest")(
-                        header=codec.header(time.time(), "base_link"), request_id=rid, cluster=cluster_of(log)))
+                        header=codec.header(time.time(), frames.BASE), request_id=rid, cluster=cluster_of(log)))
                     grasp = None
                     deadline = time.monotonic() + 20.0
                     while time.monotonic() < deadline:

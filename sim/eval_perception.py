@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from cameras import Cylinders, PinholeCamera, render_depth
 from crane.kinematics import SLEW_AXIS_X, CraneModel
-from schemas import codec
+from schemas import codec, frames
 from services.perception.camera_pose import camera_pose
 from services.perception.crane_body import CraneBody
 from services.perception.pipeline import make_mask_source, perceive
@@ -46,10 +46,10 @@ ROOT = Path(__file__).resolve().parent.parent
 def rgbd_message(frame, t: float):
     k = frame.intrinsics
     msg = codec.msgtype("loader_msgs/msg/RgbdFrame")(
-        header=codec.header(t, "camera_optical_frame"),
-        rgb=codec.image_from_array(frame.rgb, "rgb8", t, "camera_optical_frame"),
-        depth=codec.image_from_array(frame.depth, "32FC1", t, "camera_optical_frame"),
-        info=codec.camera_info(k.width, k.height, k.fx, k.fy, k.cx, k.cy, t, "camera_optical_frame"))
+        header=codec.header(t, frames.CRANE_CAMERA_OPTICAL),
+        rgb=codec.image_from_array(frame.rgb, "rgb8", t, frames.CRANE_CAMERA_OPTICAL),
+        depth=codec.image_from_array(frame.depth, "32FC1", t, frames.CRANE_CAMERA_OPTICAL),
+        info=codec.camera_info(k.width, k.height, k.fx, k.fy, k.cx, k.cy, t, frames.CRANE_CAMERA_OPTICAL))
     return codec.decode(codec.encode(msg), "loader_msgs/msg/RgbdFrame")
 
 

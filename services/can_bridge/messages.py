@@ -6,7 +6,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from schemas import codec
+from schemas import codec, frames
 
 
 def setpoint_positions(msg, actuated: tuple[str, ...], known: Iterable[str]) -> dict[str, float]:
@@ -43,7 +43,7 @@ def joint_state(t: float, positions: Mapping[str, float], velocities: Mapping[st
     """sensor_msgs/JointState of the given joints (in the order given), no effort."""
     names = list(positions)
     return codec.msgtype("sensor_msgs/msg/JointState")(
-        header=codec.header(t, "base"),
+        header=codec.header(t, frames.BASE),
         name=names,
         position=np.array([positions[j] for j in names], dtype=np.float64),
         velocity=np.array([velocities.get(j, 0.0) for j in names], dtype=np.float64),

@@ -12,7 +12,7 @@ import numpy as np
 import zenoh
 
 from runtime import Service
-from schemas import codec, keys
+from schemas import codec, frames, keys
 
 from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
                       RenderCommand)
@@ -64,10 +64,10 @@ def main(argv=None):
                                                 "to": a.to_state, "reason": a.reason})
             elif isinstance(a, RenderCommand):
                 outs["render_request"].put(T("loader_msgs/msg/RenderRequest")(
-                    header=codec.header(now, "base_link"), request_id=a.request_id, cluster=a.cluster))
+                    header=codec.header(now, frames.BASE), request_id=a.request_id, cluster=a.cluster))
             elif isinstance(a, MotionCommand):
                 outs["motion_request"].put(T("loader_msgs/msg/MotionRequest")(
-                    header=codec.header(now, "base_link"), request_id=a.request_id, action=a.action,
+                    header=codec.header(now, frames.BASE), request_id=a.request_id, action=a.action,
                     grasp=motion_grasp(a), return_slew=float(a.return_slew)))
             elif isinstance(a, MapUpdate):
                 outs["yard_map"].put(a.message)

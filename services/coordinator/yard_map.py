@@ -18,7 +18,7 @@ import numpy as np
 from cameras.coverage import CraneCameraCoverage, YardArea, bearing_of, in_bunk_area
 from crane import description as desc
 from crane.kinematics import UnreachableError, solve_grasp_ik
-from schemas import codec
+from schemas import codec, frames
 
 
 @dataclass
@@ -289,7 +289,7 @@ class YardMap:
             diameter=log.diameter, confidence=log.confidence, visible_fraction=log.visible_fraction)
 
     # --- out
-    def message(self, now: float, frame_id: str = "base_link"):
+    def message(self, now: float, frame_id: str = frames.BASE):
         left = self.left()
         return codec.msgtype("loader_msgs/msg/YardMap")(
             header=codec.header(now, frame_id), logs=[e.log for e in self.targets()],

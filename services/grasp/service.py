@@ -11,19 +11,18 @@ from crane.description import GRAPPLE
 from models.grasp.dataset import normalise_depth
 from models.grasp.inference import WEIGHTS_DIR, load_network, maps_for, post_process
 from runtime import MalformedMessage, Service
-from schemas import codec
+from schemas import codec, frames
 
 from .planning import ViewAverager, average_grasps, check_view, quality_image, to_world
 from .settings import Settings
 
-BASE_FRAME = "base_link"
 
 
 def grasp_message(t: float, position, yaw: float, quality: float, first, cluster_id: int, request_id: int):
     geo = "geometry_msgs/msg/"
     x, y, z = (float(v) for v in position)
     return codec.msgtype("loader_msgs/msg/Grasp")(
-        header=codec.header(t, BASE_FRAME), position=codec.msgtype(geo + "Point")(x=x, y=y, z=z),
+        header=codec.header(t, frames.BASE), position=codec.msgtype(geo + "Point")(x=x, y=y, z=z),
         yaw=float(yaw), quality=float(quality), image_x=first.image.x, image_y=first.image.y,
         image_angle=first.image.angle, image_length=float(first.image_length),
         cluster_id=int(cluster_id), request_id=int(request_id))

@@ -13,14 +13,13 @@ from typing import Callable
 import numpy as np
 
 from cameras import quaternion_from_rotation, rotation_from_rpy
-from schemas import codec
+from schemas import codec, frames
 
 from .cloud import Frame
 from .cylinder import CylinderFit, fit_circle, fit_cylinder, tait_bryan
 from .masks import MaskSource, height_above_ground
 from .settings import Settings
 
-BASE_FRAME = "base_link"
 
 
 @dataclass(frozen=True)
@@ -280,5 +279,5 @@ def log_array_message(estimates: list[LogEstimate], header):
         logs.append(Log(id=i, pose=codec.pose(e.centre, q), roll=roll, pitch=pitch, yaw=yaw,
                         length=float(e.length), diameter=float(e.diameter),
                         confidence=e.confidence, visible_fraction=e.visible_fraction))
-    out_header = codec.msgtype("std_msgs/msg/Header")(stamp=header.stamp, frame_id=BASE_FRAME)
+    out_header = codec.msgtype("std_msgs/msg/Header")(stamp=header.stamp, frame_id=frames.BASE)
     return codec.msgtype("loader_msgs/msg/LogArray")(header=out_header, logs=logs)

@@ -2,20 +2,18 @@
 from __future__ import annotations
 
 from cameras import quaternion_from_rotation
-from schemas import codec
+from schemas import codec, frames
 
 from .virtual_view import View, logs_from_cluster, render_views
-
-OPTICAL_FRAME = "virtual_camera_optical_frame"
 
 
 def virtual_depth_message(view: View, t: float, cluster_id: int, request_id: int,
                           view_index: int, view_count: int):
     cam = view.camera
     return codec.msgtype("loader_msgs/msg/VirtualDepth")(
-        header=codec.header(t, "base_link"),
-        depth=codec.image_from_array(view.depth, "32FC1", t, OPTICAL_FRAME),
-        info=codec.camera_info(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, t, OPTICAL_FRAME),
+        header=codec.header(t, frames.BASE),
+        depth=codec.image_from_array(view.depth, "32FC1", t, frames.VIRTUAL_CAMERA_OPTICAL),
+        info=codec.camera_info(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, t, frames.VIRTUAL_CAMERA_OPTICAL),
         camera_pose=codec.pose(view.position, quaternion_from_rotation(view.rotation)),
         cluster_id=int(cluster_id), view_index=int(view_index), view_count=int(view_count),
         request_id=int(request_id),

@@ -13,7 +13,7 @@ import zenoh
 
 from crane import description as desc
 from runtime import MalformedMessage, Service
-from schemas import codec, keys
+from schemas import codec, frames, keys
 from runtime.realtime import run_realtime
 
 from .executor import Executor
@@ -77,7 +77,7 @@ def trajectory_message(steps: list[Step], t: float, dt: float):
             offset += step.path.duration
         offset += step.wait_s
     return codec.msgtype("trajectory_msgs/msg/JointTrajectory")(
-        header=codec.header(t, "base_link"), joint_names=list(JOINTS), points=points)
+        header=codec.header(t, frames.BASE), joint_names=list(JOINTS), points=points)
 
 
 def main(argv=None):
@@ -102,7 +102,7 @@ def main(argv=None):
     requests: queue.Queue = queue.Queue()
 
     def status(request, phase: str, st: str, reason: str = "") -> None:
-        status_out.put(MotionStatus(header=codec.header(svc.clock.now(), "base_link"),
+        status_out.put(MotionStatus(header=codec.header(svc.clock.now(), frames.BASE),
                                     request_id=request.request_id, action=request.action,
                                     phase=phase, state=st, reason=reason))
         if st in ("refused", "failed"):
@@ -209,13 +209,13 @@ def main(argv=None):
                 state["hold"] = executor.hold
                 if tick.done or tick.failure:
                     state["executor"] = state["request"] = None
-        setpoints.put(JointState(header=codec.header(now, "base_link"), name=list(JOINTS),
+        setpoints.put(JointState(header=codec.header(now, frames.BASE), name=list(JOINTS),
                                  position=np.asarray(position, float),
                                  velocity=np.asarray(velocity, float), effort=np.zeros(0)))
         if tick is None:
             return
         for command in tick.grapple:
-            grapple_out.put(GrappleCommand(header=codec.header(now, "base_link"), command=command))
+            grapple_out.put(GrappleCommand(header=codec.header(now, frames.BASE), command=command))
         for phase in tick.phases:
             status(request, phase, "running")
         if tick.failure:

@@ -3,13 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from schemas import codec
+from schemas import codec, frames
 
 from . import camera as cam
 from .plant import CameraFrame, GrappleTruth, LogState
-
-OPTICAL_FRAME = "camera_optical_frame"
-BASE_FRAME = "base_link"
 
 
 def clock_message(t: float):
@@ -18,7 +15,7 @@ def clock_message(t: float):
 
 def camera_info(frame: CameraFrame):
     k = frame.intrinsics
-    info = codec.camera_info(k.width, k.height, k.fx, k.fy, k.cx, k.cy, frame.stamp, OPTICAL_FRAME)
+    info = codec.camera_info(k.width, k.height, k.fx, k.fy, k.cx, k.cy, frame.stamp, frames.CRANE_CAMERA_OPTICAL)
     if frame.window is not None:
         # The crop of the full crane frame this view corresponds to (pixels of that frame).
         u0, v0, side = frame.window
@@ -30,16 +27,16 @@ def camera_info(frame: CameraFrame):
 
 def rgbd_message(frame: CameraFrame):
     return codec.msgtype("loader_msgs/msg/RgbdFrame")(
-        header=codec.header(frame.stamp, OPTICAL_FRAME),
-        rgb=codec.image_from_array(frame.rgb, "rgb8", frame.stamp, OPTICAL_FRAME),
-        depth=codec.image_from_array(frame.depth, "32FC1", frame.stamp, OPTICAL_FRAME),
+        header=codec.header(frame.stamp, frames.CRANE_CAMERA_OPTICAL),
+        rgb=codec.image_from_array(frame.rgb, "rgb8", frame.stamp, frames.CRANE_CAMERA_OPTICAL),
+        depth=codec.image_from_array(frame.depth, "32FC1", frame.stamp, frames.CRANE_CAMERA_OPTICAL),
         info=camera_info(frame))
 
 
 def segmentation_message(frame: CameraFrame, encoding: str):
     dtype = np.int32 if encoding == "32SC1" else np.uint8
     return codec.image_from_array(frame.segmentation.astype(dtype), encoding, frame.stamp,
-                                  OPTICAL_FRAME)
+                                  frames.CRANE_CAMERA_OPTICAL)
 
 
 def logs_message(logs: list[LogState], t: float):
@@ -51,12 +48,12 @@ def logs_message(logs: list[LogState], t: float):
                                                        cam.quaternion_xyzw(log.rotation)),
                             roll=roll, pitch=pitch, yaw=yaw, length=float(log.length),
                             diameter=float(log.diameter), confidence=1.0, visible_fraction=1.0))
-    return codec.msgtype("loader_msgs/msg/LogArray")(header=codec.header(t, BASE_FRAME), logs=out)
+    return codec.msgtype("loader_msgs/msg/LogArray")(header=codec.header(t, frames.BASE), logs=out)
 
 
 def grapple_message(truth: GrappleTruth, t: float):
     return codec.msgtype("loader_msgs/msg/GrappleState")(
-        header=codec.header(t, BASE_FRAME), opening_cm=float(truth.opening_cm),
+        header=codec.header(t, frames.BASE), opening_cm=float(truth.opening_cm),
         opening_confidence=1.0, log_count=truth.count, count_confidence=1.0,
         count_probabilities=np.zeros(0))
 
@@ -64,7 +61,7 @@ def grapple_message(truth: GrappleTruth, t: float):
 def joints_message(positions: dict[str, float], velocities: dict[str, float], t: float):
     names = list(positions)
     return codec.msgtype("sensor_msgs/msg/JointState")(
-        header=codec.header(t, BASE_FRAME), name=names,
+        header=codec.header(t, frames.BASE), name=names,
         position=np.array([positions[n] for n in names], dtype=np.float64),
         velocity=np.array([velocities[n] for n in names], dtype=np.float64),
         effort=np.zeros(0))
