@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from cameras import quaternion_from_rotation
 from schemas import codec, frames
 
-from . import camera as cam
 from .plant import CameraFrame, GrappleTruth, LogState
 
 
@@ -45,7 +45,7 @@ def logs_message(logs: list[LogState], t: float):
     for log in logs:
         roll, pitch, yaw = log.rpy
         out.append(log_type(id=log.id, pose=codec.pose(log.position,
-                                                       cam.quaternion_xyzw(log.rotation)),
+                                                       quaternion_from_rotation(log.rotation)),
                             roll=roll, pitch=pitch, yaw=yaw, length=float(log.length),
                             diameter=float(log.diameter), confidence=1.0, visible_fraction=1.0))
     return codec.msgtype("loader_msgs/msg/LogArray")(header=codec.header(t, frames.BASE), logs=out)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as p
 
+from cameras import quaternion_from_rotation
 from crane import description as desc
 from crane.kinematics import CraneModel
 from crane.urdf import URDF_PATH
@@ -156,7 +157,7 @@ class Plant:
         roll, pitch, yaw = spec.rpy
         rot = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ _LOG_TO_BODY
         body = self._call(p.createMultiBody, mass, shape, visual, list(spec.position),
-                          list(cam.quaternion_xyzw(rot)))
+                          list(quaternion_from_rotation(rot)))
         self._call(p.changeDynamics, body, -1, lateralFriction=s.log_friction,
                    rollingFriction=s.rolling_friction, spinningFriction=s.rolling_friction,
                    restitution=0.0, linearDamping=0.04, angularDamping=0.04,

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from crane import description as crane
+from crane.kinematics import wrap_angle
 
 from .model import LogSpec, OperatorChoice, Scene, SceneError
 
@@ -219,7 +220,7 @@ def place(logs: list[PileLog], x: float, y: float, yaw: float, ids: list[int],
     for log, log_id in zip(logs, ids):
         px = x + c * log.centre[0] - s * log.centre[1]
         py = y + s * log.centre[0] + c * log.centre[1]
-        log_yaw = (log.yaw + yaw + math.pi) % (2 * math.pi) - math.pi
+        log_yaw = wrap_angle(log.yaw + yaw)
         # Ry(pitch) turns x down for positive pitch (eq. 3.2), so a raised +x end is -pitch.
         out.append(LogSpec(log_id, log.length, 2 * log.radius, (px, py, float(log.centre[2])),
                            (0.0, -log.pitch, log_yaw), pile))
