@@ -12,6 +12,9 @@ import numpy as np
 
 from crane.description import GRAPPLE
 
+# The networks take square grapple frames of this many pixels (the branches' dense layer is sized
+# by it); the plant renders its grapple view at this size, the counting service refuses others.
+FRAME_SIZE = 128
 OPENING_MIN_CM = GRAPPLE.opening_min_cm      # -72.8
 OPENING_MAX_CM = GRAPPLE.opening_max_cm      # 146.2
 DEPTH_SCALE_M = 1.0        # U-Net depth channel: metres from the frame median

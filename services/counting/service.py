@@ -5,6 +5,7 @@ from pathlib import Path
 
 import torch
 
+from models.counting.inputs import FRAME_SIZE
 from models.counting.pipeline import CountingPipeline
 from runtime import MalformedMessage, Service
 
@@ -24,7 +25,7 @@ def main(argv=None):
 
     def on_frame(frame):
         try:
-            rgb, depth = frame_arrays(frame, s.width, s.height)
+            rgb, depth = frame_arrays(frame, FRAME_SIZE, FRAME_SIZE)
         except ValueError as exc:
             raise MalformedMessage(str(exc)) from None
         out.put(grapple_state(pipeline.estimate(rgb, depth), frame.header))

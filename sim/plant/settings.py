@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from models.counting.inputs import FRAME_SIZE
+
 
 @dataclass(frozen=True)
 class PlantSettings:
@@ -37,7 +39,7 @@ class CameraSettings:
     width: int = 640                  # crane camera resolution; the real ZED 2i runs 1280x720
     height: int = 360
     grapple_rate_hz: float = 5.0      # grapple view frames per second of sim time (0 = off)
-    grapple_size: int = 128           # grapple view is grapple_size x grapple_size pixels
+    grapple_size: int = FRAME_SIZE    # grapple view pixels a side: what the counting networks take
     grapple_window_m: float = 2.2     # metric width of the crop around the grapple centre
     renderer: str = "tiny"            # "tiny" (CPU TinyRenderer) or "egl" (pybullet EGL plugin)
     render_far_m: float = 40.0        # far clip plane of the renderer
