@@ -647,3 +647,20 @@ def test_a_log_off_the_bunk_end_fell_only_where_the_ground_was_seen_empty_before
         s.yard = [off_end]
         s.looks_until("cluster")
         assert len(s.m.fallen_pending) == pending, forget
+
+
+def test_a_log_fallen_under_the_bunk_is_reported_left_and_comes_off_the_inventory():
+    a = at_bearing(10.0)
+    under = (desc.BUNK.centre[0] + 0.3, desc.BUNK.centre[1] + 0.2, 0.1)
+    s = Script(yard=[a])
+    s.scan()
+    s.load(a)
+    s.yard = [under]
+    s.m.looks = [-1.6]                                 # a view of the bunk
+    while s.m.state == "look":
+        s.look()
+    assert s.m.state == "done"
+    (left,) = s.last_map().left_reasons
+    assert left.startswith("under the bunk") and s.m.inventory.logs_loaded == 0
+    assert s.m.finish_reason.startswith("yard done, not clear")
+    assert [e for e in s.events("check") if "fell from the load of cycle 1 (under the bunk)" in e.reason]

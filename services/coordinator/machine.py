@@ -30,7 +30,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import REACH_REASONS, YardMap, yaw_gap
+from .yard_map import REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -369,9 +369,11 @@ class CycleMachine:
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
         mapped elsewhere) that the next view does not find."""
         for e in new_entries:
-            carry = self._fallen_from(e.xy, seen_before)
+            carry = self._fallen_from(e.xy, seen_before, e.left_reason == UNDER_BUNK)
             if carry is not None:
                 self.fallen_pending[e.id] = carry
+                if e.left_reason == UNDER_BUNK:    # no log lies there but one that fell from a load
+                    self._fell(e.id, "under the bunk")
         for eid, carry in list(self.fallen_pending.items()):
             entry = self.map.entries.get(eid)
             if entry is None:
@@ -387,12 +389,12 @@ class CycleMachine:
         self._correct(-1, f"log {eid}{where} fell from the load of cycle {carry.cycle} ({confirmed})")
         self.carries = [c for c in self.carries if c.counted > 0]
 
-    def _fallen_from(self, xy, seen_before) -> Carry | None:
+    def _fallen_from(self, xy, seen_before, under_bunk: bool = False) -> Carry | None:
         """The latest load that a new log at `xy` fell from: ground seen empty before that load
         went over it and not since (`seen_before`: YardMap.seen_times before this view), on its
         way from the pile (clear of the pile, whose own logs roll when grasped) to the bunk, or
-        beside the bunk; None: a log found, not lost (ground never seen may hold logs that lay
-        there from the start)."""
+        beside the bunk, or under it (`under_bunk`: nothing else puts a log there); None: a log
+        found, not lost (ground never seen may hold logs that lay there from the start)."""
         s = self.settings
         b = desc.BUNK
         xy = np.asarray(xy, float)
@@ -404,7 +406,7 @@ class CycleMachine:
             if (carry.counted - pending <= 0
                     or float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m):
                 continue
-            seen_empty = math.isfinite(last_seen) and last_seen < carry.tallied_at
+            seen_empty = under_bunk or (math.isfinite(last_seen) and last_seen < carry.tallied_at)
             if seen_empty and beside_bunk:
                 return carry          # off the bunk
             if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:

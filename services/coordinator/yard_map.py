@@ -49,6 +49,16 @@ def yaw_gap(a: float, b: float) -> float:
 REACH_REASONS = ("beyond reach", "out of reach")
 
 
+UNDER_BUNK = "under the bunk, fallen between its bolsters: the tongs cannot get in there"
+
+
+def under_bunk(log) -> bool:
+    """A log inside the bunk's footprint but below its bed: fallen through between the bolsters."""
+    p = log.pose.position
+    b = desc.BUNK
+    return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.0)[0]) and p.z < b.bed_height - 0.3
+
+
 def reach_problem(point, yaw: float) -> str:
     """"" when the crane can put its grasp centre on the log's centroid, else why not."""
     r = math.hypot(point[0] - desc.DH_TABLE[0].a, point[1])
@@ -206,8 +216,9 @@ class YardMap:
         s = self.sectors
         in_view = self.coverage.visible(self.points, slew)
         before = now - 1e-3    # what this view shows changed before it was taken
-        observed = [log for log in log_array.logs
-                    if not in_bunk_area(np.array([[log.pose.position.x, log.pose.position.y, 0.0]]), 0.2)[0]]
+        # logs in the bunk are loaded, not mapped; one under its bed, fallen between the bolsters, is
+        observed = [log for log in log_array.logs if under_bunk(log) or not in_bunk_area(
+            np.array([[log.pose.position.x, log.pose.position.y, 0.0]]), 0.2)[0]]
         unmatched = set(range(len(observed)))
         live = [e for e in self.entries.values()]
         # greedy nearest matching, closest pairs first
@@ -228,10 +239,14 @@ class YardMap:
                 self._changed(observed[i], before)
             e.log = self._with_id(observed[i], eid)
             e.seen, e.misses = e.seen + 1, 0
-            if not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
+            if under_bunk(e.log):
+                e.left_reason = UNDER_BUNK
+            elif not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
                 e.left_reason = reach_problem(e.point, e.log.yaw)
         for i in sorted(unmatched):
             e = self._add(observed[i], before)
+            if under_bunk(e.log):
+                e.left_reason = UNDER_BUNK
             notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
                          + (f", {e.left_reason}" if e.left_reason else ""))
         if live:
