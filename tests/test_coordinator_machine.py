@@ -664,3 +664,17 @@ def test_a_log_fallen_under_the_bunk_is_reported_left_and_comes_off_the_inventor
     assert left.startswith("under the bunk") and s.m.inventory.logs_loaded == 0
     assert s.m.finish_reason.startswith("yard done, not clear")
     assert [e for e in s.events("check") if "fell from the load of cycle 1 (under the bunk)" in e.reason]
+
+
+def test_looks_refused_again_and_again_end_the_job_instead_of_looping():
+    target = at_bearing(30.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.load(target)
+    s.m.map.entries.clear()                    # nothing mapped: the stale sectors ask for looks
+    for _ in range(5):
+        if s.m.state != "look":
+            break
+        s.finish_motion("refused", "rise before look unreachable")
+    assert s.m.state == "done" and s.m.finish_reason.startswith("crane cannot move to look")
+    assert len(s.events("skip")) == s.m.settings.max_retries

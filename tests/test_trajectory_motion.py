@@ -332,3 +332,12 @@ def test_near_the_base_the_lift_comes_down_to_what_the_crane_reaches(planner):
     assert 0.2 + planner.settings.min_rise_m - 1e-6 <= top < planner.settings.lift_height_m
     with pytest.raises(RefusedError, match="unreachable"):
         planner.grasp(planner.home_joints, (1.0, 0.0, 0.2), 0.3)
+
+
+def test_a_look_from_far_out_low_rises_only_as_high_as_the_crane_reaches_there(planner):
+    """Opened over a pile 7 m out, the crane cannot reach lift height there: it rises as high
+    as it can and goes on (a yard run looped on 'rise before look unreachable')."""
+    low = planner.ik((6.75, 0.5, 0.1), 0.3, 0.0, "far out")
+    assert not planner.free.is_valid(low)        # near the ground: it must rise first
+    steps = planner.plan("look", low, yaw=0.0)
+    assert steps and steps[-1].end is not None

@@ -166,6 +166,7 @@ class CycleMachine:
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
+        self.looks_refused = 0      # look motions refused in a row
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
         self.failed_spots: list[tuple[int, float, float]] = []  # (failure, x, y): where grasps failed
         self.failed_targets: dict[int, int] = {}     # failed grasps per mapped log aimed at
@@ -661,6 +662,7 @@ class CycleMachine:
                 self._new_cycle(now)
                 self._go("perceive", now, "crane home")
             elif self.state == "look":
+                self.looks_refused = 0
                 self._go("perceive", now, f"looking from slew {self.look_slew:.2f} rad")
             elif self.state == "execute":
                 if self.settings.mode == "pick":
@@ -678,6 +680,10 @@ class CycleMachine:
         if self.state == "home":
             self._finish(now, f"crane cannot go home: {reason}")
         elif self.state == "look":
+            self.looks_refused += 1
+            if self.looks_refused >= self.settings.max_retries + 1:   # it would ask the same again
+                self._finish(now, f"crane cannot move to look: {reason}")
+                return
             self._emit("skip", "decide", f"look refused: {reason}")
             self._decide(now)
         elif self.state == "execute" and self.settings.mode == "load":

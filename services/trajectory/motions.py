@@ -137,12 +137,15 @@ class MotionPlanner:
 
     def rise_clear(self, start, model: CollisionModel, what: str) -> list[np.ndarray]:
         """Waypoints after `start` straight up to the first pose `model` accepts: at lift_height_m
-        (or the start's height), else higher in RISE_STEP_M steps as far as the crane reaches. A
+        (or the start's height, or as high as the crane reaches there), else higher in RISE_STEP_M
+        steps as far as the crane reaches. A
         load lifted beside the bunk can be within the margin of its load space at lift height."""
         c = self.centre(start)
         yaw = grapple_yaw(dict(zip(JOINTS, start)))
         height = max(c[2], self.settings.lift_height_m)
-        risen = self.ik((c[0], c[1], height), yaw, start[4], "rise before " + what)
+        # far out the crane may not reach lift height: as high as it does there
+        risen = self.highest((c[0], c[1]), height, c[2], yaw, start[4], "rise before " + what)
+        height = float(self.centre(risen)[2])
         while not model.is_valid(risen):
             height += RISE_STEP_M
             try:
