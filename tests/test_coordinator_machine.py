@@ -678,3 +678,19 @@ def test_looks_refused_again_and_again_end_the_job_instead_of_looping():
         s.finish_motion("refused", "rise before look unreachable")
     assert s.m.state == "done" and s.m.finish_reason.startswith("crane cannot move to look")
     assert len(s.events("skip")) == s.m.settings.max_retries
+
+
+def test_a_fallen_log_lost_from_view_and_seen_again_is_not_taken_off_twice():
+    a, b, fell = at_bearing(10.0), at_bearing(20.0, 5.5), at_bearing(-60.0, 5.0)
+    s = Script(yard=[a, b])
+    s.scan()
+    s.load(a)
+    s.yard = [b, fell]
+    s.looks_until("cluster")
+    assert s.m.fallen_pending
+    gone = s.m.fallen_pending.popitem()[0]           # as if never confirmed, then lost from view:
+    s.m.map.gone_xy.append(s.m.map.entries.pop(gone).xy.copy())
+    s.load(b)                                        # a second load goes the same way
+    s.yard = [fell]
+    s.looks_until("cluster")                         # the same log, a new entry: not a second fall
+    assert not s.m.fallen_pending

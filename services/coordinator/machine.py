@@ -401,6 +401,8 @@ class CycleMachine:
         xy = np.asarray(xy, float)
         beside_bunk = bool(np.all(np.abs(xy - np.asarray(b.centre)) <= np.array(
             [0.5 * b.length, 0.5 * b.width]) + s.fallen_bunk_margin_m))
+        if self.map.was_mapped_near(xy):
+            return None               # a log mapped there before, lost from view and seen again
         last_seen = self.map.last_seen(xy, seen_before)
         for carry in reversed(self.carries):
             pending = sum(1 for c in self.fallen_pending.values() if c is carry)

@@ -148,6 +148,7 @@ class YardMap:
         self.sectors.point_seen[:] = -math.inf
         self.sectors.changed[:] = 0.0
         self.watch_seen = np.full(len(self.watch_points), -math.inf)
+        self.gone_xy: list[np.ndarray] = []     # where logs left the map unseen (not grasped there)
 
     # --- where to look
     def scan_plan(self, slew: float) -> list[float]:
@@ -256,6 +257,8 @@ class YardMap:
                     continue
                 e.misses += 1
                 if e.misses >= (1 if e.id in self.just_grasped else self.miss_limit):
+                    if e.id not in self.just_grasped:
+                        self.gone_xy.append(e.xy.copy())
                     del self.entries[e.id]
                     self._changed(e.xy, before)
                     notes.append(f"log {e.id} gone")
@@ -275,6 +278,11 @@ class YardMap:
         gap = np.linalg.norm(pts - np.asarray(xy, float)[:2], axis=1)
         k = int(np.argmin(gap))
         return float(np.concatenate(times)[k]) if gap[k] <= within else math.nan
+
+    def was_mapped_near(self, xy) -> bool:
+        """A log left the map unseen within match distance of `xy` before (one seen there again
+        is most likely the same log)."""
+        return any(float(np.linalg.norm(g - np.asarray(xy, float)[:2])) <= self.match_m for g in self.gone_xy)
 
     def grasped_at(self, xy, pile_ids: list[int], now: float) -> None:
         """A grasp was made at xy: that sector changed, and the pile's logs must be seen again."""
