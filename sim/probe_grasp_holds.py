@@ -16,49 +16,31 @@ import random
 import numpy as np
 
 from crane import description as desc
-from services.trajectory.executor import Executor
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
+from sim.replay_grasps import execute
 from sim.scenes.model import LogSpec, Scene
 
 JOINTS = desc.ACTUATED_JOINTS
-HOLD = 2
 LOGS = [((4.3, -1.2), -0.5), ((5.2, -0.6), 0.4), ((3.9, -0.3), 0.75), ((4.8, 1.0), -1.2)]
 
 
-def run(plant: Plant, planner: MotionPlanner, steps, start, every_s: float, rng: random.Random) -> np.ndarray:
-    s = planner.settings
-    ex = Executor(steps, plant.time, start, s.tracking_tolerance, s.tracking_timeout_s, s.max_advance_s,
-                  s.lag_slow, s.lag_stop)
-    per_tick = max(1, int(round(1.0 / s.control_rate_hz / plant.dt)))
-    began, hold_until, grapple = plant.time, -math.inf, None
-    next_hold = plant.time + rng.uniform(0.0, every_s) if every_s else math.inf
-    position = np.asarray(start, float)
-    while plant.time - began < 60.0:
-        enc = plant.encoder_joints()
-        measured = np.array([enc[j] for j in JOINTS])
-        if plant.time >= next_hold:            # the bridge holds: latch where the crane is
-            hold_until = plant.time + rng.uniform(0.09, 0.2)
-            next_hold = plant.time + rng.uniform(0.5, 2 * every_s)
-            plant.set_joint_targets(dict(enc))
-            plant.set_grapple(HOLD)
-        holding = "held" if plant.time < hold_until else ""
-        tick = ex.tick(plant.time, measured, holding)
-        for command in tick.grapple:
-            grapple = command
-            if not holding:
-                plant.set_grapple(command)
-        if not holding:
-            if grapple is not None:
-                plant.set_grapple(grapple)
-            plant.set_joint_targets(dict(zip(JOINTS, map(float, tick.position))))
-        position = tick.position
-        if tick.done or tick.failure:
-            break
-        plant.step(per_tick)
-    return position
+def hold_schedule(every_s: float, rng: random.Random):
+    """holding(t) for holds of 0.09-0.2 s about every `every_s` s (0: never)."""
+    if not every_s:
+        return None
+    state = {"next": None, "until": -math.inf}
+
+    def holding(t: float) -> bool:
+        if state["next"] is None:
+            state["next"] = t + rng.uniform(0.0, every_s)
+        if t >= state["next"]:
+            state["until"] = t + rng.uniform(0.09, 0.2)
+            state["next"] = t + rng.uniform(0.5, 2 * every_s)
+        return t < state["until"]
+    return holding
 
 
 def main(argv=None) -> None:
@@ -77,8 +59,9 @@ def main(argv=None) -> None:
                     plant.step(int(1.0 / plant.dt))
                     enc = plant.encoder_joints()
                     current = np.array([enc[j] for j in JOINTS])
-                    home = run(plant, planner, planner.plan("home", current), current, 0.0, rng)
-                    run(plant, planner, planner.plan("grasp", home, (x, y, d), yaw), home, every, rng)
+                    home = execute(plant, planner, planner.plan("home", current), current)
+                    execute(plant, planner, planner.plan("grasp", home, (x, y, d), yaw), home,
+                            hold_schedule(every, rng))
                     plant.step(int(1.0 / plant.dt))
                     n += 1
                     held += plant.grapple_truth().count > 0

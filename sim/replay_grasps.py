@@ -28,6 +28,7 @@ from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
 
 JOINTS = desc.ACTUATED_JOINTS
+GRAPPLE_HOLD = 2
 MOTION_LIMIT_S = 60.0
 # A log this far from the slew axis after an attempt was thrown by the physics (scenes lie within 9 m).
 FLUNG_M = 12.0
@@ -67,21 +68,33 @@ def with_flung(plant: Plant, counts: dict[str, int]) -> dict[str, int]:
     return {**counts, "flung": flung} if flung else counts
 
 
-def execute(plant: Plant, planner: MotionPlanner, steps, start) -> np.ndarray:
+def execute(plant: Plant, planner: MotionPlanner, steps, start, holding=None) -> np.ndarray:
     """Run motion steps on the plant at the control rate, as the trajectory service does; the
-    last setpoint."""
+    last setpoint. `holding(t)`: whether the CAN bridge holds the crane at plant time t (the
+    valves latch where the crane is, the tongs hold, the executor is told), None: never."""
     s = planner.settings
     executor = Executor(steps, plant.time, start, s.tracking_tolerance, s.tracking_timeout_s,
                         s.max_advance_s, s.lag_slow, s.lag_stop)
     per_tick = max(1, int(round(1.0 / s.control_rate_hz / plant.dt)))
     began, position = plant.time, np.asarray(start, float)
+    held, grapple = False, None
     while plant.time - began < MOTION_LIMIT_S:
         encoders = plant.encoder_joints()
-        tick = executor.tick(plant.time, np.array([encoders[j] for j in JOINTS]))
+        now_held = bool(holding and holding(plant.time))
+        if now_held and not held:
+            plant.set_joint_targets(dict(encoders))
+            plant.set_grapple(GRAPPLE_HOLD)
+        elif held and not now_held and grapple is not None:
+            plant.set_grapple(grapple)
+        held = now_held
+        tick = executor.tick(plant.time, np.array([encoders[j] for j in JOINTS]), "held" if held else "")
         for command in tick.grapple:
-            plant.set_grapple(command)
+            grapple = command
+            if not held:
+                plant.set_grapple(command)
         position = tick.position
-        plant.set_joint_targets(dict(zip(JOINTS, map(float, position))))
+        if not held:
+            plant.set_joint_targets(dict(zip(JOINTS, map(float, position))))
         if tick.done or tick.failure:
             break
         plant.step(per_tick)
