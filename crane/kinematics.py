@@ -64,6 +64,12 @@ def grapple_yaw(joints: Joints) -> float:
     return wrap_angle(float(joints["slew"]) - float(joints["rotator"]) + math.pi / 2)
 
 
+def rotator_for(slew: float, yaw: float) -> float:
+    """The rotator angle that points the tong hinge axis along `yaw` at `slew` (grapple_yaw's
+    inverse), in [-pi, pi)."""
+    return wrap_angle(slew + math.pi / 2 - yaw)
+
+
 def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
@@ -200,7 +206,7 @@ def solve_ik(point, yaw: float, rotator_hint: float = 0.0, directed: bool = Fals
         raise UnreachableError(
             f"no telescope extension keeps main_boom and outer_boom inside Table 4.2 for a tip "
             f"at radius {radial:.3f} m, height {tip_z:.3f} m")
-    rotator = wrap_angle(slew + math.pi / 2 - yaw)
+    rotator = rotator_for(slew, yaw)
     alternative = wrap_angle(rotator + math.pi)
     # The rotator turns within Table 4.2's [-pi, pi], it does not wrap: the nearer of the two is
     # the one with the shorter travel inside that range, not the shorter angle around the circle.

@@ -505,6 +505,14 @@ def test_settings_are_checked():
         Settings(max_failed_cycles=0)
     with pytest.raises(ValueError, match="yard_radius_m"):
         Settings(yard_radius_m=(5.0, 3.0))
+    with pytest.raises(ValueError, match="balance_slide_min_m must be > 0"):
+        Settings(balance_slide_min_m=0.0)
+    with pytest.raises(ValueError, match="load_axis_tolerance_rad"):
+        Settings(load_axis_tolerance_rad=2.0)
+    with pytest.raises(ValueError, match="drop_end_margin_m"):
+        Settings(drop_end_margin_m=1.5)
+    with pytest.raises(ValueError, match="fallen_corridor_m"):
+        Settings(fallen_corridor_m=-1.0)
 
 
 def test_inventory_survives_as_given():

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from crane import description as desc
-from crane.kinematics import grapple_yaw, wrap_angle
+from cameras.coverage import bearing_of, in_bunk_area
+from crane.kinematics import grapple_yaw, rotator_for, wrap_angle
 from schemas import codec
 
 from .bunk import next_drop
@@ -110,7 +111,7 @@ def _polar_gap(xy, start, end, samples: int = 40) -> float:
     (radius and bearing changing together), m."""
     axis = desc.DH_TABLE[0].a
     r0, r1 = (math.hypot(p[0] - axis, p[1]) for p in (start, end))
-    b0, b1 = (math.atan2(p[1], p[0] - axis) for p in (start, end))
+    b0, b1 = bearing_of(np.array([start, end], float))
     t = np.linspace(0.0, 1.0, samples)
     r, b = r0 + (r1 - r0) * t, b0 + (b1 - b0) * t
     way = np.column_stack([axis + r * np.cos(b), r * np.sin(b)])
@@ -397,12 +398,10 @@ class CycleMachine:
         beside the bunk, or under it (`under_bunk`: nothing else puts a log there); None: a log
         found, not lost (ground never seen may hold logs that lay there from the start)."""
         s = self.settings
-        b = desc.BUNK
         xy = np.asarray(xy, float)
-        beside_bunk = bool(np.all(np.abs(xy - np.asarray(b.centre)) <= np.array(
-            [0.5 * b.length, 0.5 * b.width]) + s.fallen_bunk_margin_m))
         if self.map.was_mapped_near(xy):
             return None               # a log mapped there before, lost from view and seen again
+        beside_bunk = bool(in_bunk_area(np.array([[*xy, 0.0]]), s.fallen_bunk_margin_m)[0])
         last_seen = self.map.last_seen(xy, seen_before)
         for carry in reversed(self.carries):
             pending = sum(1 for c in self.fallen_pending.values() if c is carry)
@@ -499,9 +498,9 @@ class CycleMachine:
         centre, where `drop` plans the load: of the two ways along the bunk, the one the rotator
         turns less to. A log held off its centre would otherwise lie on one bolster and tip off."""
         b = desc.BUNK
-        bearing = math.atan2(drop.point[1], drop.point[0] - desc.DH_TABLE[0].a)
+        bearing = float(bearing_of(np.array([drop.point[:2]]))[0])
         ways = (wrap_angle(drop.yaw), wrap_angle(drop.yaw + math.pi))
-        yaw = min(ways, key=lambda w: abs(wrap_angle(bearing + math.pi / 2 - w) - self.rotator))
+        yaw = min(ways, key=lambda w: abs(rotator_for(bearing, w) - self.rotator))
         limit = 0.5 * b.length - self.settings.drop_end_margin_m
         x = drop.point[0] - self.load_offset * math.cos(yaw)
         y = drop.point[1] - self.load_offset * math.sin(yaw)

@@ -107,6 +107,9 @@ class Settings:
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
+        if self.balance_slide_min_m <= 0 or self.balance_clearance_m < 0:
+            raise ValueError(f"balance_slide_min_m must be > 0 and balance_clearance_m >= 0, got "
+                             f"{self.balance_slide_min_m}, {self.balance_clearance_m}")
         if min(self.fallen_corridor_m, self.fallen_pile_clearance_m, self.fallen_bunk_margin_m) < 0:
             raise ValueError("fallen_corridor_m, fallen_pile_clearance_m and fallen_bunk_margin_m must be >= 0")
         if not 0 <= self.min_grasp_quality <= 1:
