@@ -18,7 +18,7 @@ from schemas import codec, keys
 from . import config as cfg
 from .clock import SimClock, WallClock
 from .logs import get_logger
-from .session import open_session
+from .session import declare_key_publisher, open_session
 
 S = TypeVar("S")
 
@@ -45,10 +45,7 @@ class Publisher:
         self.key = key
         self.expr = expr
         self._service = service
-        # events (rate 0: commands, grasps, cycle events) must not be lost under load; periodic
-        # streams (frames, joint states) would rather drop a stale sample than block the producer
-        congestion = zenoh.CongestionControl.BLOCK if key.rate_hz == 0 else zenoh.CongestionControl.DROP
-        self._pub = service.session.declare_publisher(expr, congestion_control=congestion)
+        self._pub = declare_key_publisher(service.session, key, expr)
 
     def put(self, msg: Any) -> None:
         if msg.__msgtype__ != self.key.msgtype:

@@ -5,6 +5,8 @@ import json
 
 import zenoh
 
+from schemas import keys
+
 from .config import ZenohSettings
 
 
@@ -31,3 +33,14 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
     return zenoh.open(zenoh_config(settings))
+
+
+def congestion_control(key: keys.Key) -> zenoh.CongestionControl:
+    """Events (rate 0: commands, grasps, cycle events) must not be lost under load; periodic
+    streams (frames, joint states) would rather drop a stale sample than block the producer."""
+    return zenoh.CongestionControl.BLOCK if key.rate_hz == 0 else zenoh.CongestionControl.DROP
+
+
+def declare_key_publisher(session: zenoh.Session, key: keys.Key, expr: str | None = None) -> zenoh.Publisher:
+    """A publisher for a key-table key, with the table's congestion rule."""
+    return session.declare_publisher(expr or key.expr, congestion_control=congestion_control(key))

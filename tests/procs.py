@@ -79,12 +79,30 @@ def typed_sub(zsession, name: str, **fields):
     return sub, inbox
 
 
-def typed_pub(zsession, name: str, **fields):
-    key = keys.lookup(name)
-    # tests want every message delivered, even on a loaded host
-    pub = zsession.declare_publisher(key.format(**fields) if fields else key.expr,
-                                     congestion_control=zenoh.CongestionControl.BLOCK)
-    return lambda msg: pub.put(codec.encode(msg).obj)
+class TypedPublisher:
+    """Puts one key's typed messages: `send(msg)`; `send.wait_matched()` waits for a subscriber's route."""
+
+    def __init__(self, zsession, name: str, **fields):
+        key = keys.lookup(name)
+        # tests want every message delivered, even on a loaded host
+        self.publisher = zsession.declare_publisher(key.format(**fields) if fields else key.expr,
+                                                    congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def __call__(self, msg) -> None:
+        self.publisher.put(codec.encode(msg).obj)
+
+    def wait_matched(self, timeout: float = 10.0) -> "TypedPublisher":
+        """Block until a subscriber's route to this publisher exists (puts before that are lost)."""
+        deadline = time.monotonic() + timeout
+        while not self.publisher.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no subscriber for {self.publisher.key_expr} within {timeout} s")
+            time.sleep(0.02)
+        return self
+
+
+def typed_pub(zsession, name: str, **fields) -> TypedPublisher:
+    return TypedPublisher(zsession, name, **fields)
 
 
 def query_health(zsession, service: str, timeout: float = 2.0):

@@ -57,12 +57,37 @@ def collect(session, expr):
     return sub, inbox
 
 
-def drain(inbox, wait=1.0):
-    time.sleep(wait)
-    items = []
-    while not inbox.empty():
-        items.append(inbox.get())
-    return items
+def wait_until(predicate, what, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def routed(sender, inbox, key):
+    """Put probes on key until one arrives: the route through the router exists from then on."""
+    seen = []
+
+    def arrived():
+        sender.put(key, b"probe")
+        while not inbox.empty():
+            seen.append(inbox.get())
+        return any(data == b"probe" for _, data in seen)
+
+    wait_until(arrived, f"a route for {key}")
+
+
+def collect_until(inbox, marker, seen):
+    """Take messages into seen until marker (the sender's last, allowed put) has come."""
+    def arrived():
+        while not inbox.empty():
+            seen.append(inbox.get())
+        return any(data == marker for _, data in seen)
+
+    wait_until(arrived, f"the marker {marker!r}")
+    return [item for item in seen if item[1] != b"probe"]
 
 
 def test_only_trajectory_puts_setpoints_only_coordinator_starts_cycles(router):
@@ -74,18 +99,29 @@ def test_only_trajectory_puts_setpoints_only_coordinator_starts_cycles(router):
         _sub1, setpoints = collect(bridge, "loader/crane/**")
         _sub2, cycles = collect(bridge, "loader/cycle/**")
         _sub3, logs = collect(bridge, "loader/perception/**")
-        time.sleep(0.5)
-        trajectory.put("loader/crane/setpoints", b"from trajectory")
+        routed(trajectory, setpoints, "loader/crane/setpoints")
+        routed(coordinator, cycles, "loader/cycle/command")
+        routed(rogue, logs, "loader/perception/logs")
+        # each sender's refused puts come before an allowed one of its own: the router handles a
+        # session's puts in order, so once that one has arrived, a refused put that got through
+        # would have arrived before it
         rogue.put("loader/crane/setpoints", b"from rogue")
         rogue.put("loader/crane/grapple_command", b"rogue grapple")
+        rogue.put("loader/cycle/command", b"start by rogue")
+        rogue.put("loader/perception/logs", b"logs are fine")
         coordinator.put("loader/crane/setpoints", b"from coordinator")
         coordinator.put("loader/cycle/command", b"start by coordinator")
         trajectory.put("loader/cycle/command", b"start by trajectory")
-        rogue.put("loader/cycle/command", b"start by rogue")
-        rogue.put("loader/perception/logs", b"logs are fine")
-        assert drain(setpoints) == [("loader/crane/setpoints", b"from trajectory")]
-        assert drain(cycles, 0.1) == [("loader/cycle/command", b"start by coordinator")]
-        assert drain(logs, 0.1) == [("loader/perception/logs", b"logs are fine")]
+        trajectory.put("loader/crane/setpoints", b"from trajectory")
+        seen_logs, seen_cycles, seen_setpoints = [], [], []
+        assert collect_until(logs, b"logs are fine", seen_logs) == [("loader/perception/logs", b"logs are fine")]
+        assert collect_until(cycles, b"start by coordinator", seen_cycles) == \
+            [("loader/cycle/command", b"start by coordinator")]
+        assert collect_until(setpoints, b"from trajectory", seen_setpoints) == \
+            [("loader/crane/setpoints", b"from trajectory")]
+        # the trajectory's refused cycle command was put before its setpoints: now that those came, it would have too
+        assert collect_until(cycles, b"start by coordinator", seen_cycles) == \
+            [("loader/cycle/command", b"start by coordinator")]
     finally:
         for s in (bridge, trajectory, coordinator, rogue):
             s.close()
@@ -95,20 +131,21 @@ def test_unknown_or_wrong_password_is_not_served(router):
     bridge = client(router, "can_bridge")
     try:
         _sub, inbox = collect(bridge, "loader/**")
-        for user, password in (("trajectory", "wrong"), ("intruder", "x")):
-            try:
-                intruder = client(router, user, password)
-            except zenoh.ZError:
-                continue  # refused at connection: good
-            intruder.put("loader/crane/setpoints", b"intruder")
-            time.sleep(0.3)
-            intruder.close()
-        # positive control in the same window: the real trajectory service's setpoints do arrive
         trajectory = client(router, "trajectory")
         try:
-            time.sleep(0.3)
+            routed(trajectory, inbox, "loader/crane/setpoints")
+            for user, password in (("trajectory", "wrong"), ("intruder", "x")):
+                try:
+                    intruder = client(router, user, password)
+                except zenoh.ZError:
+                    continue  # refused at connection: good
+                intruder.put("loader/crane/setpoints", b"intruder")
+                intruder.put("loader/perception/logs", b"intruder logs")
+                intruder.close()
+            # positive control after them: the real trajectory service's setpoints do arrive
             trajectory.put("loader/crane/setpoints", b"from trajectory")
-            assert drain(inbox, 0.5) == [("loader/crane/setpoints", b"from trajectory")]
+            seen = collect_until(inbox, b"from trajectory", [])
+            assert seen == [("loader/crane/setpoints", b"from trajectory")]
         finally:
             trajectory.close()
     finally:

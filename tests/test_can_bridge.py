@@ -61,7 +61,8 @@ class Stream:
         JointState = codec.msgtype("sensor_msgs/msg/JointState")
         while not self._stop.wait(0.01):
             names = list(self.target)
-            self._put(JointState(header=codec.header(time.time()), name=names,
+            self.last_put = time.time()
+            self._put(JointState(header=codec.header(self.last_put), name=names,
                                  position=np.array([self.target[j] for j in names]),
                                  velocity=np.zeros(len(names)), effort=np.zeros(0)))
 
@@ -188,17 +189,20 @@ def test_stale_setpoints_make_the_bridge_hold_measured_positions_and_report(rig)
     rig.model._gain = 1.0 - np.exp(-1.0 / (200 * 0.5))  # a slow joint: far from its target when the stream stops
     stream = rig.stream({**HOME, "slew": 0.15})
     wait_for(lambda: (t := rig.devices.setpoints()) and abs(t["slew"] - 0.15) < 1e-4, what="following")
-    time.sleep(0.2)
+    wait_for(lambda: positions(rig.states.latest())["slew"] > 0.01, what="the slew moving")
     stream.stop()
-    stopped = time.monotonic()
     fault = rig.fault("stale_setpoint")
-    assert time.monotonic() - stopped < 1.0 and "holding" in fault.detail  # 0.2 s + a loaded host's delays
-    time.sleep(0.05)
-    held = rig.devices.setpoints()
-    assert 0.01 < held["slew"] < 0.14  # where the joint was, not where it was going
-    time.sleep(0.3)
-    # an active hold: the bridge keeps sending the same positions with the valves enabled
-    wait_for(lambda: rig.devices.valves_enabled, what="valves enabled")
+    assert "holding" in fault.detail
+    # the hold comes from the stream's silence (feedback_timeout), not early: the fault's stamp is
+    # at least the stale timeout after the last setpoint put
+    assert codec.seconds(fault.header.stamp) - stream.last_put >= 0.2 * 0.9
+    held = wait_for(lambda: (t := rig.devices.setpoints()) and t["slew"] < 0.14 and t, what="the hold at the PLC")
+    assert held["slew"] > 0.01  # where the joint was, not where it was going
+    # an active hold: over the next 20 PLC cycles the bridge keeps sending the same positions,
+    # with the valves enabled
+    sets = rig.devices.stats["received_sets"]
+    wait_for(lambda: rig.devices.stats["received_sets"] >= sets + 20, what="20 more PLC cycles")
+    assert rig.devices.valves_enabled
     assert abs(rig.devices.setpoints()["slew"] - held["slew"]) < 1e-3
 
 
@@ -217,9 +221,12 @@ def test_lost_encoder_heartbeat_is_a_fault_not_a_silent_freeze(rig):
     fault = rig.fault("heartbeat_lost")
     assert "main_boom" in fault.detail
     wait_for(lambda: not rig.devices.valves_enabled, what="valves locked")
-    rig.states.drain()
-    time.sleep(0.1)
-    assert rig.states.latest() and "main_boom" not in rig.states.latest().name  # no frozen value
+    # no frozen value: once a state without main_boom came, the next ten lack it too
+    first = len(wait_for(lambda: (seen := rig.states.drain()) and "main_boom" not in seen[-1].name and seen,
+                         what="joint_states without main_boom"))
+    wait_for(lambda: len(rig.states.drain()) >= first + 10, what="ten more joint_states")
+    later = rig.states.seen[first:first + 10]
+    assert all("main_boom" not in m.name for m in later)
     rig.devices.power_on("main_boom")  # reboots: the bridge sets it up and starts it again
     rig.fault("heartbeat_lost", active=False)
     wait_for(lambda: "main_boom" in rig.states.latest().name, what="main_boom back")
@@ -235,7 +242,8 @@ def test_estop_stops_everything_until_reset(rig):
     wait_for(lambda: not rig.devices.valves_enabled, what="valves locked")
     held = rig.devices.setpoints()
     stream.target = {**HOME, "slew": 0.1}  # the stream goes on while engaged: ignored
-    time.sleep(0.4)
+    sets = rig.devices.stats["received_sets"]
+    wait_for(lambda: rig.devices.stats["received_sets"] >= sets + 20, what="20 more PLC cycles")
     assert rig.devices.setpoints() == held and not rig.devices.valves_enabled
     assert rig.devices.grapple_command() == GRAPPLE_HOLD
     rig.put_estop(EStop(header=codec.header(time.time()), engaged=False, reason="test reset"))

@@ -30,7 +30,10 @@ def test_clustering_service_publishes_piles_and_target(zenoh_ns, wall_config):
             assert sorted(log.id for log in target.logs) == [2, 3] and target.id == 0
             send(log_array([]))                       # nothing seen: clusters, but no target
             assert clusters.get(timeout=5).target_index == -1
-            time.sleep(0.3)
+            # positive control: the next pile's target is the next target to arrive (none between)
+            send(log_array([make_log(6.0, -2.0, ident=7), make_log(6.3, -2.4, ident=8)]))
+            assert clusters.get(timeout=5).target_index == 0
+            assert sorted(log.id for log in targets.get(timeout=5).logs) == [7, 8]
             assert targets.empty()
             health = procs.query_health(z, "clustering")
             assert health.malformed == 1 and health.errors == 0 and proc.poll() is None

@@ -5,7 +5,7 @@ import torch
 
 from models.counting.branch import COUNT_CLASSES, counting_branch, opening_branch
 from models.counting.inputs import branch_input, opening_to_unit, unet_input, unit_to_opening
-from models.counting.pipeline import CountingPipeline
+from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
 from models.counting.unet import UNet
 from schemas import codec
 from services.counting.frames import frame_arrays, grapple_state
@@ -139,3 +139,19 @@ def test_grapple_state_round_trips_through_cdr():
     assert msg.log_count == est.log_count and msg.opening_cm == pytest.approx(est.opening_cm)
     assert codec.seconds(msg.header.stamp) == pytest.approx(12.5)
     assert np.allclose(msg.count_probabilities, est.count_probabilities)
+
+
+def test_shipped_weights_on_held_out_plant_frames():
+    """The trained weights, not random ones: the held-out frames are segmented, counted and their
+    opening read to the README's figures (Table 5.1: opening RMSE 3.5 cm empty .. 8.2 cm with 3)."""
+    samples = np.load(WEIGHTS_DIR.parent / "samples.npz")
+    pipe = CountingPipeline.load()
+    right, errors = 0, []
+    for rgb, depth, labels, count, opening in zip(samples["rgb"], samples["depth"], samples["labels"],
+                                                  samples["count"], samples["opening_cm"]):
+        est = pipe.estimate(rgb, depth)
+        assert (est.classes == labels).mean() > 0.85
+        right += est.log_count == count
+        errors.append(est.opening_cm - opening)
+    assert right >= len(errors) - 1
+    assert np.sqrt(np.mean(np.square(errors))) < 8.2, errors

@@ -43,10 +43,8 @@ def test_grasp_service_answers_virtual_depth_and_refuses_malformed(zenoh_ns, wal
             position, rotation = look_down_pose(centre, 3.0, yaw - 0.79)     # as the rendering service aims
             depth = render_depth(CAM, position, rotation, logs)
             send(virtual_depth(depth[:200], position, rotation, request_id=1))              # wrong size
-            deadline = time.monotonic() + 10     # the runtime logs malformed input once a second per key
-            while procs.query_health(z, "grasp").malformed < 1 and time.monotonic() < deadline:
-                time.sleep(0.1)
-            time.sleep(1.1)
+            procs.health_when(z, "grasp", lambda h: h.malformed == 1)
+            time.sleep(1.1)                      # the runtime logs malformed input once a second per key
             send(virtual_depth(np.full_like(depth, np.nan), position, rotation, request_id=2))   # all NaN
             send(virtual_depth(depth, position, rotation, request_id=41, cluster_id=9))
             g = grasps.get(timeout=20)
@@ -68,8 +66,9 @@ def test_grasp_service_answers_virtual_depth_and_refuses_malformed(zenoh_ns, wal
                 send(virtual_depth(render_depth(CAM, p, r, logs), p, r, request_id=42, view_index=k, view_count=2))
             g2 = grasps.get(timeout=20)
             assert g2.request_id == 42 and angle_difference(g2.yaw, yaw) < math.radians(15)
-            time.sleep(0.5)
-            assert grasps.empty()                                           # no grasp for the bad images
+            # no grasp for the bad images or twice for one request: the next request's is the next one
+            send(virtual_depth(depth, position, rotation, request_id=43, cluster_id=9))
+            assert (grasps.get(timeout=20).request_id, grasps.empty()) == (43, True)
             health = procs.query_health(z, "grasp")
             assert health.malformed == 2 and health.errors == 0
             assert proc.poll() is None

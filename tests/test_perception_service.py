@@ -27,21 +27,17 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
         send_joints = procs.typed_pub(z, "joint_states")
         with procs.running("services.perception", "--config", str(wall_config), zsession=z, timeout=60) as proc:
             # latest-only input: wait for each bad frame to be judged before the next one comes
-            def malformed_reaches(n, timeout=20.0):
-                deadline = time.monotonic() + timeout
-                while time.monotonic() < deadline:
-                    health = procs.query_health(z, "perception")
-                    if health and health.malformed >= n:
-                        return
-                    time.sleep(0.1)
-                raise AssertionError(f"perception counted {health.malformed if health else '?'} malformed "
-                                     f"frames, not {n}, within {timeout} s")
+            def malformed_reaches(n):
+                procs.health_when(z, "perception", lambda h: h.malformed >= n, timeout=20)
 
             send_frame(rgbd_message(depth, t=1.0))          # no encoder reading yet: pose unknown
             malformed_reaches(1)
-            for k in range(5):
+            arrived = procs.query_health(z, "perception").messages_in
+            for k in range(6):
                 send_joints(joint_state(9.8 + 0.1 * k, 0.0))
-            time.sleep(0.3)
+            # joint states are handled as they arrive, one after another: once the sixth has
+            # arrived, the first five are in the history
+            procs.health_when(z, "perception", lambda h: h.messages_in >= arrived + 6)
             bad = rgbd_message(depth, t=10.0)
             bad.info.width = 640
             send_frame(bad)                                   # CameraInfo does not fit the image

@@ -33,8 +33,10 @@ def test_rendering_service_answers_targets_and_requests(zenoh_ns, wall_config):
                 header=codec.header(2.0), request_id=7, cluster=cluster_message(SPECS, cluster_id=4)))
             msg = depths.get(timeout=10)
             assert (msg.request_id, msg.cluster_id) == (7, 4)
-            time.sleep(0.3)
-            assert depths.empty()
+            # positive control: the next request's depth is the next to arrive (nothing for 6 or 7 since)
+            send_request(codec.msgtype("loader_msgs/msg/RenderRequest")(
+                header=codec.header(3.0), request_id=8, cluster=cluster_message(SPECS, cluster_id=3)))
+            assert (depths.get(timeout=10).request_id, depths.empty()) == (8, True)
             health = procs.query_health(z, "rendering")
             assert health.malformed == 1 and health.errors == 0 and proc.poll() is None
     finally:

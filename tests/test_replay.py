@@ -9,6 +9,7 @@ import uuid
 import numpy as np
 
 from runtime.recording import read
+from runtime.session import declare_key_publisher
 from schemas import keys
 from tests import procs
 from tests.recording_helpers import command, config_with, depth_image, encoded, wait_detail, wait_matched
@@ -39,13 +40,14 @@ def replay_cli(path, *args):
 
 def test_record_replay_round_trip_is_byte_identical(tmp_path, wall_config, monkeypatch, zenoh_ns):
     def publish(z):
-        pubs = {n: z.declare_publisher(keys.lookup(n).expr) for n in ("cycle_command", "grasp_quality")}
+        # the recorded pacing is 0.3 s a pair, long beside a loaded host's scheduling delays
+        pubs = {n: declare_key_publisher(z, keys.lookup(n)) for n in ("cycle_command", "grasp_quality")}
         for pub in pubs.values():
             wait_matched(pub)
         for i in range(6):
             pubs["cycle_command"].put(encoded(command("start", i, 100.0 + i)))
             pubs["grasp_quality"].put(encoded(depth_image(i, 100.0 + i)))   # ~300 KB, shared memory
-            time.sleep(0.1)
+            time.sleep(0.3)
 
     original = record(tmp_path, wall_config, "first", 12, publish)
     source = sorted((tmp_path / "first").glob("*.mcap"))[0]
@@ -55,7 +57,9 @@ def test_record_replay_round_trip_is_byte_identical(tmp_path, wall_config, monke
     assert [(m.topic, m.data) for m in replayed] == [(m.topic, m.data) for m in original]
     assert [m.publish_time for m in replayed] == [m.publish_time for m in original]  # header stamps
     span = lambda ms: (ms[-1].log_time - ms[0].log_time) / 1e9
-    assert 0.35 * span(original) < span(replayed) < 0.8 * span(original)   # half the recorded time
+    # half the recorded time (1.5 s -> 0.75 s); the replay sleeps to its schedule, so it is never
+    # early, and a late put is caught up by the next one
+    assert 0.35 * span(original) < span(replayed) < 0.75 * span(original)
 
     monkeypatch.setenv("LOADER_ZENOH_NAMESPACE", f"test-{uuid.uuid4().hex[:10]}")
     filtered = record(tmp_path, wall_config, "third", 6,

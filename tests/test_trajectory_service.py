@@ -92,8 +92,7 @@ def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
         _, plans = procs.typed_sub(zs, "planned_trajectory")
         crane.start()
         with procs.running("services.trajectory", zsession=zs):
-            send = procs.typed_pub(zs, "motion_request")
-            time.sleep(0.5)
+            send = procs.typed_pub(zs, "motion_request").wait_matched()
             send(request(7, "grasp", 9.5, 0.0, 0.2))
             refused, _ = wait_for(statuses, lambda m: m.request_id == 7, 10)
             assert refused.state == "refused" and "beyond" in refused.reason
@@ -111,16 +110,14 @@ def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
             commands = [grapple.get(timeout=2).command for _ in range(4)]
             assert commands == [1, 0, 2, 1]   # on the way: close, open to the grasp opening, hold; close at the target
 
-            # the stream keeps going while idle, at the control rate
+            # the stream keeps going while idle, at the control rate (50 Hz): judged by the
+            # setpoints' own stamps, not by how many arrive in a second of a loaded host's time
             while not setpoints.empty():
                 setpoints.get_nowait()
-            time.sleep(1.0)
-            n = setpoints.qsize()
-            assert 35 <= n <= 65, n
-            last = None
-            while not setpoints.empty():
-                last = setpoints.get_nowait()
-            np.testing.assert_allclose(last.velocity, 0.0)
+            idle = [setpoints.get(timeout=5) for _ in range(30)]
+            gaps = np.diff([codec.seconds(m.header.stamp) for m in idle])
+            assert np.median(gaps) == pytest.approx(1 / 50.0, rel=0.2), gaps
+            np.testing.assert_allclose(idle[-1].velocity, 0.0)
     finally:
         stop.set()
         crane.join(timeout=2)

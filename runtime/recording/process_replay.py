@@ -37,7 +37,7 @@ import numpy as np
 
 from runtime import config as cfg
 from runtime.processes import terminate
-from runtime.session import open_session
+from runtime.session import declare_key_publisher, open_session
 from schemas import codec, keys
 
 from .mcapfile import McapWriter
@@ -247,7 +247,7 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
     try:
         _wait_alive(session, case.name, proc)
         subs = [session.declare_subscriber(keys.lookup(n).expr, on_output) for n in case.outputs]
-        pubs = {keys.lookup(n).expr: session.declare_publisher(keys.lookup(n).expr) for n in case.inputs}
+        pubs = {keys.lookup(n).expr: declare_key_publisher(session, keys.lookup(n)) for n in case.inputs}
         if not wait_for_subscribers(pubs.values(), 10.0):
             raise TimeoutError(f"{case.name} did not subscribe to every input key {sorted(pubs)}")
         if case.mode == "response":

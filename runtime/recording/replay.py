@@ -9,6 +9,8 @@ import zenoh
 
 from schemas import keys
 
+from ..session import declare_key_publisher
+
 from .reading import Recorded
 
 
@@ -45,7 +47,7 @@ def replay(session: zenoh.Session, messages: Iterable[Recorded], *, speed: float
         except keys.UnknownKeyError:
             continue
         if key.kind == "topic":
-            publishers[m.topic] = session.declare_publisher(m.topic)
+            publishers[m.topic] = declare_key_publisher(session, key, m.topic)
     wait_for_subscribers(publishers.values(), wait_s)
     started = time.monotonic()
     first = messages[0].log_time if messages else 0
