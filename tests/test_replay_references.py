@@ -1,0 +1,179 @@
+"""The process-replay references checked against what they claim, not only against the service.
+
+`test_process_replay` diffs a service's output with its recorded output: that catches a change,
+but a wrong reference would be protected as faithfully as a right one. Here each recorded output
+is judged on its own terms, with geometry and definitions the service does not share:
+- clustering: the piles partition the frame's logs, complete linkage holds inside each pile and
+  no two piles could merge, and the target is the pile nearest the base;
+- perception and rendering: along each reported (or rendered) log's axis, the depth image's
+  surface lies one radius from the axis, so the log is where the image says it is.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from cameras import PinholeCamera
+from cameras.frames import rotation_from_quaternion
+from crane.kinematics import CraneModel
+from runtime.recording import read
+from schemas import codec, keys
+from tests.procs import ROOT
+
+CASES = ROOT / "recordings"
+
+
+def messages(case: str):
+    """(key name, decoded message) of a case's recording, in recorded order."""
+    for m in read(CASES / case):
+        key = keys.by_expr(m.topic)
+        yield key.name, codec.decode(m.data, key.msgtype)
+
+
+def centre(log) -> np.ndarray:
+    p = log.pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def axis(log) -> np.ndarray:
+    return np.array([math.cos(log.yaw) * math.cos(log.pitch), math.sin(log.yaw) * math.cos(log.pitch),
+                     -math.sin(log.pitch)])   # RPY: a positive pitch tips the x axis down
+
+
+def surface_gaps(log, depth, camera: PinholeCamera, position, rotation, along=0.35):
+    """Distance from the log's axis, minus its radius, of the depth image's surface seen at points
+    along the axis (the middle `along` fraction of its length each side); NaN where no return."""
+    points = centre(log) + np.outer(np.linspace(-along, along, 15) * log.length, axis(log))
+    optical = (points - position) @ rotation
+    uv = camera.project(optical)
+    gaps = []
+    for (u, v) in uv:
+        i, j = int(round(v)), int(round(u))
+        if not (0 <= i < camera.height and 0 <= j < camera.width) or not np.isfinite(depth[i, j]):
+            gaps.append(np.nan)
+            continue
+        ray = np.array([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, 1.0])
+        seen = rotation @ (ray * depth[i, j]) + position
+        offset = seen - centre(log)
+        gaps.append(np.linalg.norm(offset - (offset @ axis(log)) * axis(log)) - log.diameter / 2)
+    return np.array(gaps)
+
+
+def camera_of(info) -> PinholeCamera:
+    k = info.k
+    return PinholeCamera(info.width, info.height, k[0], k[4], k[2], k[5])
+
+
+def test_clustering_reference_is_complete_linkage_and_targets_the_nearest_pile():
+    threshold = 2.0   # recordings/clustering/config.toml
+    frames, answers = [], []
+    for name, msg in messages("clustering"):
+        (frames if name == "logs" else answers).append((name, msg))
+    clusters = [m for n, m in answers if n == "clusters"]
+    assert len(clusters) == len(frames) >= 4
+    for (_, logs), piles in zip(frames, clusters):
+        ids = sorted(log.id for log in logs.logs)
+        assert sorted(log.id for pile in piles.clusters for log in pile.logs) == ids   # a partition
+        members = [[centre(log) for log in pile.logs] for pile in piles.clusters]
+        for pile in members:
+            assert all(np.linalg.norm(a - b) < threshold for a, b in itertools.combinations(pile, 2))
+        for a, b in itertools.combinations(members, 2):     # merging any two would break the linkage
+            assert max(np.linalg.norm(p - q) for p in a for q in b) >= threshold
+        if piles.clusters:
+            distances = [np.linalg.norm(np.mean(pile, axis=0)) for pile in members]
+            assert piles.target_index == 0 and distances[0] == min(distances)
+        else:
+            assert piles.target_index == -1
+
+
+def test_perception_reference_logs_lie_on_the_recorded_depth():
+    crane = CraneModel()
+    joints, checked = None, 0
+    frame = None
+    for name, msg in messages("perception"):
+        if name == "joint_states":
+            joints = dict(zip(msg.name, msg.position))
+        elif name == "crane_camera":
+            frame = msg
+        elif name == "logs":
+            pose = crane.camera_pose({"slew": joints["slew"]})
+            depth = codec.array_from_image(frame.depth)
+            for log in msg.logs:
+                gaps = surface_gaps(log, depth, camera_of(frame.info), pose[:3, 3], pose[:3, :3])
+                seen = gaps[np.isfinite(gaps)]
+                assert len(seen) >= 8, gaps
+                # the surface one radius from the axis, to within the camera's noise and the fit's
+                assert abs(np.median(seen)) < max(0.03, 0.25 * log.diameter), (log.id, gaps)
+                checked += 1
+    assert checked >= 6
+
+
+def test_rendering_reference_depth_shows_the_target_logs():
+    cluster, checked = None, 0
+    for name, msg in messages("rendering"):
+        if name == "target_cluster":
+            cluster = msg
+        elif name == "render_request":
+            cluster = msg.cluster
+        elif name == "virtual_depth":
+            assert (msg.depth.width, msg.depth.height) == (300, 300)
+            assert msg.cluster_id == cluster.id
+            q = msg.camera_pose.orientation
+            rotation = rotation_from_quaternion(q.x, q.y, q.z, q.w)
+            p = msg.camera_pose.position
+            depth = codec.array_from_image(msg.depth)
+            for log in cluster.logs:
+                gaps = surface_gaps(log, depth, camera_of(msg.info), np.array([p.x, p.y, p.z]), rotation,
+                                    along=0.2)   # the rendering shortens each log by the grapple's width
+                seen = gaps[np.isfinite(gaps)]
+                # a log under another shows the upper one's surface: most samples see this one
+                assert np.mean(np.abs(seen) < 0.02) >= 0.5 or log_is_covered(log, cluster), (log.id, gaps)
+                checked += 1
+    assert checked >= 10
+
+
+def log_is_covered(log, cluster) -> bool:
+    """Another log of the pile lies above this one's middle (its surface is not this log's)."""
+    here = centre(log)
+    return any(other.id != log.id and centre(other)[2] > here[2] + 0.05
+               and np.linalg.norm(centre(other)[:2] - here[:2]) < 0.5 * (log.length + other.length) / 2
+               for other in cluster.logs)
+
+
+def test_echo_reference_answers_each_command():
+    commands = [m for n, m in messages("echo") if n == "cycle_command"]
+    events = [m for n, m in messages("echo") if n == "cycle_events"]
+    assert len(events) >= 4 and len(commands) >= len(events)
+    for event in events:
+        assert event.to_state.startswith("echo:")
+
+
+@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo"])
+def test_every_reference_case_is_judged_here(case):
+    assert (CASES / case / "case.toml").exists()
+    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo"}, \
+        "a new replay case needs its reference judged in this file"
+
+
+def test_the_depth_check_catches_a_log_half_a_metre_off():
+    crane = CraneModel()
+    joints = frame = None
+    for name, msg in messages("perception"):
+        if name == "joint_states":
+            joints = dict(zip(msg.name, msg.position))
+        elif name == "crane_camera":
+            frame = msg
+        elif name == "logs" and msg.logs:
+            log = msg.logs[0]
+            break
+    pose = crane.camera_pose({"slew": joints["slew"]})
+    depth = codec.array_from_image(frame.depth)
+    args = (depth, camera_of(frame.info), pose[:3, 3], pose[:3, :3])
+    assert abs(np.nanmedian(surface_gaps(log, *args))) < 0.04
+    side = np.array([-math.sin(log.yaw), math.cos(log.yaw), 0.0]) * 0.5
+    log.pose.position.x += side[0]
+    log.pose.position.y += side[1]
+    assert abs(np.nanmedian(surface_gaps(log, *args))) > 0.1
