@@ -1,6 +1,6 @@
 """A small yard cleared by the whole stack as processes (the main job's code): the scan finds a log
 60 deg off the home view, the counting service verifies and counts each load into the inventory,
-a log out of reach is reported as left."""
+the inventory is checked against the plant's truth, and a log out of reach is reported as left."""
 from __future__ import annotations
 
 import math
@@ -27,11 +27,12 @@ def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
     record = run_yard(scene, tmp_path / "yard", seed=1, timeout_s=420.0, echo=lambda *_: None)
     assert record["finished"], (tmp_path / "yard" / "events.txt").read_text()[-3000:]
     assert record["finish_reason"].startswith("area clear")
-    # counted in the loop: the inventory is the sum of the counting service's verdicts
-    loads = [v["counted"] for v in record["verdicts"] if "bunk_truth_after" in v]
-    assert record["inventory_count"] == sum(loads) >= 1 and record["reachable_in_bunk_truth"] >= 1, record["verdicts"]
-    assert record["reachable_logs_truth"] == 2
+    # counted in the loop: the inventory is the sum of the counting service's verdicts, each
+    # verdict is what the grapple truly held at the lift, and the inventory is the bunk's truth
+    loads = [v for v in record["verdicts"] if "bunk_truth_after" in v]
+    assert record["inventory_count"] == sum(v["counted"] for v in loads) >= 1, record["verdicts"]
+    assert all(v["counted"] == v["held_truth"] for v in loads), record["verdicts"]
+    assert record["inventory_count"] == record["logs_in_bunk_truth"], record["verdicts"]
+    assert record["reachable_logs_truth"] == 2 and record["reachable_in_bunk_truth"] >= 1
     assert any("beyond reach" in left for left in record["left_reported"]), record["left_reported"]
     assert record["max_attempts_per_target"] <= 2
-    # Both logs in the bunk and the inventory equal to it is what the yard benchmark measures:
-    # a log lost in a carry (12 of 69 loads there) would make this test flaky.
