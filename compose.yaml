@@ -1,6 +1,8 @@
-# The one definition of the stack: one service per process.
+# The stack in containers: one service per process of the process table (schemas/processes.py),
+# with its module, profiles, restart policy, router user and secret; tests/test_dataflow.py fails
+# where this file drifts from that table.
 #   docker compose --profile sim up        the whole stack in simulation on one host
-#   python -m runtime.launcher up --profile sim   the same services as local processes (no Docker)
+#   python -m runtime.launcher up --profile sim   the same processes, from the table, locally (no Docker)
 # In containers every service is a Zenoh client of the zenoh-router service (usrpwd + ACL,
 # config/router/); as local processes they are peers on loopback and the launcher drops the
 # LOADER_ZENOH_* settings below. Profiles: sim (the pybullet plant stands in for the crane),
@@ -109,16 +111,6 @@ services:
     secrets: [zenoh_trajectory]
     healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "trajectory"]}
 
-  coordinator:
-    <<: *loader-service
-    command: ["python", "-m", "services.coordinator", "--config", "config/sim.toml"]
-    environment:
-      <<: *loader-env
-      LOADER_ZENOH_USER: coordinator
-      LOADER_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_coordinator
-    secrets: [zenoh_coordinator]
-    healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "coordinator"]}
-
   counting:
     <<: *loader-service
     command: ["python", "-m", "services.counting", "--config", "config/sim.toml"]
@@ -128,6 +120,16 @@ services:
       LOADER_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_counting
     secrets: [zenoh_counting]
     healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "counting"]}
+
+  coordinator:
+    <<: *loader-service
+    command: ["python", "-m", "services.coordinator", "--config", "config/sim.toml"]
+    environment:
+      <<: *loader-env
+      LOADER_ZENOH_USER: coordinator
+      LOADER_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_coordinator
+    secrets: [zenoh_coordinator]
+    healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "coordinator"]}
 
   recorder:
     <<: *loader-service
@@ -161,7 +163,7 @@ secrets:
   zenoh_rendering: {file: ./config/router/secrets/rendering}
   zenoh_grasp: {file: ./config/router/secrets/grasp}
   zenoh_trajectory: {file: ./config/router/secrets/trajectory}
-  zenoh_coordinator: {file: ./config/router/secrets/coordinator}
   zenoh_counting: {file: ./config/router/secrets/counting}
+  zenoh_coordinator: {file: ./config/router/secrets/coordinator}
   zenoh_recorder: {file: ./config/router/secrets/recorder}
   zenoh_foxglove_bridge: {file: ./config/router/secrets/foxglove_bridge}

@@ -1,14 +1,17 @@
-"""Run the stack of compose.yaml as local processes (no Docker engine needed).
+"""Run the stack as local processes (no Docker engine needed).
 
     python -m runtime.launcher up [--profile sim] [--only plant,perception] [--config FILE]
     python -m runtime.launcher list [--profile sim]
 
-compose.yaml stays the one list of services: the launcher reads each service's `command`,
-`environment`, `restart` and `profiles` from it. Locally every process is a Zenoh peer on loopback,
-so the compose settings that point services at the router (LOADER_ZENOH_*) are left out, and
-services marked `x-local: {skip: true}` (the router) are not started. Each service is started,
-waited for until its liveliness token appears, restarted if it crashes (per its restart policy,
-with back-off), and stopped with SIGTERM (SIGKILL after a grace period) in reverse order.
+The process table (schemas/processes.py) is the one list of services: the launcher takes each
+process's module, restart policy and profiles from it, in its order. compose.yaml runs the same
+processes in containers and is checked against the table (tests/test_dataflow.py); `--compose FILE`
+runs a compose file's services instead (its `command`, `environment`, `restart`, `profiles`).
+Locally every process is a Zenoh peer on loopback, so the compose settings that point services at
+the router (LOADER_ZENOH_*) are left out, and services marked `x-local: {skip: true}` (the router)
+are not started. Each service is started, waited for until its liveliness token appears,
+restarted if it crashes (per its restart policy, with back-off), and stopped with SIGTERM (SIGKILL
+after a grace period) in reverse order.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from schemas import keys
+from schemas import keys, processes
 
 from . import config as cfg
 from .processes import terminate
@@ -80,6 +83,12 @@ def local_services(doc: dict, profiles: list[str] = (), source: str = "compose.y
     return specs
 
 
+def table_services(profiles: list[str] = ()) -> list[ServiceSpec]:
+    """The services a local run starts, from the process table, in its order."""
+    return [ServiceSpec(p.name, p.command, {"LOADER_CONFIG": processes.CONFIG}, p.restart, list(p.profiles))
+            for p in processes.wanted(list(profiles))]
+
+
 class Process:
     def __init__(self, spec: ServiceSpec, command: list[str], env: dict, log_dir: Path):
         self.spec = spec
@@ -113,17 +122,20 @@ class Stack:
             stack.kill("perception")         # it comes back by its restart policy
     """
 
-    def __init__(self, compose: Path | str = COMPOSE, profiles: list[str] = ("sim",), *,
+    def __init__(self, compose: Path | str | None = None, profiles: list[str] = ("sim",), *,
                  only: list[str] | None = None, exclude: list[str] = (), config: str | None = None,
                  extra_args: dict[str, list[str]] | None = None, env: dict[str, str] | None = None,
                  log_dir: Path | str | None = None, live_timeout: float = 60.0,
                  echo=print):
-        self.doc = load_compose(Path(compose))
-        specs = local_services(self.doc, list(profiles), str(compose))
+        # compose None: the process table (schemas/processes.py); else that compose file's services
+        if compose is None:
+            specs, source = table_services(list(profiles)), "schemas/processes.py"
+        else:
+            specs, source = local_services(load_compose(Path(compose)), list(profiles), str(compose)), str(compose)
         known = {s.name for s in specs}
         for name in list(only or []) + list(exclude) + list(extra_args or {}):
             if name not in known:
-                raise ComposeError(f"{compose}: no local service {name!r} (have: {', '.join(sorted(known))})")
+                raise ComposeError(f"{source}: no local service {name!r} (have: {', '.join(sorted(known))})")
         self.specs = [s for s in specs if (not only or s.name in only) and s.name not in exclude]
         self.config = config
         self.extra_args = extra_args or {}
@@ -242,9 +254,9 @@ class Stack:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="launcher", description="run compose.yaml as local processes")
+    parser = argparse.ArgumentParser(prog="launcher", description="run the stack as local processes")
     parser.add_argument("action", choices=["up", "list"])
-    parser.add_argument("--compose", default=str(COMPOSE))
+    parser.add_argument("--compose", help="run this compose file's services (default: schemas/processes.py)")
     parser.add_argument("--profile", action="append", default=[], help="compose profiles (sim, view)")
     parser.add_argument("--only", help="comma-separated services")
     parser.add_argument("--exclude", default="", help="comma-separated services")
@@ -252,7 +264,9 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     try:
         if args.action == "list":
-            for spec in local_services(load_compose(Path(args.compose)), args.profile):
+            specs = (local_services(load_compose(Path(args.compose)), args.profile) if args.compose
+                     else table_services(args.profile))
+            for spec in specs:
                 print(f"{spec.name:<16} restart={spec.restart:<15} {' '.join(spec.command)}")
             return
         stack = Stack(args.compose, args.profile, only=args.only.split(",") if args.only else None,

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Writes a random password per service (config/router/secrets/<service>, for compose secrets) and
 # the router's credentials.txt dictionary from them. Run once per deployment; never commit them.
+# The users: the router users of schemas/processes.py (`python -m schemas.processes --users`);
+# tests/test_dataflow.py fails where this list drifts from it.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 mkdir -p "$here/secrets"

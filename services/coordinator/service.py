@@ -12,7 +12,7 @@ import numpy as np
 import zenoh
 
 from runtime import Service
-from schemas import codec, frames, keys
+from schemas import codec, frames, keys, processes
 
 from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
                       RenderCommand)
@@ -45,7 +45,7 @@ def main(argv=None):
     lock = threading.RLock()
     outs = {name: svc.publisher(name) for name in
             ("cycle_events", "render_request", "motion_request", "cycle_command", "inventory", "yard_map")}
-    needed = {"trajectory", "can_bridge", "perception", "clustering", "rendering", "grasp"}
+    needed = set(processes.lookup("coordinator").needs)   # the process table's
     if s.verify_source == "grapple_state":
         needed.add("counting")
     alive: set[str] = set()
