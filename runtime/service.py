@@ -112,6 +112,11 @@ class Subscription:
         with self._ready:
             self._ready.notify_all()
 
+    def join(self, timeout: float) -> None:
+        """Wait for the handler in progress (if any) to return; the worker stops after it."""
+        if not self._inline and self._worker is not threading.current_thread():
+            self._worker.join(timeout)
+
 
 class Service:
     """One process of the stack.
@@ -349,6 +354,11 @@ class Service:
         self._closed = True
         for sub in self._subscriptions:
             sub.wake()
+        # a handler still running may be putting its outputs: let it finish before the session
+        # closes under it (its put would raise "session closed", logged and counted as an error)
+        deadline = time.monotonic() + 2.0
+        for sub in self._subscriptions:
+            sub.join(max(0.0, deadline - time.monotonic()))
         for thread in self._threads:
             if thread is not threading.current_thread():
                 thread.join(timeout=2.0)

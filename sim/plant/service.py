@@ -21,7 +21,7 @@ from canbus import CanBusSettings
 from sim.scenes import Scene, SceneError, load_scene, scene_from_dict
 
 from . import messages
-from .plant import Plant
+from .plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, GRAPPLE_OPEN, Plant
 from .ramp import SetpointFilter
 from .render_worker import RenderWorker, Snapshot
 from .settings import CameraSettings, PlantSettings
@@ -110,9 +110,15 @@ def main(argv=None) -> None:
             if unknown or len(msg.position) != len(msg.name):
                 raise MalformedMessage(f"joint_setpoints: bad names {unknown} or lengths")
             direct_setpoints["targets"] = dict(zip(msg.name, map(float, msg.position)))
+
+        def on_grapple(msg) -> None:
+            # refused here: the physics thread's set_grapple raises on it, and that ended the thread
+            if msg.command not in (GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD):
+                raise MalformedMessage(f"grapple_command: {msg.command} is not OPEN(0), CLOSE(1) "
+                                       f"or HOLD(2)")
+            direct_setpoints["grapple"] = int(msg.command)
         svc.subscribe("joint_setpoints", on_setpoints, latest=True)
-        svc.subscribe("grapple_command", lambda m: direct_setpoints.__setitem__("grapple",
-                                                                                int(m.command)))
+        svc.subscribe("grapple_command", on_grapple)
 
     def loop() -> None:
         rates = {"clock": Rate(settings.clock_hz), "truth": Rate(settings.truth_hz),
