@@ -6,7 +6,7 @@
 # In containers every service is a Zenoh client of the zenoh-router service (usrpwd + ACL,
 # config/router/); as local processes they are peers on loopback and the launcher drops the
 # LOADER_ZENOH_* settings below. Profiles: sim (the pybullet plant stands in for the crane),
-# view (the Foxglove bridge).
+# view (the viz service's tf and markers, and the Foxglove bridge).
 name: logloader
 
 x-loader-service: &loader-service
@@ -142,6 +142,17 @@ services:
     healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "recorder"]}
     volumes: ["./out/recordings:/app/out/recordings"]
 
+  viz:
+    <<: *loader-service
+    profiles: ["view"]
+    command: ["python", "-m", "services.viz", "--config", "config/sim.toml"]
+    environment:
+      <<: *loader-env
+      LOADER_ZENOH_USER: viz
+      LOADER_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_viz
+    secrets: [zenoh_viz]
+    healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "viz"]}
+
   foxglove_bridge:
     <<: *loader-service
     profiles: ["view"]
@@ -166,4 +177,5 @@ secrets:
   zenoh_counting: {file: ./config/router/secrets/counting}
   zenoh_coordinator: {file: ./config/router/secrets/coordinator}
   zenoh_recorder: {file: ./config/router/secrets/recorder}
+  zenoh_viz: {file: ./config/router/secrets/viz}
   zenoh_foxglove_bridge: {file: ./config/router/secrets/foxglove_bridge}

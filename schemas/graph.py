@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PNG = ROOT / "docs" / "dataflow.png"
 # the order data flows in: an edge from a later process to an earlier one is a feedback edge
 PIPELINE = (keys.OPERATOR, "plant", "can_bridge", "perception", "counting",
-            "clustering", "rendering", "grasp", "coordinator", "trajectory")
+            "clustering", "rendering", "grasp", "coordinator", "trajectory", "viz")
 
 
 def _who(key: keys.Key, names: tuple[str, ...]) -> str:

@@ -62,6 +62,8 @@ PROCESSES: dict[str, Process] = {p.name: p for p in (
             doc="the loading cycle: map, pick, grasp, unload; the inventory"),
     Process("recorder", "services.recorder",
             doc="every recorded key to MCAP (one subscriber on loader/**)"),
+    Process("viz", "services.viz", profiles=("view",),
+            doc="joint states to tf, the pipeline's logs, piles and grasp to markers (Foxglove's 3D panel)"),
     Process("foxglove_bridge", "services.foxglove_bridge", profiles=("view",),
             doc="the recorded keys to Foxglove over WebSocket (one subscriber on loader/**)"),
 )}

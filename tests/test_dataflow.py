@@ -17,9 +17,8 @@ from schemas import acl, graph, keys, processes
 
 ROOT = Path(__file__).resolve().parents[1]
 EXTERNAL = {keys.EVERY, keys.OPERATOR, keys.HARNESS}
-# issue 13, item 1: markers and tf are to be published (or go); until then they are the only keys
-# without a publisher, and this list must shrink, never grow
-NOT_YET_PUBLISHED = {"markers", "tf"}
+# keys nobody publishes yet: none (issue 13: "every key has a publisher or goes"); keep it so
+NOT_YET_PUBLISHED: set[str] = set()
 
 
 # --- the tables themselves
@@ -287,7 +286,8 @@ def test_the_graph_is_printed_and_drawn(tmp_path, capsys):
         assert f"{key.name}  [{key.kind}] {key.expr}" in out
     for p in processes.PROCESSES.values():
         assert f"{p.name}  python -m {p.module}" in out
-    assert "keys without a publisher: " + ", ".join(sorted(NOT_YET_PUBLISHED)) in out if NOT_YET_PUBLISHED else True
+    orphans = "keys without a publisher: " + ", ".join(sorted(NOT_YET_PUBLISHED))
+    assert (orphans in out) if NOT_YET_PUBLISHED else ("keys without a publisher" not in out)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     dot = graph.dot_source()
     for key in keys.KEYS.values():
