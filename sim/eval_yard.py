@@ -257,6 +257,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
     events: list = []
     verdicts: list = []
     aimed: dict = {}
+    holds: list = []                 # the bridge's faults from the grasp's start to its verdict
+    hold_total: dict = {}            # and over the yard, by code
     finish = None
     kills: list = []
     if not record:   # the benchmark's yards need no MCAP (0.2-0.3 GB and a third of a core each)
@@ -264,7 +266,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
     with Stack(config=str(config), env=namespace_env(namespace), exclude=excluded,
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
-                                                   "sim_truth_grapple", "sim_clock"), queued=("cycle_events",))
+                                                   "sim_truth_grapple", "sim_clock"),
+                            queued=("cycle_events", "crane_faults"))
         stop = threading.Event()
         if chaos_period_s > 0:
             threading.Thread(target=chaos_monkey, args=(stack, listener, chaos_period_s, stop,
@@ -276,10 +279,18 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 except queue.Empty:
                     continue
                 events.append(ev)
+                faults = listener.queues["crane_faults"]
+                while not faults.empty():   # the bridge's holds and faults since the last event
+                    fault = faults.get_nowait()
+                    if fault.active:
+                        holds.append(fault.code)
+                        hold_total[fault.code] = hold_total.get(fault.code, 0) + 1
                 if ev.from_state == "grasp" and ev.to_state == "execute" and ev.kind == "transition":
                     aimed = aimed_truth(ev.reason, listener.get("sim_truth_logs"))
+                    holds = []
                 if ev.from_state == "verify" and ev.kind in ("transition", "abort"):
-                    verdicts.append({**verdict(ev, listener.get("sim_truth_grapple")), "aimed": aimed})
+                    verdicts.append({**verdict(ev, listener.get("sim_truth_grapple")), "aimed": aimed,
+                                     "bridge_faults": list(holds)})
                 elif ev.from_state == "unload" and ev.to_state == "release" and verdicts:
                     truth_grapple = listener.get("sim_truth_grapple")   # what arrived over the bunk
                     verdicts[-1]["arrived_truth"] = int(truth_grapple.log_count) if truth_grapple else -1
@@ -299,7 +310,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
                        timed_out=finish is None)
         listener.close()
-    record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts})
+    record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts,
+                   "bridge_faults": hold_total})
     (out / "record.json").write_text(json.dumps(record, indent=2))
     return record
 
