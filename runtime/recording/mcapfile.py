@@ -239,6 +239,11 @@ class McapWriter:
         self._write(MAGIC)
         self._fh.close()
 
+    def abandon(self) -> None:
+        """Close the file as it is, without a summary (after a failed write its offsets cannot be
+        trusted); `recover` reads it up to its last whole chunk."""
+        self._fh.close()
+
 
 class RotatingWriter:
     """Recording files in one directory, a new one whenever the current passes rotate_bytes.
@@ -285,3 +290,7 @@ class RotatingWriter:
 
     def close(self) -> None:
         self._finish_current()
+
+    def abandon(self) -> None:
+        """Close the current file as it is (see McapWriter.abandon)."""
+        self.current.abandon()

@@ -35,5 +35,14 @@ class Settings:
     realtime_priority: int = 0
 
     def __post_init__(self):
-        if self.control_rate_hz <= 0 or self.setpoint_timeout_s <= 0:
-            raise ValueError("control_rate_hz and setpoint_timeout_s must be positive")
+        for name in ("control_rate_hz", "setpoint_timeout_s", "max_setpoint_jump", "encoder_cycle_ms",
+                     "heartbeat_ms", "heartbeat_timeout_s", "feedback_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 < self.late_fraction <= 1:
+            raise ValueError(f"late_fraction must be in (0, 1], got {self.late_fraction}")
+        if not 0 <= self.realtime_priority <= 98:   # the control thread runs one above it
+            raise ValueError(f"realtime_priority must be 0 (normal scheduling) or 1..98, got {self.realtime_priority}")
+        if self.heartbeat_timeout_s * 1000 <= self.heartbeat_ms:
+            raise ValueError(f"heartbeat_timeout_s ({self.heartbeat_timeout_s} s) must be longer than the "
+                             f"heartbeat period heartbeat_ms ({self.heartbeat_ms} ms)")

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import zenoh
 
-from runtime import Service
+from runtime import MalformedMessage, Service
 from schemas import codec, frames, keys, processes
 
 from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
@@ -90,9 +90,8 @@ def main(argv=None):
     def on_control(msg) -> None:
         commands = {"start": machine.start, "stop": machine.stop, "pause": machine.pause,
                     "resume": machine.resume}
-        if msg.command not in commands:
-            svc.log.warning("unknown cycle_control command", extra={"command": msg.command})
-            return
+        if msg.command not in commands:   # counted as malformed, and logged (at most once a second)
+            raise MalformedMessage(f"unknown cycle_control command {msg.command!r} ({' | '.join(commands)})")
         with lock:
             publish(commands[msg.command](svc.clock.now()))
 

@@ -3,6 +3,12 @@
 The Zenoh callback only looks the key up, copies the payload out of shared memory and queues it;
 compression and disk writes happen on the writer thread, so a slow disk shows up as counted drops,
 never as a stalled Zenoh thread.
+
+A write that fails (a full disk, a file size limit, an I/O error) ends the recording: the error is
+logged and counted once, `failure` says why, `on_failure` is called (the service stops and exits
+non-zero), and nothing more is written to a file whose offsets can no longer be trusted; it is
+left without its summary, and `python -m runtime.recording recover` reads it up to its last whole
+chunk.
 """
 from __future__ import annotations
 
@@ -30,10 +36,12 @@ class RecorderCounts:
 
 
 class Recorder:
-    def __init__(self, settings: Settings, directory: str, log=None):
+    def __init__(self, settings: Settings, directory: str, log=None, on_failure=None):
         self.settings = settings
         self.log = log
         self.counts = RecorderCounts()
+        self.failure = ""            # why recording stopped ("" while it works)
+        self._on_failure = on_failure
         self._lookup: dict[str, tuple[keys.Key, bool] | None] = {}
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._queued_bytes = 0
@@ -103,12 +111,14 @@ class Recorder:
                 break
             if item is not None:
                 self._write(*item)
-            if self.writer.current.chunk_age() >= max_age:
+            if not self.failure and self.writer.current.chunk_age() >= max_age:
                 self._guarded(self.writer.current.close_chunk)
 
     def _write(self, key, expr, received_ns, has_stamp, data) -> None:
         publish_ns = (header_stamp_ns(data) if has_stamp else None) or received_ns
-        if self._guarded(self.writer.write, key, expr, received_ns, publish_ns, data):
+        if self.failure:   # recording has stopped: what still comes is lost, and counted
+            self.counts.dropped += 1
+        elif self._guarded(self.writer.write, key, expr, received_ns, publish_ns, data):
             self.counts.written += 1
         with self._lock:
             self._queued_bytes -= len(data)
@@ -117,18 +127,36 @@ class Recorder:
         try:
             fn(*args)
             return True
-        except OSError:
-            self.counts.write_errors += 1
-            if self.log:
-                self.log.exception("recording write failed")
+        except OSError as exc:
+            self._failed(exc)
             return False
+
+    def _failed(self, exc: OSError) -> None:
+        self.counts.write_errors += 1
+        if self.failure:
+            return
+        path = self.writer.current.path
+        self.failure = f"writing {path} failed: {exc}"
+        if self.log:
+            self.log.error("recording write failed: recording stopped", extra={
+                "file": str(path), "error": str(exc), "errno": exc.errno, "written": self.counts.written,
+                "recover": f"python -m runtime.recording recover {path} <out.mcap>"})
+        if self._on_failure is not None:
+            self._on_failure(self.failure)
 
     @property
     def queued_bytes(self) -> int:
         return self._queued_bytes
 
     def close(self) -> None:
-        """Write what is queued, then finish the file (summary and footer)."""
+        """Write what is queued, then finish the file (summary and footer); after a failed write,
+        close the file as it is."""
         self._queue.put(_STOP)
         self._thread.join()
-        self.writer.close()
+        if not self.failure:
+            try:
+                self.writer.close()
+                return
+            except OSError as exc:
+                self._failed(exc)
+        self.writer.abandon()

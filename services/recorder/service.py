@@ -2,8 +2,13 @@
 
 One wildcard subscriber on loader/** sees every key (so a key that is not in the table is noticed
 and counted); the table decides what is recorded. SIGTERM finishes the file with its footer.
+A failed write (a full disk) stops the recorder: it logs why and exits 1, so that whatever
+supervises it sees a recorder that does not record (the file is left for `recover`).
 """
 from __future__ import annotations
+
+import signal
+import sys
 
 from runtime import Service
 
@@ -32,8 +37,17 @@ def _arguments(parser):
 
 def main(argv=None):
     svc = RecorderService("recorder", Settings, argv, add_arguments=_arguments)
+    # past a file size limit (ulimit -f) a write fails with EFBIG, like a full disk's ENOSPC,
+    # instead of the default SIGXFSZ killing the process with the file torn and nothing logged
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    def stop_recording(why: str) -> None:
+        svc.stop()
+        svc.status = "failed"
+
     try:
-        recorder = Recorder(svc.settings, svc.args.directory or svc.settings.directory, svc.log)
+        recorder = Recorder(svc.settings, svc.args.directory or svc.settings.directory, svc.log,
+                            on_failure=stop_recording)
     except OSError as exc:
         svc.log.error("cannot record", extra={"error": str(exc)})
         svc.close()
@@ -54,4 +68,7 @@ def main(argv=None):
         c = recorder.counts
         svc.log.info("recording finished", extra={
             "files": [str(f) for f in recorder.writer.files], "written": c.written,
-            "dropped": c.dropped, "ignored": c.ignored})
+            "dropped": c.dropped, "ignored": c.ignored, "write_errors": c.write_errors})
+    if recorder.failure:
+        sys.stderr.write(f"recorder: stopped: {recorder.failure}\n")
+        raise SystemExit(1)

@@ -144,6 +144,11 @@ class Executor:
             self._enter(self.index + 1, now, tick)
 
     @property
+    def setpoint(self) -> np.ndarray:
+        """The position of the latest tick: where the setpoint stream is now."""
+        return np.asarray(self._setpoint, float).copy()
+
+    @property
     def total_duration(self) -> float:
         """Nominal duration (paths plus waits, no tracking delay), s."""
         return sum((s.path.duration if s.path else 0.0) + s.wait_s for s in self.steps)

@@ -141,6 +141,8 @@ def main(argv=None):
         with lock:
             executor, request = state["executor"], state["request"]
             state["executor"] = state["request"] = None
+            if executor is not None:   # hold where the stream is, not where the motion started
+                state["hold"] = executor.setpoint
         if executor is not None and not executor.finished:
             status(request, executor.phase, "failed", reason)
 
@@ -209,6 +211,8 @@ def main(argv=None):
                 state["hold"] = executor.hold
                 if tick.done or tick.failure:
                     state["executor"] = state["request"] = None
+                    # a failed motion stops where its setpoint is (a stall keeps it mid-path)
+                    state["hold"] = np.asarray(position, float).copy()
         setpoints.put(JointState(header=codec.header(now, frames.BASE), name=list(JOINTS),
                                  position=np.asarray(position, float),
                                  velocity=np.asarray(velocity, float), effort=np.zeros(0)))

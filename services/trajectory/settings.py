@@ -136,6 +136,11 @@ class Settings:
             lo, hi = desc.JOINT_LIMITS[joint]
             if not lo <= value <= hi:
                 raise ValueError(f"home {joint} = {value} is outside Table 4.2 [{lo}, {hi}]")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ValueError(f"realtime_priority must be 0 (normal scheduling) or 1..99, got {self.realtime_priority}")
+        for name in ("tracking_timeout_s", "planning_time_s", "edge_resolution"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if not self.control_rate_hz >= 10:
             raise ValueError(f"control_rate_hz must be at least 10 (the CAN bridge holds after "
                              f"200 ms), got {self.control_rate_hz}")

@@ -32,6 +32,14 @@ class PlantSettings:
     position_gain: float = 0.3
     velocity_gain: float = 1.0
 
+    def __post_init__(self):
+        _positive(self, "physics_hz", "clock_hz", "can_update_hz", "log_density", "position_gain",
+                  "velocity_gain")
+        _not_negative(self, "speed", "settle_s", "truth_hz", "joints_truth_hz", "log_friction",
+                      "ground_friction", "tong_friction", "rolling_friction")
+        if self.solver_iterations < 1:
+            raise ValueError(f"solver_iterations must be at least 1, got {self.solver_iterations}")
+
 
 @dataclass(frozen=True)
 class CameraSettings:
@@ -43,6 +51,24 @@ class CameraSettings:
     grapple_window_m: float = 2.2     # metric width of the crop around the grapple centre
     renderer: str = "tiny"            # "tiny" (CPU TinyRenderer) or "egl" (pybullet EGL plugin)
     render_far_m: float = 40.0        # far clip plane of the renderer
+
+    def __post_init__(self):
+        _positive(self, "width", "height", "grapple_size", "grapple_window_m", "render_far_m")
+        _not_negative(self, "crane_rate_hz", "grapple_rate_hz")
+        if self.renderer not in ("tiny", "egl"):
+            raise ValueError(f"renderer must be 'tiny' or 'egl', got {self.renderer!r}")
+
+
+def _positive(settings, *names: str) -> None:
+    for name in names:
+        if not getattr(settings, name) > 0:
+            raise ValueError(f"{name} must be positive, got {getattr(settings, name)}")
+
+
+def _not_negative(settings, *names: str) -> None:
+    for name in names:
+        if not getattr(settings, name) >= 0:
+            raise ValueError(f"{name} must not be negative, got {getattr(settings, name)}")
 
 
 # the name every service settings module exports (tests/test_config_file.py)
