@@ -46,8 +46,8 @@ def status_msg(t, request_id, state, phase="done", reason=""):
                                              action="", phase=phase, state=state, reason=reason)
 
 
-def grapple_msg(t, count, confidence=0.9):
-    return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=-60.0,
+def grapple_msg(t, count, confidence=0.9, opening=-60.0):
+    return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=opening,
                                              opening_confidence=0.9, log_count=count,
                                              count_confidence=confidence,
                                              count_probabilities=np.zeros(0))
@@ -139,9 +139,9 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held):
+    def count(self, held, opening=-60.0):
         self.t += 1.0
-        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held), self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening), self.t))
 
     def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
@@ -513,6 +513,8 @@ def test_settings_are_checked():
         Settings(drop_end_margin_m=1.5)
     with pytest.raises(ValueError, match="fallen_corridor_m"):
         Settings(fallen_corridor_m=-1.0)
+    with pytest.raises(ValueError, match="held_open_min_cm"):
+        Settings(held_open_min_cm=-80.0)
 
 
 def test_inventory_survives_as_given():
@@ -702,3 +704,26 @@ def test_a_fallen_log_lost_from_view_and_seen_again_is_not_taken_off_twice():
     s.yard = [fell]
     s.looks_until("cluster")                         # the same log, a new entry: not a second fall
     assert not s.m.fallen_pending
+
+
+def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
+    a = at_bearing(5.0)
+    s = Script(yard=[a], verify_frames=3)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    for opening in (9.0, 12.0, -65.0):       # the median says open: a thin log the network missed
+        s.count(0, opening=opening)
+    assert s.m.state == "unload" and s.m.held == 1
+    assert any("tongs stand open" in e.reason for e in s.events("check"))
+
+
+def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
+    a = at_bearing(5.0)
+    s = Script(yard=[a], verify_frames=3)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    for opening in (-60.0, 10.0, -70.0):     # one stray frame does not decide
+        s.count(0, opening=opening)
+    assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())

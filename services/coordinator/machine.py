@@ -179,6 +179,7 @@ class CycleMachine:
         self.held = 0
         self.miss = ""              # set while the tongs open after a miss: the reason
         self.counts: list[int] = []         # counting frames of the load, facing the camera
+        self.openings: list[float] = []     # and the tongs' opening in the same frames, cm
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
         self.finish_reason = ""
@@ -230,7 +231,7 @@ class CycleMachine:
                     else self.looks[0] if self.looks else math.nan)
             self._out.append(MotionCommand(self._next_id(), "release", return_slew=back))
         elif s == "verify":
-            self.counts, self.counting_from = [], math.inf
+            self.counts, self.openings, self.counting_from = [], [], math.inf
             if self.settings.verify_source == "none":
                 self.held = 1
                 self._go("unload", now, "verification off: one log assumed")
@@ -713,8 +714,15 @@ class CycleMachine:
             return self._flush()
         if self.state == "verify" and stamp_of(msg) >= self.counting_from:
             self.counts.append(int(msg.log_count))
+            self.openings.append(float(msg.opening_cm))
             if len(self.counts) >= s.verify_frames:
-                self._verified(now, median_count(self.counts), "grapple_state")
+                held = median_count(self.counts)
+                opening = float(np.median(self.openings))
+                if held == 0 and s.mode == "load" and opening > s.held_open_min_cm:
+                    held = 1
+                    self._emit("check", self.state, f"counted 0, but the tongs stand open ({opening:.0f} cm "
+                                                    f"> {s.held_open_min_cm:.0f} cm): taken as 1 log held")
+                self._verified(now, held, "grapple_state")
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:

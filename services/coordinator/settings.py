@@ -45,6 +45,12 @@ class Settings:
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory.
     count_top_class: int = 3
+    # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
+    # on Table 5.1's scale (-72.8 closed): something holds them open, so the load is taken as one
+    # log, not opened over the pile. Empty tongs read -58..-72 at the count pose; a held thin log
+    # the network counted 0 read +8..+13 (yard seed 200). A log cradled under closed tongs reads
+    # closed and is not caught.
+    held_open_min_cm: float = -40.0
     # Yard map (services/coordinator/yard_map.py): the area scanned and kept, m from the slew
     # axis; bearing sectors, deg; the crane camera's useful range, m.
     yard_radius_m: tuple[float, float] = (2.4, 7.2)
@@ -98,6 +104,9 @@ class Settings:
             raise ValueError(f"timeouts_s must be positive, got {bad}")
         if self.max_retries < 0 or self.max_failed_cycles < 1 or self.clear_confirmations < 1:
             raise ValueError("max_retries >= 0, max_failed_cycles >= 1, clear_confirmations >= 1")
+        if not -72.8 < self.held_open_min_cm < 146.2:
+            raise ValueError(f"held_open_min_cm must lie within Table 5.1's opening range (-72.8, 146.2) cm, "
+                             f"got {self.held_open_min_cm}")
         if self.verify_frames < 1 or self.max_attempts_per_target < 1 or self.map_miss_limit < 1:
             raise ValueError("verify_frames, max_attempts_per_target and map_miss_limit must be >= 1")
         lo, hi = self.yard_radius_m
