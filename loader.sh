@@ -27,7 +27,9 @@ action="${1:-}"
 [ $# -gt 0 ] && shift
 case "$action" in
   main) exec "$venv/bin/python" -m sim.main_job "$@" ;;
-  test) exec "$venv/bin/python" -m pytest "$@" ;;
+  # two workers: most tests wait on processes and Zenoh, so two at a time fill the two cores
+  # (about 4.5 min instead of 6); `./loader.sh test -n 0` runs them one at a time
+  test) exec "$venv/bin/python" -m pytest -n 2 "$@" ;;
   env) ;;
   run) [ $# -gt 0 ] || { echo "usage: ./loader.sh run MODULE [args...]" >&2; exit 2; }
        module="$1"; shift; exec "$venv/bin/python" -m "$module" "$@" ;;

@@ -166,9 +166,10 @@ def test_service_over_real_zenoh(zenoh_ns, wall_config):
             send(command(""))
             send(command("stop", 8))
             assert inbox.get(timeout=10).to_state == "echo:stop"
-            deadline = time.monotonic() + 10   # two publishers: their samples may interleave
-            while (health := procs.query_health(z, "echo")).messages_in < 5 and time.monotonic() < deadline:
-                time.sleep(0.1)
+            # two publishers: their samples may interleave; and an answer goes out before its
+            # counter moves: wait for the counters, then hold them to exact values
+            health = procs.health_when(z, "echo", lambda h: h.messages_in >= 5 and h.malformed >= 3
+                                       and h.messages_out >= 2)
             assert health.service == "echo" and health.status == "ok"
             assert health.messages_in == 5 and health.malformed == 3 and health.messages_out == 2
             assert proc.poll() is None

@@ -37,6 +37,7 @@ CASES = {
                                    "expected an integer, got 1.5"),
     "foxglove_bridge": ("services.foxglove_bridge", "foxglove_bridge", "port", 70000, "within 0..65535"),
     "plant": ("sim.plant", "plant", "physics_hz", 0.0, "must be positive"),
+    "viz": ("services.viz", "viz", "tf_hz", 0.0, "must be positive"),
 }
 EXIT_WITHIN_S = 60.0   # a refusal takes a second or two of CPU (the imports); the host may be busy
 
@@ -89,3 +90,8 @@ def test_a_bad_setting_is_refused_with_exit_2_naming_it_and_the_file(refusals, c
     assert setting in refusal and says in refusal, refusal
     # nothing logged: it stopped before its logger, its session and its liveliness token
     assert not [line for line in lines if line.startswith("{")], output
+
+
+def test_every_process_of_the_table_has_a_case():
+    from schemas.processes import PROCESSES
+    assert {p.module for p in PROCESSES.values()} == {module for module, *_ in CASES.values()}

@@ -368,9 +368,18 @@ def case_foxglove_bridge(z, tmp_path, config):
         fuzz_every_key(z, proc, "foxglove_bridge", expect)
 
 
+def case_viz(z, tmp_path, config):
+    from crane.description import ACTUATED_JOINTS
+    _sub, tfs = procs.typed_sub(z, "tf")
+    with running("services.viz", "--config", str(config), zsession=z) as proc:
+        fuzz_all(z, proc, "viz", ["joint_states", "logs", "yard_map", "clusters", "grasp"])
+        publisher(z, "joint_states")(joint_state(1.0, list(ACTUATED_JOINTS), [0.0, 0.2, -1.0, 0.5, 0.0]))
+        assert len(next_of(tfs).transforms) > 5
+
+
 CASES = [case_perception, case_clustering_yard_map, case_clustering_logs_sim_clock, case_rendering,
          case_grasp, case_counting, case_trajectory, case_can_bridge, case_coordinator, case_recorder,
-         case_foxglove_bridge, case_plant]
+         case_foxglove_bridge, case_plant, case_viz]
 
 
 @pytest.mark.slow
@@ -381,3 +390,9 @@ def test_service_counts_undecodable_payloads_and_lives(case, zenoh_ns, wall_conf
         case(z, tmp_path, wall_config)
     finally:
         z.close()
+
+
+def test_every_process_of_the_table_is_fuzzed():
+    from schemas.processes import PROCESSES
+    fuzzed = {c.__name__.removeprefix("case_").split("_yard_map")[0].split("_logs_sim_clock")[0] for c in CASES}
+    assert set(PROCESSES) == fuzzed
