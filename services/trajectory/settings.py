@@ -47,8 +47,11 @@ class Settings:
     grasp_sink_m: float = 0.1
     # The closing tong tips sweep this far above the ground (min, max), m: at most
     # tip_below_axis_m below the axis of a log lying on the ground (motions.tip_clearance).
+    # 0.06: in-process, single ground logs grasped 2 cm below their top (a perception error)
+    # held 0 of 5 lateral offsets at 0.12 and 0.14 m diameter with 0.04, 5 of 5 with 0.06; the
+    # tongs had stalled on the ground beside the log, then closed past it in the creep.
     tip_clearance_m: tuple[float, float] = (0.01, 0.04)
-    tip_below_axis_m: float = 0.04
+    tip_below_axis_m: float = 0.06
     # After the lift the grasp centre is at least this high above the ground, m.
     lift_height_m: float = 2.2
     # Where the crane cannot reach that high (near the base), the above-target and lift points
