@@ -41,13 +41,12 @@ def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
         status = procs.typed_pub(zs, "motion_status")
         token = zs.liveliness().declare_token(keys.lookup("alive").format(service="trajectory"))
         with procs.running("services.coordinator", zsession=zs):
-            time.sleep(0.5)
+            control.wait_matched()
             control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="start", cycle=0))
             look = next_of(motions, lambda m: m.action == "look")
             assert next_of(events, lambda e: e.to_state == "look").reason == "scanning the yard"
             # the trajectory service dies and comes back: the coordinator sends the look again
-            token.undeclare()
-            time.sleep(0.3)
+            token.undeclare()   # its liveliness subscriber sees the drop, then the return, in order
             token = zs.liveliness().declare_token(keys.lookup("alive").format(service="trajectory"))
             again = next_of(motions, lambda m: m.action == "look")
             assert again.request_id != look.request_id and again.grasp.yaw == look.grasp.yaw
@@ -56,7 +55,8 @@ def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
             status(T("loader_msgs/msg/MotionStatus")(header=codec.header(time.time()), request_id=again.request_id,
                                                      action="look", phase="done", state="done", reason=""))
             assert next_of(events, lambda e: e.to_state == "perceive").from_state == "look"
-            # what the camera sees goes into the yard map, then the scan goes on
+            # what the camera sees goes into the yard map, then the scan goes on; the frame must be
+            # perceive_settle_s (0.5 s) newer than the crane coming to rest
             time.sleep(0.6)
             logs = T("loader_msgs/msg/LogArray")(header=codec.header(time.time(), "base_link"), logs=[
                 T("loader_msgs/msg/Log")(id=7, pose=codec.pose((4.0, 0.5, 0.15), (0.0, 0.0, 0.0, 1.0)), roll=0.0,

@@ -158,8 +158,8 @@ def first_cycle_after_start(zs, timeout: float = 20.0) -> int:
     """Send "start" and return the cycle number of the coordinator's first event: the count goes
     on from the inventory it started with."""
     _, events = procs.typed_sub(zs, "cycle_events")
-    control = procs.typed_pub(zs, "cycle_control")
-    time.sleep(0.5)  # our subscriber routed to the coordinator
+    control = procs.typed_pub(zs, "cycle_control").wait_matched()
+    time.sleep(0.5)  # and our events subscriber routed from the coordinator (it has no matching status here)
     control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="start", cycle=0))
     return events.get(timeout=timeout).cycle
 

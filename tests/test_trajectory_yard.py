@@ -190,8 +190,7 @@ def test_unload_at_a_point_from_beside_the_bunk_then_look(zenoh_ns, fast_config)
         _, grapple = procs.typed_sub(zs, "grapple_command")
         crane.start()
         with procs.running("services.trajectory", zsession=zs):
-            send = procs.typed_pub(zs, "motion_request")
-            time.sleep(0.5)
+            send = procs.typed_pub(zs, "motion_request").wait_matched()
             send(request(1, "unload", 2.0, -3.6, 1.5))
             refused, _ = wait_for(statuses, lambda m: m.request_id == 1, 10)
             assert refused.state == "refused" and "outside the bunk's bed" in refused.reason
