@@ -163,3 +163,15 @@ def test_bunk_loads_are_placed_apart_and_layered_until_full():
     assert len(set(lanes)) == 3 and min(np.diff(sorted(lanes))) >= d - 1e-9
     same_lane = [dr.point[2] for dr in drops[::3]]
     assert all(np.diff(same_lane) >= 0) and same_lane[-1] > same_lane[0]
+
+
+def test_logs_loaded_in_the_bunk_are_not_mapped_but_one_on_the_ground_beside_or_under_it_is(fresh_map):
+    m = fresh_map()
+    b = desc.BUNK
+    side_y = b.centre[1] + 0.5 * b.width + 0.1          # on the ground against the side stakes
+    loaded = log(b.centre[0], b.centre[1], z=b.bed_height + 0.15, i=1)
+    beside = log(b.centre[0], side_y, z=0.12, i=2)
+    under = log(b.centre[0] + 0.9, b.centre[1], z=0.12, i=3)
+    m.observe(view(1.0, [loaded, beside, under]), -1.4, 1.0)
+    mapped = sorted((round(e.xy[0], 2), round(e.xy[1], 2)) for e in m.entries.values())
+    assert mapped == sorted([(round(b.centre[0], 2), round(side_y, 2)), (round(b.centre[0] + 0.9, 2), b.centre[1])])

@@ -59,6 +59,13 @@ def under_bunk(log) -> bool:
     return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.0)[0]) and p.z < b.bed_height - 0.3
 
 
+def in_bunk(log) -> bool:
+    """A log loaded in the bunk: over its footprint (with a margin for the estimate) and no lower
+    than its bed; below that it lies on the ground, beside the bunk or under it."""
+    p = log.pose.position
+    return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.2)[0]) and p.z >= desc.BUNK.bed_height - 0.3
+
+
 def reach_problem(point, yaw: float) -> str:
     """"" when the crane can put its grasp centre on the log's centroid, else why not."""
     r = math.hypot(point[0] - desc.DH_TABLE[0].a, point[1])
@@ -217,9 +224,10 @@ class YardMap:
         s = self.sectors
         in_view = self.coverage.visible(self.points, slew)
         before = now - 1e-3    # what this view shows changed before it was taken
-        # logs in the bunk are loaded, not mapped; one under its bed, fallen between the bolsters, is
-        observed = [log for log in log_array.logs if under_bunk(log) or not in_bunk_area(
-            np.array([[log.pose.position.x, log.pose.position.y, 0.0]]), 0.2)[0]]
+        # logs in the bunk are loaded, not mapped; one under its bed, fallen between the bolsters, is,
+        # and so is one on the ground beside it (fallen off a load there: seed 202 said "area clear"
+        # over a log lying against the bunk's side)
+        observed = [log for log in log_array.logs if not in_bunk(log)]
         unmatched = set(range(len(observed)))
         live = [e for e in self.entries.values()]
         # greedy nearest matching, closest pairs first
