@@ -159,7 +159,8 @@ def rig(tmp_path_factory):
         "clock": {"source": "wall"},
         "cameras": {"crane_rate_hz": 0.0, "grapple_rate_hz": 0.0},   # no rendering: nothing here looks
         # the plant's home pose, so that a look turns the slew only
-        "trajectory": {"home": dict(HOME), "tracking_timeout_s": TRACKING_TIMEOUT_S, "settle_s": 0.0},
+        "trajectory": {"home": dict(HOME), "tracking_timeout_s": TRACKING_TIMEOUT_S, "settle_s": 0.0,
+                       "joint_states_wait_s": 5.0},
     })
     with pytest.MonkeyPatch.context() as env, contextlib.ExitStack() as stack:
         env.setenv("LOADER_ZENOH_NAMESPACE", f"test-{uuid.uuid4().hex[:10]}")

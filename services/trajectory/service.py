@@ -24,9 +24,6 @@ from .timing import joint_trajectory_points
 JOINTS = desc.ACTUATED_JOINTS
 # A motion starts from the measured joints only if they are this fresh, s (service clock).
 JOINT_STATE_MAX_AGE_S = 1.0
-# Without them a request waits this long (a CAN bridge that just restarted is live before its
-# encoders report), then is refused, s (service clock).
-JOINT_STATE_WAIT_S = 5.0
 # Idle and the crane this far from the held setpoint (rad or m): something else moved it (a
 # plant reset, a manual override); hold where it is rather than drive it back.
 RESYNC_DEVIATION = 0.25
@@ -158,9 +155,9 @@ def main(argv=None):
                 fresh = svc.clock.now() - state["measured_at"] <= JOINT_STATE_MAX_AGE_S
                 start = state["measured"] if fresh else None
             if start is None:
-                if svc.clock.now() - waited_from > JOINT_STATE_WAIT_S:
+                if svc.clock.now() - waited_from > svc.settings.joint_states_wait_s:
                     status(msg, "", "refused", f"no fresh joint_states from the CAN bridge "
-                                               f"within {JOINT_STATE_WAIT_S:.0f} s")
+                                               f"within {svc.settings.joint_states_wait_s:.0f} s")
                     return
                 svc.clock.sleep(0.05)
         abort_current(f"preempted by request {msg.request_id} ({msg.action})")

@@ -98,6 +98,11 @@ class Settings:
     # tracking_timeout_s (then the motion fails with the tracking error as the reason).
     tracking_tolerance: float = 0.05
     tracking_timeout_s: float = 8.0
+    # Without fresh joint_states a motion request waits this long, then is refused, s (service
+    # clock): a CAN bridge that just restarted is live before its encoders report. In simulation
+    # the clock runs up to 4x real time while a restart takes seconds of wall time on a busy host
+    # (5 s of sim time at speed 4 refused the retry after a bridge restart beside a CPU burner).
+    joint_states_wait_s: float = 5.0
     # The motion's clock slows down as the measured joints lag the setpoint by more than
     # lag_slow and stops at lag_stop (rad or m), and stops while the CAN bridge reports a
     # holding fault, so a held crane resumes where it stopped; stalled longer than
@@ -141,7 +146,7 @@ class Settings:
                 raise ValueError(f"home {joint} = {value} is outside Table 4.2 [{lo}, {hi}]")
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"realtime_priority must be 0 (normal scheduling) or 1..99, got {self.realtime_priority}")
-        for name in ("tracking_timeout_s", "planning_time_s", "edge_resolution"):
+        for name in ("tracking_timeout_s", "planning_time_s", "edge_resolution", "joint_states_wait_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if not self.control_rate_hz >= 10:
