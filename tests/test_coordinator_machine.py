@@ -706,24 +706,24 @@ def test_a_fallen_log_lost_from_view_and_seen_again_is_not_taken_off_twice():
     assert not s.m.fallen_pending
 
 
-def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
+def counted_nothing(openings):
+    """A load lifted and faced, then counted 0 in each frame with these openings (cm)."""
     a = at_bearing(5.0)
-    s = Script(yard=[a], verify_frames=3)
+    s = Script(yard=[a], verify_frames=len(openings))
     s.scan()
     s.cluster()
     s.lift_and_face(a)
-    for opening in (9.0, 12.0, -65.0):       # the median says open: a thin log the network missed
+    for opening in openings:
         s.count(0, opening=opening)
+    return s
+
+
+def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
+    s = counted_nothing((9.0, 12.0, -65.0))     # the median says open: a thin log the network missed
     assert s.m.state == "unload" and s.m.held == 1
     assert any("tongs stand open" in e.reason for e in s.events("check"))
 
 
 def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
-    a = at_bearing(5.0)
-    s = Script(yard=[a], verify_frames=3)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
-    for opening in (-60.0, 10.0, -70.0):     # one stray frame does not decide
-        s.count(0, opening=opening)
+    s = counted_nothing((-60.0, 10.0, -70.0))   # one stray frame does not decide
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
