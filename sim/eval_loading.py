@@ -40,6 +40,7 @@ import numpy as np
 from tqdm import tqdm
 
 from runtime.launcher import Stack
+from runtime.session import declare_key_publisher
 from schemas import codec, frames, keys
 from sim.deployment import merge, namespace_env, parse_overrides, run_config
 from sim.scenes import scene_to_json, table43_scene
@@ -229,7 +230,7 @@ class Listener:
 
     def put(self, name, msg) -> None:
         if name not in self._pubs:
-            self._pubs[name] = self._zs.declare_publisher(keys.lookup(name).expr)
+            self._pubs[name] = declare_key_publisher(self._zs, keys.lookup(name))
         self._pubs[name].put(codec.encode(msg).obj)
 
     def get(self, name):

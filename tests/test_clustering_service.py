@@ -3,6 +3,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 
 from schemas import codec, keys
 
@@ -50,7 +51,7 @@ def test_clustering_of_the_yard_map(zenoh_ns, wall_config):
         send = procs.typed_pub(z, "yard_map")
         with procs.running("services.clustering", "--config", str(wall_config), zsession=z):
             # a malformed map is counted and changes nothing
-            z.declare_publisher(keys.lookup("yard_map").expr).put(b"\x00\x01 not a yard map")
+            z.declare_publisher(keys.lookup("yard_map").expr, congestion_control=zenoh.CongestionControl.BLOCK).put(b"\x00\x01 not a yard map")
             procs.health_when(z, "clustering", lambda h: h.malformed == 1)
             assert clusters.empty()
             logs = log_array([make_log(8.0, 0.0, ident=4), make_log(3.0, 3.0, ident=5), make_log(3.4, 2.0, ident=6)])

@@ -11,6 +11,7 @@ import sys
 import time
 
 import websockets   # the test client (pip install websockets); the bridge itself needs only foxglove-sdk
+import zenoh
 
 from schemas import codec, keys
 from services.foxglove_bridge.bridge import channel_specs
@@ -51,7 +52,7 @@ def test_bridge_advertises_recorded_keys_and_forwards_raw_cdr(tmp_path, zenoh_ns
         with procs.running("services.foxglove_bridge", "--config", str(config), service="foxglove_bridge",
                            zsession=z):
             port = int(health_detail(z, "foxglove_bridge")["port"])
-            pub = z.declare_publisher(keys.lookup("cycle_command").expr)
+            pub = z.declare_publisher(keys.lookup("cycle_command").expr, congestion_control=zenoh.CongestionControl.BLOCK)
             wait_matched(pub)
             payload = encoded(command("start", 3, 12.5))
             info, channels, subscription, data = asyncio.run(

@@ -93,11 +93,11 @@ def test_recorder_writes_payloads_as_received_and_counts_what_it_ignores(tmp_pat
     z = procs.session()
     try:
         with recorder as proc:
-            cmd_pub = z.declare_publisher(keys.lookup("cycle_command").expr)
+            cmd_pub = z.declare_publisher(keys.lookup("cycle_command").expr, congestion_control=zenoh.CongestionControl.BLOCK)
             image_pub = z.declare_publisher(keys.lookup("grasp_quality").expr,
                                      congestion_control=zenoh.CongestionControl.BLOCK)
-            stray = z.declare_publisher("loader/not/in/the/table")
-            unrecorded = z.declare_publisher(keys.lookup("sim_truth_segmentation").expr)
+            stray = z.declare_publisher("loader/not/in/the/table", congestion_control=zenoh.CongestionControl.BLOCK)
+            unrecorded = z.declare_publisher(keys.lookup("sim_truth_segmentation").expr, congestion_control=zenoh.CongestionControl.BLOCK)
             for pub in (cmd_pub, image_pub, stray, unrecorded):
                 wait_matched(pub)
             sent = []
