@@ -119,3 +119,16 @@ def health_when(zsession, service: str, predicate, timeout: float = 10.0):
             return last
         time.sleep(0.1)
     raise AssertionError(f"{service} health never matched within {timeout:.0f} s; last: {last}")
+
+
+def next_of(inbox: queue.Queue, pred=lambda m: True, timeout: float = 10.0, what: str = "a message"):
+    """The next message from inbox that pred accepts; fail loudly after timeout seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            msg = inbox.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        if pred(msg):
+            return msg
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")

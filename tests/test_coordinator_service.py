@@ -16,18 +16,6 @@ from tests import procs
 T = codec.msgtype
 
 
-def next_of(inbox, pred, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            msg = inbox.get(timeout=0.2)
-        except queue.Empty:
-            continue
-        if pred(msg):
-            return msg
-    raise AssertionError("timed out")
-
-
 def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
     state = tmp_path / "inventory.json"
     wall_config.write_text(wall_config.read_text().replace(
@@ -43,18 +31,18 @@ def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
         with procs.running("services.coordinator", zsession=zs):
             control.wait_matched()
             control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="start", cycle=0))
-            look = next_of(motions, lambda m: m.action == "look")
-            assert next_of(events, lambda e: e.to_state == "look").reason == "scanning the yard"
+            look = procs.next_of(motions, lambda m: m.action == "look")
+            assert procs.next_of(events, lambda e: e.to_state == "look").reason == "scanning the yard"
             # the trajectory service dies and comes back: the coordinator sends the look again
             token.undeclare()   # its liveliness subscriber sees the drop, then the return, in order
             token = zs.liveliness().declare_token(keys.lookup("alive").format(service="trajectory"))
-            again = next_of(motions, lambda m: m.action == "look")
+            again = procs.next_of(motions, lambda m: m.action == "look")
             assert again.request_id != look.request_id and again.grasp.yaw == look.grasp.yaw
-            retry = next_of(events, lambda e: e.kind == "retry")
+            retry = procs.next_of(events, lambda e: e.kind == "retry")
             assert "trajectory restarted" in retry.reason
             status(T("loader_msgs/msg/MotionStatus")(header=codec.header(time.time()), request_id=again.request_id,
                                                      action="look", phase="done", state="done", reason=""))
-            assert next_of(events, lambda e: e.to_state == "perceive").from_state == "look"
+            assert procs.next_of(events, lambda e: e.to_state == "perceive").from_state == "look"
             # what the camera sees goes into the yard map, then the scan goes on; the frame must be
             # perceive_settle_s (0.5 s) newer than the crane coming to rest
             time.sleep(0.6)
@@ -63,12 +51,12 @@ def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
                                          pitch=0.0, yaw=0.0, length=2.6, diameter=0.25, confidence=0.9,
                                          visible_fraction=1.0)])
             procs.typed_pub(zs, "logs")(logs)
-            (mapped,) = next_of(yard_maps, lambda m: len(m.logs) == 1).logs
+            (mapped,) = procs.next_of(yard_maps, lambda m: len(m.logs) == 1).logs
             assert (mapped.pose.position.x, mapped.id) == (4.0, 1)
-            assert next_of(motions, lambda m: m.action == "look").request_id > again.request_id
+            assert procs.next_of(motions, lambda m: m.action == "look").request_id > again.request_id
             control(T("loader_msgs/msg/CycleCommand")(header=codec.header(time.time()), command="stop", cycle=0))
-            assert next_of(motions, lambda m: m.action == "stop")
-            assert next_of(events, lambda e: e.kind == "done").to_state == "stopped"
+            assert procs.next_of(motions, lambda m: m.action == "stop")
+            assert procs.next_of(events, lambda e: e.kind == "done").to_state == "stopped"
         token.undeclare()
     finally:
         zs.close()

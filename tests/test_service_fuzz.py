@@ -14,6 +14,7 @@ table, and one that is not in it, is fuzzed and must be counted the way each of 
 from __future__ import annotations
 
 import contextlib
+import functools
 import queue
 import random
 import re
@@ -130,16 +131,8 @@ def publisher(zsession, name: str):
     return lambda msg: pub.put(codec.encode(msg).obj)
 
 
-def next_of(inbox, pred=lambda m: True, timeout: float = 30.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            msg = inbox.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if pred(msg):
-            return msg
-    raise AssertionError("the service did not answer a valid message after the fuzz")
+# a loaded host: up to 30 s for the answer to a valid message after the fuzz
+next_of = functools.partial(procs.next_of, timeout=30.0, what="the answer to a valid message after the fuzz")
 
 
 # --- valid messages for the positive controls

@@ -184,19 +184,6 @@ def test_settings_refuse_non_positive_rates():
 
 # --- the process
 
-def newest(inbox: queue.Queue, predicate, timeout: float = 10.0):
-    import time
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            msg = inbox.get(timeout=0.2)
-        except queue.Empty:
-            continue
-        if predicate(msg):
-            return msg
-    raise AssertionError("timed out waiting for a message")
-
-
 @pytest.mark.slow
 def test_viz_service_publishes_tf_and_markers(zenoh_ns, wall_config):
     z = procs.session()
@@ -211,10 +198,10 @@ def test_viz_service_publishes_tf_and_markers(zenoh_ns, wall_config):
             send_joints(joint_states(0.0, names=["slew"]))   # refused: the booms are missing
             procs.health_when(z, "viz", lambda h: h.malformed == 1)
             send_joints(joint_states(42.0))
-            msg = newest(tfs, lambda m: codec.seconds(m.transforms[0].header.stamp) == pytest.approx(42.0))
+            msg = procs.next_of(tfs, lambda m: codec.seconds(m.transforms[0].header.stamp) == pytest.approx(42.0))
             assert len(msg.transforms) == len(CraneTf().links)
             send_logs(log_array([make_log(4.0, 1.0, ident=5)]))
-            shown = newest(markers, lambda m: "logs" in by_ns(m))
+            shown = procs.next_of(markers, lambda m: "logs" in by_ns(m))
             assert [m.id for m in by_ns(shown)["logs"]] == [5] and by_ns(shown)["bunk"]
             health = procs.query_health(z, "viz")
             assert health.malformed == 1 and health.errors == 0 and proc.poll() is None
