@@ -7,7 +7,6 @@ measured by sim/main_job.py and sim/eval_loading.py.
 """
 from __future__ import annotations
 
-import queue
 import time
 
 from schemas import codec, keys

@@ -1,7 +1,6 @@
 """The viz service: tf from encoder forward kinematics, markers of the crane, the bunk, the logs, the
 piles and the grasp (its pure parts), and the service as a real process over real Zenoh."""
 import math
-import queue
 
 import numpy as np
 import pytest
