@@ -78,6 +78,8 @@ def test_limits_are_positive_and_complete():
         Settings(home={"slew": 0.0, "main_boom": 3.0, "outer_boom": -1.0, "telescope": 0.5, "rotator": 0})
     with pytest.raises(ValueError, match="grasp_opening_cm"):
         Settings(grasp_opening_cm=200.0)
+    with pytest.raises(ValueError, match="joint_states_wait_s must be positive, got 0"):
+        Settings(joint_states_wait_s=0.0)
     with pytest.raises(ValueError, match=r"lift_limit_scale must be in \(0, 1\], got 0"):
         Settings(lift_limit_scale=0.0)
     with pytest.raises(ValueError, match="tong_speed_rad_s"):
