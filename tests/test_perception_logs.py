@@ -13,8 +13,8 @@ from crane.kinematics import CraneModel
 from schemas import codec
 from services.perception.camera_pose import JointHistory, camera_pose
 from services.perception.cloud import Frame
-from services.perception.cylinder import fit_cylinder, tait_bryan
-from services.perception.logs import detect_logs
+from services.perception.cylinder import CylinderFit, fit_cylinder, tait_bryan
+from services.perception.logs import detect_logs, extended_to_assortment
 from services.perception.pipeline import make_mask_source, perceive
 from services.perception.settings import Settings
 
@@ -139,6 +139,39 @@ def test_partial_view_at_the_image_border_is_reported_with_lower_confidence():
     assert log.length < 3.0 - 0.1
     assert log.confidence < 0.8
     assert log.diameter == pytest.approx(0.24, abs=0.015)
+
+
+def test_a_log_running_out_of_the_frame_goes_on_to_the_assortment_length():
+    # as above: the visible part's middle is not the log's; with the yard's shortest log known,
+    # the log is lengthened past its hidden end and its middle found again
+    position, rotation = camera_pose(CRANE, 0.0)
+    ray = rotation @ CAMERA.deproject(0.0, CAMERA.height * 0.5, 1.0)
+    edge = position + ray * (0.12 - position[2]) / ray[2]
+    yaw = math.atan2(ray[1], ray[0]) + math.pi / 2      # across the left border, half outside
+    whole = truth_logs([(edge[0], edge[1], 0.12, yaw, 2.6, 0.24)])
+    seen_part = detect(whole)[0]
+    lengthened = detect(whole, Settings(min_log_length=2.6))[0]
+    truth = whole.centres[0]
+    assert np.linalg.norm(seen_part.centre - truth) > 0.4
+    assert np.linalg.norm(lengthened.centre - truth) < 0.1
+    assert lengthened.length == pytest.approx(2.6)
+    assert lengthened.visible_fraction < 0.7 * seen_part.visible_fraction
+
+
+def test_assortment_length_moves_the_middle_towards_the_hidden_end_only():
+    fit = CylinderFit(np.array([1.0, 0.0, 0.1]), np.array([1.0, 0.0, 0.0]), 0.1, -0.5, 0.5, 0.005, 1.0, 400, 1.0)
+    same = extended_to_assortment(fit, (True, True), 2.5)       # both ends seen: a short log
+    assert same is fit
+    assert extended_to_assortment(fit, (True, False), 0.8) is fit   # longer than the assortment
+    on = extended_to_assortment(fit, (True, False), 2.5)        # goes on past t_max
+    assert on.centre == pytest.approx([1.75, 0.0, 0.1]) and on.length == pytest.approx(2.5)
+    assert on.ends[0] == pytest.approx(fit.ends[0])              # the seen end stays
+    back = extended_to_assortment(fit, (False, True), 2.5)
+    assert back.ends[1] == pytest.approx(fit.ends[1]) and back.centre[0] == pytest.approx(0.25)
+    both = extended_to_assortment(fit, (False, False), 2.5)
+    assert both.centre == pytest.approx(fit.centre) and both.coverage == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="min_log_length"):
+        Settings(min_log_length=-1.0)
 
 
 def test_depth_holes_lower_nothing_but_what_they_hide():

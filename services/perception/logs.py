@@ -6,6 +6,7 @@ fitted surface -> final fit -> plausibility -> which ends were seen, visible fra
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -172,8 +173,24 @@ def ends_seen(fit: CylinderFit, frame: Frame, s: Settings) -> tuple[bool, bool]:
     return seen[0], seen[1]
 
 
+def extended_to_assortment(fit: CylinderFit, seen: tuple[bool, bool], min_length: float) -> CylinderFit:
+    """A fit shorter than the yard's shortest log, with an end not seen, lengthened to it past the
+    hidden end (about its middle when neither end was seen): the log goes on under what hides it.
+    Its middle, where a grasp balances it, moves by half the hidden length. A log with both ends
+    seen is as short as it looks."""
+    hidden = min_length - fit.length
+    if hidden <= 0 or all(seen):
+        return fit
+    shift = 0.0 if not any(seen) else (0.5 * hidden if seen[0] else -0.5 * hidden)
+    half = 0.5 * min_length
+    return dataclasses.replace(fit, centre=fit.centre + shift * fit.axis, t_min=-half, t_max=half,
+                               coverage=fit.coverage * fit.length / min_length)
+
+
 def estimate(fit: CylinderFit, frame: Frame, s: Settings) -> LogEstimate:
     seen = ends_seen(fit, frame, s)
+    if s.min_log_length > 0:
+        fit = extended_to_assortment(fit, seen, s.min_log_length)
     # The whole log is seen when both ends are; coverage tells how much of that extent had points.
     visible = fit.coverage
     quality = 1.0 / (1.0 + (fit.rms / s.rms_scale) ** 2)

@@ -50,6 +50,12 @@ class Settings:
     # A piece fitting a thicker cylinder than this is tried as logs side by side first (m).
     max_log_diameter: float = 0.5
     min_length: float = 0.3
+    # The shortest log of the yard's assortment, m (0: off; the thesis' logs are 2.5-2.8 m, 4.1.3).
+    # A log seen shorter than this, with an end hidden (under another log, in a depth hole, at the
+    # image border), is taken to go on past that end to this length. Grasped at the middle of its
+    # visible part, a 2.6 m log half hidden in a heap was held 0.5 m off centre, hung 20-45 deg
+    # tilted and fell off the bunk (yard seed 200).
+    min_log_length: float = 0.0
     max_rms_fraction: float = 0.25
     # Confidence: fit RMS (m) that halves it; points for full support.
     rms_scale: float = 0.01
@@ -69,5 +75,7 @@ class Settings:
             raise ValueError("mask_source = 'onnx' needs onnx_model (path of the .onnx file)")
         if not 0 < self.min_height < self.max_height:
             raise ValueError("need 0 < min_height < max_height")
+        if not 0 <= self.min_log_length <= 12.0:
+            raise ValueError(f"min_log_length must be in [0, 12] m (0: off), got {self.min_log_length}")
         if not 0 < self.min_diameter < self.max_diameter:
             raise ValueError("need 0 < min_diameter < max_diameter")
