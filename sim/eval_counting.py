@@ -35,6 +35,8 @@ from sim.scenes import SceneError, random_scene
 RESULTS = Path(__file__).parent / "results" / "counting"
 DATA = Path(__file__).resolve().parent.parent / "data" / "counting"
 THESIS_51 = {0: (4.8, 3.1, 99), 1: (7.7, 6.1, 89), 2: (8.4, 6.4, 80), 3: (9.3, 7.5, 86)}
+# Rows beyond the thesis' 0..3: loads of 4, 5 and 6 logs, 100 frames each (its network had no such class).
+BIG_LOADS = (4, 5, 6)
 THESIS_52 = [(9, 10), (12, 13), (10, 10), (9, 9), (10, 10)]
 
 
@@ -48,12 +50,15 @@ def evaluate(pipe: CountingPipeline, data: dict) -> dict:
     truth_open, truth_count = data["opening_cm"].astype(float), data["count"].astype(int)
     err = pred_open - truth_open
     rows = {}
-    for k in range(4):
+    classes = max(pipe.count_classes, int(truth_count.max()) + 1)
+    for k in range(classes):
         sel = truth_count == k
+        if not sel.any():
+            continue
         rows[k] = {"n": int(sel.sum()), "opening_rmse_cm": float(np.sqrt(np.mean(err[sel] ** 2))),
                    "opening_mae_cm": float(np.mean(np.abs(err[sel]))),
                    "count_accuracy_pct": float(100 * np.mean(pred_count[sel] == k))}
-    confusion = np.zeros((4, 4), int)
+    confusion = np.zeros((classes, classes), int)
     np.add.at(confusion, (truth_count, pred_count), 1)
     high = open_conf >= np.median(open_conf)
     return {"per_count": rows, "confusion_truth_rows": confusion.tolist(),
@@ -68,8 +73,12 @@ def protocol_set(name: str, seed: int, **kwargs) -> dict:
     grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
     path = DATA / f"{name}-{grapple}.npz"
     if not path.exists():
-        generate(600, seed, path, balanced=True, **kwargs)
+        generate(kwargs.pop("count", 600), seed, path, balanced=True, **kwargs)
     return dict(np.load(path))
+
+
+def merged(a: dict, b: dict) -> dict:
+    return {k: np.concatenate([a[k], b[k]]) for k in a.keys() & b.keys()}
 
 
 def table51(args) -> None:
@@ -78,13 +87,18 @@ def table51(args) -> None:
     depth_only = CountingPipeline.load(args.weights, "unet_depth.pt")
     facing = protocol_set("table51_facing", 51, facing_only=True, still=True)
     turned = protocol_set("table51_turned_swinging", 52, facing_fraction=0.0, swinging_fraction=1.0)
+    big = dict(count=3 * 100, loads=BIG_LOADS, empty_half=False)
+    facing = merged(facing, protocol_set("table51_facing_4-6", 53, facing_only=True, still=True, **big))
+    turned = merged(turned, protocol_set("table51_turned_swinging_4-6", 54, facing_fraction=0.0,
+                                         swinging_fraction=1.0, **big))
     results = {"facing_still_rgbd": evaluate(rgbd, facing),
                "facing_still_depth_only_unet": evaluate(depth_only, facing),
                "turned_away_swinging_rgbd": evaluate(rgbd, turned)}
-    lines = ["# Table 5.1 in the plant: grapple opening and log counting (600 positions each)", "",
+    lines = ["# Table 5.1 in the plant: grapple opening and log counting (900 positions each)", "",
              "Protocol: 300 empty grapples with random openings, 100 each with 1, 2, 3 held logs, at",
-             "random reachable positions; `python -m sim.eval_counting table51`. Thesis figures are",
-             "Isaac Sim (Table 5.1).", ""]
+             "random reachable positions (the thesis' 600), and 100 each with 4, 5, 6 held logs of",
+             "0.1-0.2 m (rows the thesis does not have); `python -m sim.eval_counting table51`.",
+             "Thesis figures are Isaac Sim (Table 5.1).", ""]
     titles = {"facing_still_rgbd": "Grapple facing the camera, still (the thesis protocol), RGB-D U-Net",
               "facing_still_depth_only_unet": "Same frames, depth-only U-Net (thesis 6.2)",
               "turned_away_swinging_rgbd": "Grapple turned away from the camera (>= 20 deg) and swinging, RGB-D U-Net"}
@@ -93,10 +107,11 @@ def table51(args) -> None:
                   "| logs | n | opening RMSE (cm) ours / thesis | opening MAE (cm) ours / thesis | counting accuracy % ours / thesis |",
                   "|---|---|---|---|---|"]
         for k, row in res["per_count"].items():
-            t = THESIS_51[k]
+            t = THESIS_51.get(k, ("-", "-", "-"))
             lines.append(f"| {k} | {row['n']} | {row['opening_rmse_cm']:.1f} / {t[0]} | "
                          f"{row['opening_mae_cm']:.1f} / {t[1]} | {row['count_accuracy_pct']:.1f} / {t[2]} |")
-        lines += ["", f"Confusion (rows true 0..3, columns counted 0..3): {res['confusion_truth_rows']}; "
+        top = len(res["confusion_truth_rows"]) - 1
+        lines += ["", f"Confusion (rows true 0..{top}, columns counted 0..{top}): {res['confusion_truth_rows']}; "
                   f"opening MAE in the more confident half {res['opening_abs_err_cm_high_conf_half']:.1f} cm, "
                   f"in the less confident half {res['opening_abs_err_cm_low_conf_half']:.1f} cm.", ""]
     write(args.out, "table51", results, lines)
@@ -165,7 +180,7 @@ def table52(args) -> None:
         plant.close()
     true, counted = sum(c["true"] for c in cycles), sum(c["counted"] for c in cycles)
     error_pct = 100.0 * abs(counted - true) / max(true, 1)
-    # The branch counts 0..3 (thesis 5.2); a bigger load in the plant cannot be counted right.
+    # The thesis' branch counts 0..3 (5.2); ours 0..6: loads over 3 are reported apart.
     loads = [a for c in cycles for a in c["attempts"]]
     big = [a for a in loads if a["true"] > 3]
     true_small = sum(a["true"] for a in loads if a["true"] <= 3)
@@ -184,7 +199,7 @@ def table52(args) -> None:
               f"Total count error {error_pct:.1f} % (thesis 4 %); loads counted right: "
               f"{sum(a['true'] == a['counted'] for c in cycles for a in c['attempts'])} of "
               f"{sum(len(c['attempts']) for c in cycles)}.",
-              f"Loads of more than 3 logs (beyond the network's 0..3 classes): {len(big)} "
+              f"Loads of more than 3 logs (beyond the thesis' 0..3 classes; counted {[a['counted'] for a in big]}): {len(big)} "
               f"({[a['true'] for a in big]} logs); without them {counted_small} counted for "
               f"{true_small} true, error {error_small_pct:.1f} %."]
     write(args.out, "table52", {"cycles": cycles, "true": true, "counted": counted, "error_pct": error_pct,

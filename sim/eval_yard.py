@@ -99,6 +99,10 @@ def grasp_outcomes(events: list) -> list[tuple[float, float, bool]]:
     return [tuple(g) for g in grasps]
 
 
+# A log that ends out of reach this far from where it lay at the start was carried there.
+CARRIED_M = 1.5
+
+
 def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> str:
     """Why a reachable log is not in the bunk, from where it lies and the final yard map."""
     xy = np.array(position[:2])
@@ -173,17 +177,25 @@ def verify_summary(verdicts: list[dict]) -> dict:
             "lost_before_bunk": sum(1 for v in held if 0 <= v.get("arrived_truth", v["held_truth"]) < v["held_truth"])}
 
 
-def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s: float, timed_out: bool) -> dict:
+def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s: float, timed_out: bool,
+          initial=None) -> dict:
+    """The yard's record from the final truth; `initial`: the plant's logs before the first grasp.
+    A log counts as reachable when it was at the start or is at the end: one the crane dropped or
+    pushed out of reach is a loss, not a log that was never the job's."""
     truth = latest.get("sim_truth_logs")
     inventory = latest.get("inventory")
     yard_map = latest.get("yard_map")
     finish_reason = finish.reason if finish else "timed out"
     logs = truth_positions(truth) if truth else []
+    ids = [l.id for l in truth.logs] if truth else []
+    start = ({l.id: (reachable(*pose), pose[0]) for l, pose in zip(initial.logs, truth_positions(initial))}
+             if initial is not None else {})
     bunk = [in_bunk(p) for p, _ in logs]
-    reach = [b or reachable(p, yaw) for (p, yaw), b in zip(logs, bunk)]
+    reach_now = [reachable(p, yaw) for p, yaw in logs]
+    reach = [b or start.get(i, (False,))[0] or r for i, b, r in zip(ids, bunk, reach_now)]
     failures = dict.fromkeys(FAILURE_KINDS, 0)
     left = []
-    for (p, yaw), b, r in zip(logs, bunk, reach):
+    for i, (p, yaw), b, r, r_now in zip(ids, logs, bunk, reach, reach_now):
         r_axis = math.hypot(p[0] - desc.DH_TABLE[0].a, p[1])
         if b:
             continue
@@ -191,7 +203,8 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
             left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2),
                          "reason": "beyond reach (truth)"})
             continue
-        kind = classify_left(p, yard_map, finish_reason, timed_out)
+        carried = not r_now and i in start and math.dist(p[:2], start[i][1][:2]) > CARRIED_M
+        kind = "dropped_in_carry" if carried else classify_left(p, yard_map, finish_reason, timed_out)
         failures[kind] += 1
         left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2), "reason": kind})
     failures["unload_refused_events"] = sum(1 for e in events if "unload refused" in e.reason)
@@ -268,6 +281,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
                                                    "sim_truth_grapple", "sim_clock"),
                             queued=("cycle_events", "crane_faults"))
+        initial = None   # the logs as they lie before the first grasp (settled)
         stop = threading.Event()
         if chaos_period_s > 0:
             threading.Thread(target=chaos_monkey, args=(stack, listener, chaos_period_s, stop,
@@ -279,6 +293,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                 except queue.Empty:
                     continue
                 events.append(ev)
+                if initial is None or (ev.cycle == 0 and ev.to_state != "execute"):
+                    initial = listener.get("sim_truth_logs")
                 faults = listener.queues["crane_faults"]
                 while not faults.empty():   # the bridge's holds and faults since the last event
                     fault = faults.get_nowait()
@@ -308,7 +324,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         time.sleep(1.5)   # the last truth frame after the final motion
         wall = time.monotonic() - started
         record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
-                       timed_out=finish is None)
+                       timed_out=finish is None, initial=initial)
         listener.close()
     record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts,
                    "bridge_faults": hold_total})

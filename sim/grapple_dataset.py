@@ -3,7 +3,7 @@
 Each sample: the crane is put (IK, joints reset) with the grapple at a random reachable point in
 the working area, usually turned to face the camera (the crane camera looks along the tong hinge
 axis, so the tongs show their opening), sometimes turned away and/or swinging on its passive
-joints. 0..3 logs are laid between the open tongs and the tongs are closed on them by force
+joints. 0..6 logs (4 or more of thinner ones) are laid between the open tongs and the tongs are closed on them by force
 (gravity off while they close, so the logs cannot drop before they are caught; then gravity on
 and the load settles); empty grapples get a random opening anywhere in -72.8..146.2 cm. Logs on
 the ground below are distractors (background). Labels come from the plant's truth: pybullet
@@ -33,6 +33,10 @@ LENGTH_RANGE = (2.5, 2.8)       # thesis 4.1.3 logs
 DIAMETER_RANGE = (0.1, 0.3)
 # Where the held bundle sits in frame 7 (z down, y across the tongs): in the bowl of the tongs.
 BUNDLE_DEPTH = 0.80             # m below frame 7, bottom of the bundle
+# Rows of a held bundle, bottom first, by its size; loads of 4+ logs are of thinner ones.
+ROWS = {4: (2, 2), 5: (3, 2), 6: (3, 2, 1)}
+BIG_LOAD_DIAMETER = (0.1, 0.2)
+MAX_HELD = max(ROWS)             # 0..3 as the thesis, then ROWS
 HEIGHT_RANGE = (1.6, 3.2)       # m, frame 7 above ground (the load clears the ground)
 CLOSE_S, SETTLE_S = 1.4, 0.35
 
@@ -66,8 +70,9 @@ def aim(pose: Pose, camera_xy, rng) -> Pose:
 
 
 def bundle(n: int, rng) -> list[tuple[float, float, float, float]]:
-    """(across, depth below frame 7, along, diameter) of n logs packed in the tongs' bowl."""
-    d = rng.uniform(*DIAMETER_RANGE, n)
+    """(across, depth below frame 7, along, diameter) of n logs packed in the tongs' bowl; four or
+    more logs are thinner (BIG_LOAD_DIAMETER, or they do not fit), in rows from the bottom (ROWS)."""
+    d = rng.uniform(*(DIAMETER_RANGE if n <= 3 else BIG_LOAD_DIAMETER), n)
     if n == 0:
         return []
     if n == 1:
@@ -75,12 +80,27 @@ def bundle(n: int, rng) -> list[tuple[float, float, float, float]]:
     elif n == 2:
         half = (d[0] + d[1]) / 4 + 0.01
         centres = [(-half, BUNDLE_DEPTH - d[0] / 2), (half, BUNDLE_DEPTH - d[1] / 2)]
-    else:
+    elif n == 3:
         half = (d[0] + d[1]) / 4 + 0.01
         top = BUNDLE_DEPTH - max(d[0], d[1]) - d[2] / 2 + 0.02
         centres = [(-half, BUNDLE_DEPTH - d[0] / 2), (half, BUNDLE_DEPTH - d[1] / 2),
                    (rng.uniform(-0.04, 0.04), top)]
+    else:
+        centres = _rows(d, rng)
     return [(a, z, rng.uniform(-0.5, 0.5), float(di)) for (a, z), di in zip(centres, d)]
+
+
+def _rows(d: np.ndarray, rng) -> list[tuple[float, float]]:
+    """(across, depth) of logs of diameters `d` in ROWS[len(d)], each row above the one below."""
+    centres, k, floor = [], 0, BUNDLE_DEPTH
+    for width in ROWS[len(d)]:
+        row = d[k:k + width]
+        across = np.cumsum(np.concatenate([[0.0], 0.5 * (row[:-1] + row[1:]) + 0.01]))
+        across += rng.uniform(-0.04, 0.04) - across.mean() if width == 1 else -across.mean()
+        centres += [(float(a), floor - di / 2) for a, di in zip(across, row)]
+        floor -= float(row.max()) + 0.01          # the next row on top (the tongs squeeze it down)
+        k += width
+    return centres
 
 
 def ground_logs(rng, point, first_id: int) -> list[LogSpec]:
@@ -153,21 +173,26 @@ class GrappleStager:
 
 def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2, 0.2, 0.2),
              facing_fraction: float = 0.7, swinging_fraction: float = 0.3,
-             facing_only: bool = False, still: bool = False, balanced: bool = False) -> dict:
+             facing_only: bool = False, still: bool = False, balanced: bool = False,
+             loads: tuple[int, ...] = (1, 2, 3), empty_half: bool = True) -> dict:
     """Write `count` samples to `out` (.npz, see models/counting/dataset.py); returns the arrays.
+    `counts`: the share of each load size 0, 1, 2, ... (up to MAX_HELD logs).
 
-    `balanced`: exactly count/(2*...) as in Table 5.1 (half empty, a sixth each of 1, 2, 3)."""
+    `balanced`: exact shares as in Table 5.1: half empty (unless not `empty_half`), the rest evenly
+    over `loads` (a sixth each of 1, 2, 3)."""
     rng = np.random.default_rng(seed)
     settings = PlantSettings(settle_s=0.0, seed=seed)
     plant = Plant(settings, CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
     stager = GrappleStager(plant)
     camera_xy = plant.camera_pose()[:2, 3]   # moves with slew; refined per pose below
+    if not 0 < len(counts) <= MAX_HELD + 1 or not set(loads) <= set(range(1, MAX_HELD + 1)):
+        raise ValueError(f"loads of 0..{MAX_HELD} logs only (counts {counts}, loads {loads})")
     if balanced:
-        n_empty = count // 2
-        plan = [0] * n_empty + [k for k in (1, 2, 3) for _ in range((count - n_empty) // 3)]
+        n_empty = count // 2 if empty_half else 0
+        plan = [0] * n_empty + [k for k in loads for _ in range((count - n_empty) // len(loads))]
         plan += [0] * (count - len(plan))
     else:
-        plan = list(rng.choice(4, size=count, p=np.asarray(counts) / sum(counts)))
+        plan = list(rng.choice(len(counts), size=count, p=np.asarray(counts) / sum(counts)))
     samples = []
     rejected = 0
     try:
@@ -222,7 +247,7 @@ def save_samples(samples: list[dict], out: Path, remark: str) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, **result)
     print(f"wrote {out}: {len(samples)} samples, counts "
-          f"{np.bincount(result['count'], minlength=4).tolist()}; {remark}")
+          f"{np.bincount(result['count'], minlength=MAX_HELD + 1).tolist()}; {remark}")
     return result
 
 
@@ -234,9 +259,11 @@ def main(argv=None):
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--facing-fraction", type=float, default=0.7)
     ap.add_argument("--swinging-fraction", type=float, default=0.3)
+    ap.add_argument("--counts", type=float, nargs="+", default=[0.4, 0.2, 0.2, 0.2],
+                    help=f"share of loads of 0, 1, 2, ... logs (up to {MAX_HELD})")
     args = ap.parse_args(argv)
-    generate(args.count, args.seed, args.out, args.size, facing_fraction=args.facing_fraction,
-             swinging_fraction=args.swinging_fraction)
+    generate(args.count, args.seed, args.out, args.size, counts=tuple(args.counts),
+             facing_fraction=args.facing_fraction, swinging_fraction=args.swinging_fraction)
 
 
 if __name__ == "__main__":

@@ -46,11 +46,14 @@ def status_msg(t, request_id, state, phase="done", reason=""):
                                              action="", phase=phase, state=state, reason=reason)
 
 
-def grapple_msg(t, count, confidence=0.9, opening=-60.0):
+def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=7):
+    """A counting network of `classes` classes (0 .. classes-1 logs) sure of `count`."""
+    probabilities = np.full(classes, (1.0 - confidence) / (classes - 1))
+    probabilities[min(count, classes - 1)] = confidence
     return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=opening,
                                              opening_confidence=0.9, log_count=count,
                                              count_confidence=confidence,
-                                             count_probabilities=np.zeros(0))
+                                             count_probabilities=probabilities)
 
 
 class Script:
@@ -139,9 +142,10 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held, opening=-60.0):
+    def count(self, held, opening=-60.0, classes=7):
         self.t += 1.0
-        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening), self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening, classes=classes),
+                                                 self.t))
 
     def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
@@ -155,12 +159,12 @@ class Script:
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()
 
-    def load(self, target, held=1):
-        """One cycle from the cluster step: grasp `target` (x, y), lift, face, count, carry over
-        the bunk, release."""
+    def load(self, target, held=1, classes=7):
+        """One cycle from the cluster step: grasp `target` (x, y), lift, face, count (a network of
+        `classes` classes), carry over the bunk, release."""
         self.cluster()
         self.lift_and_face(target)
-        self.count(held)
+        self.count(held, classes=classes)
         assert self.m.state == "unload", self.m.state
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
         self.finish_motion()                       # lowered over the bunk, still held
@@ -373,15 +377,19 @@ def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
 
 
-def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile():
+@pytest.mark.parametrize("classes, corrected", [(4, True), (7, False)])
+def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, corrected):
+    # four logs left with the grasp, counted 3: the top class of a 0..3 network ("3 or more"), a
+    # plain disagreement for a 0..6 one (its count is trusted)
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
     s = Script(yard=pile)
     s.scan()
-    s.load(pile[0], held=3)
-    s.yard = pile[4:]                               # four logs left with the grasp, counted 3 (the top class)
+    s.load(pile[0], held=3, classes=classes)
+    s.yard = pile[4:]
     s.looks_until("cluster")
     (check,) = s.events("check")
-    assert "recounted" in check.reason and s.m.inventory.logs_loaded == 4
+    assert ("recounted" in check.reason) == corrected
+    assert s.m.inventory.logs_loaded == (4 if corrected else 3)
 
 
 def test_a_restarted_trajectory_service_resumes_the_grasp():

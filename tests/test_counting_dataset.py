@@ -3,16 +3,20 @@ import numpy as np
 import pytest
 
 from crane import description as desc
-from sim.grapple_dataset import bundle, generate
+from sim.grapple_dataset import MAX_HELD, bundle, generate
 
 
 def test_bundle_packs_logs_in_the_bowl():
     rng = np.random.default_rng(0)
-    for n in range(4):
+    for n in range(MAX_HELD + 1):
         logs = bundle(n, rng)
         assert len(logs) == n
         for across, depth, along, diameter in logs:
-            assert 0.1 <= diameter <= 0.3 and abs(across) < 0.3 and 0.3 < depth < 0.8
+            assert 0.1 <= diameter <= (0.3 if n <= 3 else 0.2) and abs(across) < 0.3 and 0.2 < depth < 0.8
+        # no two logs of the bundle overlap
+        for i, a in enumerate(logs):
+            for b in logs[:i]:
+                assert np.hypot(a[0] - b[0], a[1] - b[1]) >= 0.5 * (a[3] + b[3]) - 1e-9
 
 
 @pytest.mark.slow

@@ -19,8 +19,8 @@ from sim.scenes.yard import random_yard
 T = codec.msgtype
 
 
-def log(x, y, z=0.15):
-    return T("loader_msgs/msg/Log")(id=0, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0,
+def log(x, y, z=0.15, id=0):
+    return T("loader_msgs/msg/Log")(id=id, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0,
                                     yaw=0.0, length=2.6, diameter=0.25, confidence=1.0, visible_fraction=1.0)
 
 
@@ -88,6 +88,19 @@ def test_score_counts_the_bunk_and_the_reachable_logs_from_truth():
     assert r["failures"]["never_seen"] == 1 and set(FAILURE_KINDS) <= set(r["failures"])
     assert r["area_clear_with_reachable_left"] and r["logs_per_sim_hour"] == 10.0
     assert [l["reason"] for l in r["left"]] == ["never_seen", "beyond reach (truth)"]
+
+
+def test_a_log_the_crane_dropped_out_of_reach_is_a_loss_not_unreachable():
+    scene = random_yard(7)
+    start = T("loader_msgs/msg/LogArray")(header=codec.header(0.0), logs=[log(4.0, 0.5, id=1), log(9.0, 0.0, id=2)])
+    end = T("loader_msgs/msg/LogArray")(header=codec.header(0.0), logs=[log(9.2, 0.0, id=1), log(9.0, 0.0, id=2)])
+    inventory = T("loader_msgs/msg/Inventory")(header=codec.header(0.0), cycles=1, grasps_attempted=1,
+                                               grasps_succeeded=1, logs_loaded=1, cycle_times=np.array([60.0]))
+    latest = {"sim_truth_logs": end, "inventory": inventory, "yard_map": yard_map()}
+    finish = SimpleNamespace(reason="yard done")
+    scored = score(scene, latest, 360.0, [], finish, 100.0, timed_out=False, initial=start)
+    assert scored["reachable_logs_truth"] == 1 and scored["failures"]["dropped_in_carry"] == 1
+    assert score(scene, latest, 360.0, [], finish, 100.0, timed_out=False)["reachable_logs_truth"] == 0
 
 
 def test_the_benchmark_refuses_no_yards_and_a_negative_seed():

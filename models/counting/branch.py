@@ -1,7 +1,8 @@
 """The counting and opening branches (thesis 5.2, Figures 5.4 and 5.5): one CNN, two heads.
 
 Both take a masked depth image (the counting branch: the grasped-log mask; the opening branch:
-grapple and logs) and differ only in the last dense layer: 4 class logits (0..3 logs) or one
+grapple and logs) and differ only in the last dense layer: class logits (0..6 logs; the thesis has
+0..3) or one
 opening value in [0, 1] (-72.8..146.2 cm). Input channels (see models.counting.inputs): the mask
 itself, the depth inside it relative to its median (relief) and the depth-gradient magnitude
 inside it (where one log's surface meets the next); the median distance to the camera goes to the
@@ -13,7 +14,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-COUNT_CLASSES = 4
+# 0..6 logs: the most the tongs held of the thinnest logs in the plant (7 of 0.1 m never stayed).
+COUNT_CLASSES = 7
 BRANCH_CHANNELS = 3
 
 
@@ -39,8 +41,8 @@ class Branch(nn.Module):
         return self.dense(torch.cat([self.features(image), distance[:, None]], dim=1))
 
 
-def counting_branch() -> Branch:
-    return Branch(COUNT_CLASSES)
+def counting_branch(classes: int = COUNT_CLASSES) -> Branch:
+    return Branch(classes)
 
 
 def opening_branch() -> Branch:

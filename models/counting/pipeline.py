@@ -35,7 +35,7 @@ class Estimate:
     opening_confidence: float
     log_count: int
     count_confidence: float
-    count_probabilities: np.ndarray   # (4,)
+    count_probabilities: np.ndarray   # (classes,): P(0), P(1), ... logs
     classes: np.ndarray               # (H, W) uint8 predicted class per pixel
 
 
@@ -49,7 +49,7 @@ def load_network(path: Path) -> torch.nn.Module:
     if meta["kind"] == "unet":
         net = UNet(in_channels=meta["in_channels"], widths=tuple(meta["widths"]))
     elif meta["kind"] == "counting":
-        net = counting_branch()
+        net = counting_branch(meta.get("classes", 4))   # weights before 0..6 counted 0..3
     elif meta["kind"] == "opening":
         net = opening_branch()
     else:
@@ -103,6 +103,7 @@ class CountingPipeline:
                  threads: int = 1):
         self.unet, self.counting, self.opening = (Runner(n, backend, threads) for n in (unet, counting, opening))
         self.depth_only = unet.in_channels == 1
+        self.count_classes = counting.outputs     # counts 0 .. count_classes - 1
 
     @classmethod
     def load(cls, weights_dir: Path = WEIGHTS_DIR, unet_file: str = "unet_rgbd.pt",

@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from . import dataset
-from .branch import counting_branch, opening_branch
+from .branch import COUNT_CLASSES, counting_branch, opening_branch
 from .inputs import OPENING_MAX_CM, OPENING_MIN_CM, unet_input
 from .pipeline import WEIGHTS_DIR, load_network, save_network
 from .unet import CLASSES, WIDTHS, UNet
@@ -194,9 +194,9 @@ def train_branch(args, target: str):
         "val": DataLoader(dataset.BranchSet(arrays, val_idx, kind, masks), batch_size=64),
     }
     torch.manual_seed(args.seed)
-    net = counting_branch() if target == "counting" else opening_branch()
+    net = counting_branch(args.classes) if target == "counting" else opening_branch()
     if args.init:
-        net.load_state_dict(load_network(args.init).state_dict())
+        warm_start_branch(net, load_network(args.init))
     if args.no_dropout:
         # Dropout before a regression output leaves eval-mode outputs biased (variance shift).
         for module in net.modules():
@@ -215,8 +215,8 @@ def train_branch(args, target: str):
         return loss, {"rmse_cm": float(loss.detach().sqrt()) * span}
 
     out = args.weights / f"{target}.pt"
-    history, best = fit(net, loaders, step, args.epochs, args.lr, target, out, {"kind": target},
-                        args.cosine)
+    meta = {"kind": target, **({"classes": net.outputs} if target == "counting" else {})}
+    history, best = fit(net, loaders, step, args.epochs, args.lr, target, out, meta, args.cosine)
     metric = ("accuracy", "accuracy") if target == "counting" else ("rmse_cm", "RMSE (cm)")
     summary = {"network": target, "best_epoch": best["epoch"], "val_loss": best["val_loss"],
                f"val_{metric[0]}": best[f"val_{metric[0]}"],
@@ -225,6 +225,18 @@ def train_branch(args, target: str):
                "dropout": not args.no_dropout,
                "train_images": len(train_idx), "val_images": len(val_idx), "history": history}
     finish(summary, target, [("loss", "loss"), metric], f"{target} branch")
+
+
+def warm_start_branch(net, source) -> None:
+    """Every weight of `source` whose shape fits `net`: a counting branch with more classes keeps
+    the features and the first dense layer and starts its last layer afresh."""
+    own = net.state_dict()
+    fits = {k: v for k, v in source.state_dict().items() if k in own and own[k].shape == v.shape}
+    own.update(fits)
+    net.load_state_dict(own)
+    fresh = sorted(set(own) - set(fits))
+    if fresh:
+        print(f"warm start: {len(fits)} tensors kept, new: {fresh}")
 
 
 def finish(summary: dict, name: str, keys, title: str) -> None:
@@ -245,6 +257,7 @@ def main(argv=None):
     p.add_argument("--no-dropout", action="store_true", help="branches: train without dropout")
     p.add_argument("--cosine", action="store_true", help="cosine learning-rate decay to 0 over the epochs")
     p.add_argument("--true-masks", action="store_true", help="branches on truth masks instead")
+    p.add_argument("--classes", type=int, default=COUNT_CLASSES, help="counting: 0..classes-1 logs")
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)

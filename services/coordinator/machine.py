@@ -146,6 +146,7 @@ class CycleMachine:
     def __init__(self, settings: Settings, inventory: Inventory | None = None, first_request_id: int = 1,
                  yard_map: YardMap | None = None):
         self.settings = settings
+        self.count_top = settings.count_top_class    # until a grapple_state shows its classes
         self.inventory = inventory or Inventory()
         # an inventory kept across a restart: whatever the tongs hold is dealt with first
         self.resumed = inventory is not None
@@ -425,7 +426,7 @@ class CycleMachine:
         gone = sum(1 for i in ids if i not in self.map.entries)
         if gone == counted:
             return
-        top = self.settings.count_top_class
+        top = self.count_top
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
             self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
         else:
@@ -712,6 +713,8 @@ class CycleMachine:
         trusted = s.verify_source == "grapple_state" and msg.count_confidence >= s.min_count_confidence
         if not trusted:
             return self._flush()
+        if len(msg.count_probabilities):     # the counting network's classes: 0 .. top logs
+            self.count_top = len(msg.count_probabilities) - 1
         if self.state == "verify" and stamp_of(msg) >= self.counting_from:
             self.counts.append(int(msg.log_count))
             self.openings.append(float(msg.opening_cm))
