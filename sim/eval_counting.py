@@ -35,8 +35,8 @@ from sim.scenes import SceneError, random_scene
 RESULTS = Path(__file__).parent / "results" / "counting"
 DATA = Path(__file__).resolve().parent.parent / "data" / "counting"
 THESIS_51 = {0: (4.8, 3.1, 99), 1: (7.7, 6.1, 89), 2: (8.4, 6.4, 80), 3: (9.3, 7.5, 86)}
-# Rows beyond the thesis' 0..3: loads of 4, 5 and 6 logs, 100 frames each (its network had no such class).
-BIG_LOADS = (4, 5, 6)
+# A row beyond the thesis' 0..3: loads of 4 logs, 100 frames (its network had no such class).
+BIG_LOADS = (4,)
 THESIS_52 = [(9, 10), (12, 13), (10, 10), (9, 9), (10, 10)]
 
 
@@ -87,17 +87,17 @@ def table51(args) -> None:
     depth_only = CountingPipeline.load(args.weights, "unet_depth.pt")
     facing = protocol_set("table51_facing", 51, facing_only=True, still=True)
     turned = protocol_set("table51_turned_swinging", 52, facing_fraction=0.0, swinging_fraction=1.0)
-    big = dict(count=3 * 100, loads=BIG_LOADS, empty_half=False)
-    facing = merged(facing, protocol_set("table51_facing_4-6", 53, facing_only=True, still=True, **big))
-    turned = merged(turned, protocol_set("table51_turned_swinging_4-6", 54, facing_fraction=0.0,
+    big = dict(count=100 * len(BIG_LOADS), loads=BIG_LOADS, empty_half=False)
+    facing = merged(facing, protocol_set("table51_facing_4", 53, facing_only=True, still=True, **big))
+    turned = merged(turned, protocol_set("table51_turned_swinging_4", 54, facing_fraction=0.0,
                                          swinging_fraction=1.0, **big))
     results = {"facing_still_rgbd": evaluate(rgbd, facing),
                "facing_still_depth_only_unet": evaluate(depth_only, facing),
                "turned_away_swinging_rgbd": evaluate(rgbd, turned)}
-    lines = ["# Table 5.1 in the plant: grapple opening and log counting (900 positions each)", "",
+    lines = ["# Table 5.1 in the plant: grapple opening and log counting (700 positions each)", "",
              "Protocol: 300 empty grapples with random openings, 100 each with 1, 2, 3 held logs, at",
-             "random reachable positions (the thesis' 600), and 100 each with 4, 5, 6 held logs of",
-             "0.1-0.2 m (rows the thesis does not have); `python -m sim.eval_counting table51`.",
+             "random reachable positions (the thesis' 600), and 100 with 4 held logs of 0.1-0.2 m (a",
+             "row the thesis does not have); `python -m sim.eval_counting table51`.",
              "Thesis figures are Isaac Sim (Table 5.1).", ""]
     titles = {"facing_still_rgbd": "Grapple facing the camera, still (the thesis protocol), RGB-D U-Net",
               "facing_still_depth_only_unet": "Same frames, depth-only U-Net (thesis 6.2)",
@@ -180,7 +180,7 @@ def table52(args) -> None:
         plant.close()
     true, counted = sum(c["true"] for c in cycles), sum(c["counted"] for c in cycles)
     error_pct = 100.0 * abs(counted - true) / max(true, 1)
-    # The thesis' branch counts 0..3 (5.2); ours 0..6: loads over 3 are reported apart.
+    # The thesis' branch counts 0..3 (5.2); ours 0..3 and 4+: loads over 3 are reported apart.
     loads = [a for c in cycles for a in c["attempts"]]
     big = [a for a in loads if a["true"] > 3]
     true_small = sum(a["true"] for a in loads if a["true"] <= 3)

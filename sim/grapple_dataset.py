@@ -3,7 +3,7 @@
 Each sample: the crane is put (IK, joints reset) with the grapple at a random reachable point in
 the working area, usually turned to face the camera (the crane camera looks along the tong hinge
 axis, so the tongs show their opening), sometimes turned away and/or swinging on its passive
-joints. 0..6 logs (4 or more of thinner ones) are laid between the open tongs and the tongs are closed on them by force
+joints. 0..4 logs (4 of thinner ones) are laid between the open tongs and the tongs are closed on them by force
 (gravity off while they close, so the logs cannot drop before they are caught; then gravity on
 and the load settles); empty grapples get a random opening anywhere in -72.8..146.2 cm. Logs on
 the ground below are distractors (background). Labels come from the plant's truth: pybullet
@@ -33,8 +33,9 @@ LENGTH_RANGE = (2.5, 2.8)       # thesis 4.1.3 logs
 DIAMETER_RANGE = (0.1, 0.3)
 # Where the held bundle sits in frame 7 (z down, y across the tongs): in the bowl of the tongs.
 BUNDLE_DEPTH = 0.80             # m below frame 7, bottom of the bundle
-# Rows of a held bundle, bottom first, by its size; loads of 4+ logs are of thinner ones.
-ROWS = {4: (2, 2), 5: (3, 2), 6: (3, 2, 1)}
+# Rows of a held bundle of more than 3 logs, bottom first (of thinner logs; bundles of 5 and 6 rarely
+# stayed in the tongs: 0 and 1 in 15).
+ROWS = {4: (2, 2)}
 BIG_LOAD_DIAMETER = (0.1, 0.2)
 MAX_HELD = max(ROWS)             # 0..3 as the thesis, then ROWS
 HEIGHT_RANGE = (1.6, 3.2)       # m, frame 7 above ground (the load clears the ground)

@@ -30,7 +30,7 @@ from sim.scenes import SceneError, random_scene
 # GRAPPLE.tip_depth at 0.7 rad), deeper than grasp_depth: keep them clear of the ground.
 DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131))
 LIFT_HEIGHT_M = 2.8
-MAX_COUNT = COUNT_CLASSES - 1    # the counting branch counts 0..6 logs
+MAX_COUNT = COUNT_CLASSES - 1    # the counting branch counts 0..3 logs and 4 or more
 
 
 class PileLoader:

@@ -46,7 +46,7 @@ def status_msg(t, request_id, state, phase="done", reason=""):
                                              action="", phase=phase, state=state, reason=reason)
 
 
-def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=7):
+def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=5):
     """A counting network of `classes` classes (0 .. classes-1 logs) sure of `count`."""
     probabilities = np.full(classes, (1.0 - confidence) / (classes - 1))
     probabilities[min(count, classes - 1)] = confidence
@@ -142,7 +142,7 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held, opening=-60.0, classes=7):
+    def count(self, held, opening=-60.0, classes=5):
         self.t += 1.0
         return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening, classes=classes),
                                                  self.t))
@@ -159,7 +159,7 @@ class Script:
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()
 
-    def load(self, target, held=1, classes=7):
+    def load(self, target, held=1, classes=5):
         """One cycle from the cluster step: grasp `target` (x, y), lift, face, count (a network of
         `classes` classes), carry over the bunk, release."""
         self.cluster()
@@ -377,10 +377,10 @@ def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
 
 
-@pytest.mark.parametrize("classes, corrected", [(4, True), (7, False)])
+@pytest.mark.parametrize("classes, corrected", [(4, True), (5, False)])
 def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, corrected):
     # four logs left with the grasp, counted 3: the top class of a 0..3 network ("3 or more"), a
-    # plain disagreement for a 0..6 one (its count is trusted)
+    # plain disagreement for a 0..4 one (its count is trusted)
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
     s = Script(yard=pile)
     s.scan()

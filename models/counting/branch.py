@@ -1,8 +1,8 @@
 """The counting and opening branches (thesis 5.2, Figures 5.4 and 5.5): one CNN, two heads.
 
 Both take a masked depth image (the counting branch: the grasped-log mask; the opening branch:
-grapple and logs) and differ only in the last dense layer: class logits (0..6 logs; the thesis has
-0..3) or one
+grapple and logs) and differ only in the last dense layer: class logits (0..3 logs and 4 or more;
+the thesis has 0..3) or one
 opening value in [0, 1] (-72.8..146.2 cm). Input channels (see models.counting.inputs): the mask
 itself, the depth inside it relative to its median (relief) and the depth-gradient magnitude
 inside it (where one log's surface meets the next); the median distance to the camera goes to the
@@ -14,8 +14,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-# 0..6 logs: the most the tongs held of the thinnest logs in the plant (7 of 0.1 m never stayed).
-COUNT_CLASSES = 7
+# 0..3 logs as the thesis, and 4 meaning "4 or more": staged in the plant, bundles of 5 and 6 thin
+# logs stayed in the tongs 0 and 1 times in 15 (4 of them: 4 in 15); the yard's grasps took at most 4.
+COUNT_CLASSES = 5
 BRANCH_CHANNELS = 3
 
 

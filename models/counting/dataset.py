@@ -91,7 +91,7 @@ def merge(paths: list[Path], out: Path) -> dict[str, np.ndarray]:
     merged = {k: np.concatenate([a[k] for a in parts]) for k in FIELDS}
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, **merged)
-    print(f"wrote {out}: {len(merged['count'])} frames, counts {np.bincount(merged['count'], minlength=7).tolist()}")
+    print(f"wrote {out}: {len(merged['count'])} frames, counts {np.bincount(merged['count'], minlength=5).tolist()}")
     return merged
 
 

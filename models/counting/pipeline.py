@@ -49,7 +49,7 @@ def load_network(path: Path) -> torch.nn.Module:
     if meta["kind"] == "unet":
         net = UNet(in_channels=meta["in_channels"], widths=tuple(meta["widths"]))
     elif meta["kind"] == "counting":
-        net = counting_branch(meta.get("classes", 4))   # weights before 0..6 counted 0..3
+        net = counting_branch(meta.get("classes", 4))   # weights before 0..4 counted 0..3
     elif meta["kind"] == "opening":
         net = opening_branch()
     else:

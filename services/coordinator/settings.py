@@ -44,8 +44,8 @@ class Settings:
     verify_frames: int = 5
     # The counting network's top class means "this many or more": a larger count from the yard
     # map (logs gone from the pile) then corrects the inventory. Each grapple_state's
-    # count_probabilities tell the top class (0..6 logs now); this is used before the first one.
-    count_top_class: int = 6
+    # count_probabilities tell the top class (4 now); this is used before the first one.
+    count_top_class: int = 4
     # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
     # on Table 5.1's scale (-72.8 closed): something holds them open, so the load is taken as one
     # log, not opened over the pile. Empty tongs read -58..-72 at the count pose; a held thin log
