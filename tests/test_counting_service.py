@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from models.counting.branch import COUNT_CLASSES
 from models.counting.pipeline import WEIGHTS_DIR
 from schemas import codec
 from tests import procs
@@ -45,7 +46,7 @@ def test_counting_service_answers_frames_and_refuses_malformed_ones(zenoh_ns, wa
             # Every answer is stamped like the frame it answers and carries a full distribution.
             for i, state in enumerate(answers):
                 assert codec.seconds(state.header.stamp) == pytest.approx(10.0 + i)
-                assert len(state.count_probabilities) == 4
+                assert len(state.count_probabilities) == COUNT_CLASSES
                 assert state.count_probabilities.sum() == pytest.approx(1.0)
                 assert 0.0 <= state.opening_confidence <= 1.0
             assert right >= len(answers) - 1, [a.log_count for a in answers]

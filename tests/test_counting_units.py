@@ -79,7 +79,8 @@ def test_pipeline_estimate_is_consistent():
     est = pipe.estimate(rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
                         rng.uniform(3, 6, (H, W)).astype(np.float32))
     assert est.classes.shape == (H, W)
-    assert est.count_probabilities.shape == (4,) and est.count_probabilities.sum() == pytest.approx(1.0)
+    assert est.count_probabilities.shape == (COUNT_CLASSES,) and est.count_probabilities.sum() == pytest.approx(1.0)
+    assert pipe.count_classes == COUNT_CLASSES
     assert est.log_count == int(np.argmax(est.count_probabilities))
     assert est.count_confidence == pytest.approx(est.count_probabilities.max())
     assert -72.8 <= est.opening_cm <= 146.2 and 0.0 <= est.opening_confidence <= 1.0
