@@ -162,6 +162,7 @@ class Service:
         self._subscriptions: list[Subscription] = []
         self._threads: list[threading.Thread] = []
         self._closed = False
+        self.exit_on_stall = False    # a signal asked the process to end: it must, even if closing blocks
         self._malformed_log: dict[str, tuple[float, int]] = {}
         # from here on the process must end however main ends (see _guard_exit)
         _guard_exit(self)
@@ -169,7 +170,7 @@ class Service:
         if threading.current_thread() is threading.main_thread():
             # before the liveliness token: a SIGTERM from then on must stop the service cleanly
             for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: self.stop())
+                signal.signal(sig, lambda *_: self.stop(by_signal=True))
         self.session = open_session(self.zenoh_settings)
         if clock_settings.source == "sim":
             self.clock: WallClock | SimClock = SimClock(self.stopping)
@@ -341,7 +342,8 @@ class Service:
         finally:
             self.close()
 
-    def stop(self) -> None:
+    def stop(self, by_signal: bool = False) -> None:
+        self.exit_on_stall = self.exit_on_stall or by_signal
         self.status = "stopping"
         self.stopping.set()
         if isinstance(getattr(self, "clock", None), SimClock):  # no clock yet: __init__ failed early
@@ -352,6 +354,11 @@ class Service:
             return
         self.stop()
         self._closed = True
+        # a signalled stop must end the process: once (of 5 loaded test runs) perception had not
+        # exited 15 s after SIGTERM, inside the Zenoh session's close
+        if self.exit_on_stall:
+            threading.Thread(target=self._exit_if_stalled, args=(CLOSE_GRACE_S,), name="close-watchdog",
+                             daemon=True).start()
         for sub in self._subscriptions:
             sub.wake()
         # a handler still running may be putting its outputs: let it finish before the session
@@ -367,6 +374,11 @@ class Service:
         if session is not None:
             session.close()
         self.log.info("stopped", extra=dataclasses.asdict(self.counters))
+
+    def _exit_if_stalled(self, delay: float) -> None:
+        time.sleep(delay)
+        self.log.error("shutdown stalled, exiting", extra={"after_s": delay})
+        _exit_after(0.0, 0)
 
     def _fail(self, error: str) -> None:
         """An exception escaped main: close the session and make sure the process ends with 1."""
@@ -384,6 +396,7 @@ class Service:
 
 
 EXIT_GRACE_S = 5.0  # most seconds a failed service may take to exit once main has raised
+CLOSE_GRACE_S = 8.0  # most seconds a stopping service may take to close before it exits anyway
 
 
 def _exit_after(delay: float, code: int) -> None:

@@ -241,3 +241,53 @@ def test_a_main_that_fails_after_building_its_service_exits_non_zero_at_once(zen
         assert "RuntimeError: start failed" in stderr and '"failed, exiting"' in stderr
     else:
         assert "bad network map" in stderr
+
+
+STALLING_CLOSE = textwrap.dedent("""
+    import sys, threading, time
+    from runtime import Service
+    svc = Service("stuck", argv=sys.argv[1:])
+    svc.subscribe("cycle_command", lambda msg: None)
+
+
+    class Stuck:       # the Zenoh session, but its close never returns (as once in the test runs)
+        def __init__(self, session):
+            self.session = session
+
+        def __getattr__(self, name):
+            return getattr(self.session, name)
+
+        def close(self):
+            threading.Event().wait()
+
+    svc.session = Stuck(svc.session)
+    print("serving", flush=True)
+    svc.run()
+""")
+
+
+def test_a_signalled_service_whose_close_stalls_still_exits(zenoh_ns, wall_config):
+    from runtime.service import CLOSE_GRACE_S
+    proc = subprocess.Popen([sys.executable, "-c", STALLING_CLOSE, "--config", str(wall_config)],
+                            cwd=procs.ROOT, env=dict(os.environ, PYTHONPATH=str(procs.ROOT)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "serving", proc.stderr.read()
+        time.sleep(0.5)
+        sent = time.monotonic()
+        proc.terminate()
+        try:
+            proc.wait(timeout=CLOSE_GRACE_S + 10)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"still running {CLOSE_GRACE_S + 10:.0f} s after SIGTERM")
+        took = time.monotonic() - sent
+        stderr = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert proc.returncode == 0, stderr
+    assert CLOSE_GRACE_S - 1 < took < CLOSE_GRACE_S + 5     # it waited for the close, then ended
+    assert "shutdown stalled" in stderr
