@@ -355,9 +355,11 @@ class Service:
         self.stop()
         self._closed = True
         # a signalled stop must end the process: once (of 5 loaded test runs) perception had not
-        # exited 15 s after SIGTERM, inside the Zenoh session's close
+        # exited 15 s after SIGTERM, inside the Zenoh session's close. Only the close is timed:
+        # what main does after run() (the recorder finishing its file) is not cut short.
+        closed = threading.Event()
         if self.exit_on_stall:
-            threading.Thread(target=self._exit_if_stalled, args=(CLOSE_GRACE_S,), name="close-watchdog",
+            threading.Thread(target=self._exit_if_stalled, args=(closed, CLOSE_GRACE_S), name="close-watchdog",
                              daemon=True).start()
         for sub in self._subscriptions:
             sub.wake()
@@ -373,12 +375,13 @@ class Service:
         session = getattr(self, "session", None)  # None: __init__ failed before opening it
         if session is not None:
             session.close()
+        closed.set()
         self.log.info("stopped", extra=dataclasses.asdict(self.counters))
 
-    def _exit_if_stalled(self, delay: float) -> None:
-        time.sleep(delay)
-        self.log.error("shutdown stalled, exiting", extra={"after_s": delay})
-        _exit_after(0.0, 0)
+    def _exit_if_stalled(self, closed: threading.Event, delay: float) -> None:
+        if not closed.wait(delay):
+            self.log.error("shutdown stalled, exiting", extra={"after_s": delay})
+            _exit_after(0.0, 0)
 
     def _fail(self, error: str) -> None:
         """An exception escaped main: close the session and make sure the process ends with 1."""
