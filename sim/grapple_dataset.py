@@ -181,13 +181,13 @@ def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2
 
     `balanced`: exact shares as in Table 5.1: half empty (unless not `empty_half`), the rest evenly
     over `loads` (a sixth each of 1, 2, 3)."""
+    if not 0 < len(counts) <= MAX_HELD + 1 or not set(loads) <= set(range(1, MAX_HELD + 1)):
+        raise ValueError(f"loads of 0..{MAX_HELD} logs only (counts {counts}, loads {loads})")
     rng = np.random.default_rng(seed)
     settings = PlantSettings(settle_s=0.0, seed=seed)
     plant = Plant(settings, CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
     stager = GrappleStager(plant)
     camera_xy = plant.camera_pose()[:2, 3]   # moves with slew; refined per pose below
-    if not 0 < len(counts) <= MAX_HELD + 1 or not set(loads) <= set(range(1, MAX_HELD + 1)):
-        raise ValueError(f"loads of 0..{MAX_HELD} logs only (counts {counts}, loads {loads})")
     if balanced:
         n_empty = count // 2 if empty_half else 0
         plan = [0] * n_empty + [k for k in loads for _ in range((count - n_empty) // len(loads))]

@@ -201,6 +201,15 @@ def test_a_bad_state_file_gives_a_live_coordinator_on_a_fresh_inventory(zenoh_ns
 
 # --- any service whose main fails --------------------------------------------------------------
 
+def _reap(proc) -> None:
+    """Kill a test's child if it is still running, and close its pipes."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    proc.stdout.close()
+    proc.stderr.close()
+
+
 FAILING_MAIN = textwrap.dedent("""
     import sys, time
     from runtime import Service
@@ -230,11 +239,7 @@ def test_a_main_that_fails_after_building_its_service_exits_non_zero_at_once(zen
         took = time.monotonic() - float(marker[1])
         stderr = proc.stderr.read()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+        _reap(proc)
     assert proc.returncode == 1, stderr
     assert took < 8.0, f"took {took:.1f} s to exit after main raised"
     if how == "exception":
@@ -283,11 +288,7 @@ def test_a_signalled_service_whose_close_stalls_still_exits(zenoh_ns, wall_confi
         took = time.monotonic() - sent
         stderr = proc.stderr.read()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+        _reap(proc)
     assert proc.returncode == 0, stderr
     assert CLOSE_GRACE_S - 1 < took < CLOSE_GRACE_S + 5     # it waited for the close, then ended
     assert "shutdown stalled" in stderr

@@ -19,6 +19,14 @@ def test_bundle_packs_logs_in_the_bowl():
                 assert np.hypot(a[0] - b[0], a[1] - b[1]) >= 0.5 * (a[3] + b[3]) - 1e-9
 
 
+def test_loads_the_tongs_cannot_hold_are_refused_before_the_plant_starts(tmp_path):
+    with pytest.raises(ValueError, match="loads of 0..4 logs only"):
+        generate(4, 0, tmp_path / "x.npz", counts=(1, 1, 1, 1, 1, 1))
+    with pytest.raises(ValueError, match="loads of 0..4 logs only"):
+        generate(4, 0, tmp_path / "x.npz", balanced=True, loads=(5,))
+    assert not (tmp_path / "x.npz").exists()
+
+
 @pytest.mark.slow
 def test_generated_samples_hold_what_they_say(tmp_path):
     out = tmp_path / "g.npz"
