@@ -177,6 +177,26 @@ def test_creep_raises_the_closed_tongs_slowly_before_the_lift():
         Settings(creep_limit_scale=0.0)
 
 
+def test_the_tongs_press_beside_a_thin_ground_log_before_the_creep():
+    planner = MotionPlanner(Settings(press_m=0.02))
+    yaw = 0.4
+    thin = planner.grasp(planner.home_joints, (4.2, -0.8, 0.10), yaw)   # a 0.10 m log's top
+    assert list(dict.fromkeys(s.phase for s in thin)) == ["above_target", "descend", "close", "press", "creep", "lift"]
+    at, pressed = phase(thin, "descend").end, phase(thin, "press").end
+    np.testing.assert_allclose(planner.centre(pressed) - planner.centre(at), (0, 0, -0.02), atol=1e-6)
+    assert phase(thin, "press").grapple is None   # the tongs go on closing
+    crept = phase(thin, "creep").end
+    np.testing.assert_allclose(planner.centre(crept) - planner.centre(pressed), (0, 0, planner.settings.creep_m),
+                               atol=1e-6)
+    for top in (0.2, 1.0):   # a thicker log, and a log on a pile: no press
+        steps = planner.grasp(planner.home_joints, (4.2, -0.8, top), yaw)
+        assert "press" not in {s.phase for s in steps}
+    assert "press" not in {s.phase for s in MotionPlanner(Settings(press_m=0.0)).grasp(
+        planner.home_joints, (4.2, -0.8, 0.10), yaw)}
+    with pytest.raises(ValueError, match="press_m"):
+        Settings(press_m=0.5)
+
+
 @pytest.mark.parametrize("diameter", [0.10, 0.13, 0.20, 0.30])
 def test_tong_tips_pass_under_a_ground_log_axis_but_keep_off_the_ground(planner, diameter):
     # a log lying on the ground: its top surface (the grasp point) is one diameter up
@@ -263,7 +283,7 @@ def test_executor_runs_phases_in_order_and_tracks(planner):
             break
         t += 0.02
         assert t < 200
-    assert phases == ["above_target", "descend", "close", "creep", "lift"]
+    assert phases == ["above_target", "descend", "close", "press", "creep", "lift"]
     assert grapple == [CLOSE, OPEN, HOLD, CLOSE]
     assert t == pytest.approx(ex.total_duration, abs=0.2)
     np.testing.assert_allclose(ex.hold, steps[-1].end)

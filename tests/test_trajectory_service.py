@@ -104,7 +104,7 @@ def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
             done, seen = wait_for(statuses, lambda m: m.request_id == 9 and m.state != "running", 40)
             assert done.state == "done", done.reason
             assert [m.phase for m in seen if m.request_id == 9 and m.state == "running"] == \
-                ["above_target", "descend", "close", "creep", "lift"]
+                ["above_target", "descend", "close", "press", "creep", "lift"]
             plan = plans.get(timeout=5)
             assert list(plan.joint_names) == list(JOINTS) and len(plan.points) > 10
             commands = [grapple.get(timeout=2).command for _ in range(4)]

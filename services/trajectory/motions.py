@@ -182,15 +182,22 @@ class MotionPlanner:
                               yaw, at[4], "lift point")
         if not self.free.is_valid(above):
             raise RefusedError("above-target pose in collision: " + "; ".join(self.free.violations(above)))
-        crept, creep = at, []
+        closed, press = at, []
+        if s.press_m > 0 and z <= s.press_below_top_m:   # the tips down beside a thin ground log
+            closed = self.ik((x, y, float(self.centre(at)[2]) - s.press_m), yaw, at[4], "press point",
+                             tip_clearance(z, s) - s.press_m)
+            press = [Step("press", self.timed([at] + self.vertical(at, closed), limits=self.creep_limits),
+                          wait_s=s.press_wait_s)]
+        crept, creep = closed, []
         if s.creep_m > 0:   # the slow first creep_m of the lift, the tongs still closing
-            crept = self.ik((x, y, float(self.centre(at)[2]) + s.creep_m), yaw, at[4], "creep point")
-            creep = [Step("creep", self.timed([at] + self.vertical(at, crept), limits=self.creep_limits))]
+            crept = self.ik((x, y, float(self.centre(closed)[2]) + s.creep_m), yaw, at[4], "creep point")
+            creep = [Step("creep", self.timed([closed] + self.vertical(closed, crept), limits=self.creep_limits))]
         return [
             *self.open_for_grasp(Step("above_target", self.free_path(current, above, self.free, "above target"),
                                       wait_s=s.settle_s)),
             Step("descend", self.timed([above] + self.vertical(above, at))),
             Step("close", grapple=CLOSE, wait_s=s.close_time_s),
+            *press,
             *creep,
             Step("lift", self.timed([crept] + self.vertical(crept, lifted), limits=self.lift_limits),
                  wait_s=s.carry_settle_s),

@@ -86,6 +86,15 @@ class Settings:
     # the ground or a neighbouring log close under the target as the tips come free, where a
     # full-speed lift pulls them past it (the operator's float-up; no tong feedback needed).
     creep_m: float = 0.1
+    # A thin log on the ground (its top below press_below_top_m): the closed tongs then press
+    # the tips press_m lower, into the ground beside it, for press_wait_s, the tongs still
+    # closing. The tongs reach such a log with their tips at its equator (the tips rise as they
+    # close, and sweep_depth keeps them above the ground), pinch it there and drop it in the
+    # carry: in-process, 0.10 m ground logs stayed in the bunk in 1 of 6 grasps, 6 of 6 pressed
+    # 0.02 m (0.12-0.14 m: 6 of 6 either way).
+    press_m: float = 0.02
+    press_below_top_m: float = 0.16
+    press_wait_s: float = 0.5
     creep_limit_scale: float = 0.15
     open_time_s: float = 2.0
     # Wait at the above-target pose for the grapple's swing to settle, s.
@@ -170,6 +179,10 @@ class Settings:
             raise ValueError(f"drop_approach_m must not be negative, got {self.drop_approach_m}")
         if not 0 <= self.creep_m <= 0.5:
             raise ValueError(f"creep_m must be in [0, 0.5] m, got {self.creep_m}")
+        if not 0 <= self.press_m <= 0.1:
+            raise ValueError(f"press_m must be in [0, 0.1] m, got {self.press_m}")
+        if self.press_wait_s < 0:
+            raise ValueError(f"press_wait_s must not be negative, got {self.press_wait_s}")
         if not 0 < self.creep_limit_scale <= 1:
             raise ValueError(f"creep_limit_scale must be in (0, 1], got {self.creep_limit_scale}")
         if self.tong_speed_rad_s <= 0:
