@@ -109,9 +109,11 @@ def test_lost_heartbeat_is_a_fault_that_locks_the_valves():
     assert cmd.mode == "fault" and not cmd.valves_enabled and cmd.grapple == safety.GRAPPLE_HOLD
     assert cmd.positions["main_boom"] == HOME["main_boom"]  # its last command, not a guess
     assert codes(events) == [("heartbeat_lost", True)] and "main_boom" in events[0].detail
+    assert events[0].subject == "main_boom"   # typed: nobody parses the detail for the node
     # back: held until a setpoint that came after the recovery
     state, cmd, events = run(state, 1.5, setpoint=sp(1.005, slew=0.1))
     assert cmd.mode == "hold" and set(codes(events)) == {("heartbeat_lost", False), ("stale_setpoint", True)}
+    assert {(e.code, e.subject) for e in events} == {("heartbeat_lost", "main_boom"), ("stale_setpoint", "")}
     state, cmd, events = run(state, 1.52, setpoint=sp(1.51, slew=0.05))
     assert cmd.mode == "follow"
 

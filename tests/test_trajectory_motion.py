@@ -11,6 +11,7 @@ from crane.kinematics import grapple_yaw
 from services.trajectory.executor import Executor
 from services.trajectory.motions import CLOSE, HOLD, OPEN, MotionPlanner, RefusedError, Step
 from services.trajectory.planner import PlanningError, plan_path
+from services.trajectory.service import BridgeHolds
 from services.trajectory.settings import Settings
 from services.trajectory.timing import TimingError, time_path
 
@@ -363,3 +364,17 @@ def test_a_look_from_far_out_low_rises_only_as_high_as_the_crane_reaches_there(p
     assert not planner.free.is_valid(low)        # near the ground: it must rise first
     steps = planner.plan("look", low, yaw=0.0)
     assert steps and steps[-1].end is not None
+
+
+def test_bridge_holds_follow_each_faults_code_and_subject():
+    holds = BridgeHolds()
+    holds.update("heartbeat_lost", "slew", True)
+    holds.update("heartbeat_lost", "rotator", True)
+    holds.update("stale_setpoint", "", True)
+    holds.update("setpoint_clamped", "", True)   # not a hold
+    assert holds.reason() == "heartbeat_lost rotator, slew, stale_setpoint"
+    holds.update("heartbeat_lost", "slew", False)   # one node back, the other still lost
+    holds.update("stale_setpoint", "", False)
+    assert holds.reason() == "heartbeat_lost rotator"
+    holds.update("heartbeat_lost", "rotator", False)
+    assert holds.reason() == ""

@@ -51,6 +51,7 @@ def joint_state(t: float, positions: Mapping[str, float], velocities: Mapping[st
     )
 
 
-def fault(t: float, code: str, detail: str, active: bool):
+def fault(t: float, code: str, detail: str, active: bool, subject: str = ""):
     return codec.msgtype("loader_msgs/msg/Fault")(
-        header=codec.header(t, ""), source="can_bridge", code=code, detail=detail, active=active)
+        header=codec.header(t, ""), source="can_bridge", code=code, subject=subject, detail=detail,
+        active=active)

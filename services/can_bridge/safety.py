@@ -65,6 +65,7 @@ class FaultEvent:
     code: str
     detail: str
     active: bool
+    subject: str = ""   # the node of a heartbeat_lost
 
 
 @dataclass(frozen=True)
@@ -125,10 +126,12 @@ def _fault_transitions(before: Mapping[str, str], now: dict[str, tuple[str, str]
     events = []
     for key, (identity, detail) in now.items():
         if before.get(key) != identity:
-            events.append(FaultEvent(key.split(":")[0], detail, True))
+            code, _, subject = key.partition(":")
+            events.append(FaultEvent(code, detail, True, subject))
     for key in before:
         if key not in now:
-            events.append(FaultEvent(key.split(":")[0], f"cleared: {before[key]}", False))
+            code, _, subject = key.partition(":")
+            events.append(FaultEvent(code, f"cleared: {before[key]}", False, subject))
     return events
 
 

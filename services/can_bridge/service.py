@@ -143,7 +143,7 @@ def main(argv=None):
         if live and time.monotonic() - last_states[0] > 1.5 * period:
             publish_states({j: feedback[j] for j in live})
         for event in events:
-            faults_out.put(fault(now, event.code, event.detail, event.active))
+            faults_out.put(fault(now, event.code, event.detail, event.active, event.subject))
             svc.log.warning("fault", extra={"code": event.code, "detail": event.detail, "active": event.active})
         if command.mode != previous:
             svc.log.info("mode", extra={"from": previous, "to": command.mode})

@@ -32,19 +32,16 @@ HOLDING_FAULTS = ("stale_setpoint", "heartbeat_lost", "estop", "setpoint_jump", 
 
 
 class BridgeHolds:
-    """Which holding faults the CAN bridge reports active: raised with a detail "<what>: ...",
-    cleared with "cleared: <what>" (heartbeat_lost per node, the others once per code)."""
+    """Which holding faults the CAN bridge reports active, from each Fault's code and subject
+    (heartbeat_lost per node, the others once per code)."""
 
     def __init__(self):
         self.active: dict[str, set[str]] = {}
 
-    def update(self, code: str, detail: str, active: bool) -> None:
+    def update(self, code: str, subject: str, active: bool) -> None:
         if code not in HOLDING_FAULTS:
             return
-        if code == "heartbeat_lost":
-            what = detail.removeprefix("cleared: ") if not active else detail.split(":", 1)[0]
-        else:
-            what = code
+        what = subject or code
         if active:
             self.active.setdefault(code, set()).add(what)
         else:
@@ -110,7 +107,7 @@ def main(argv=None):
 
     def on_fault(msg) -> None:
         with lock:
-            holds.update(msg.code, msg.detail, bool(msg.active))
+            holds.update(msg.code, msg.subject, bool(msg.active))
 
     def on_joint_states(msg) -> None:
         # The CAN bridge may report a subset of the joints (one encoder's PDO): merge by name.
