@@ -15,11 +15,11 @@ from typing import Literal
 import canopen
 
 from schemas.canopen import MAP_DIR
+from schemas.grapple import CLOSE as GRAPPLE_CLOSE, HOLD as GRAPPLE_HOLD, OPEN as GRAPPLE_OPEN
 
 DEFAULT_MAP = MAP_DIR / "network.toml"
 
 INT16_MIN, INT16_MAX = -32768, 32767
-GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD = 0, 1, 2
 CONTROL_VALVES_ENABLED = 0x01
 
 # Object indices both sides address (see the EDS files for their definitions).

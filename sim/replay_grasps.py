@@ -26,9 +26,9 @@ from sim.deployment import in_bunk, parse_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
+from schemas.grapple import HOLD as GRAPPLE_HOLD
 
 JOINTS = desc.ACTUATED_JOINTS
-GRAPPLE_HOLD = 2
 MOTION_LIMIT_S = 60.0
 # A log this far from the slew axis after an attempt was thrown by the physics (scenes lie within 9 m).
 FLUNG_M = 12.0

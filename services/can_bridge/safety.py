@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Literal, Mapping
 
-GRAPPLE_HOLD = 2
+from schemas.grapple import HOLD as GRAPPLE_HOLD
 
 Mode = Literal["waiting", "follow", "hold", "estop", "fault"]
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from crane import description as desc
 from crane.kinematics import GROUND_CLEARANCE, CraneModel, UnreachableError, grapple_yaw, solve_grasp_ik
+from schemas.grapple import CLOSE, HOLD, OPEN
 
 from .collision import CollisionModel
 from .planner import PlanningError, plan_path
@@ -22,7 +23,6 @@ from .settings import Settings
 from .timing import Limits, TimedPath, TimingError, time_path
 
 JOINTS = desc.ACTUATED_JOINTS
-OPEN, CLOSE, HOLD = 0, 1, 2   # loader_msgs/GrappleCommand
 ACTIONS = ("grasp", "unload", "release", "look", "face", "home", "stop")
 # A start in collision rises straight up in steps of this much until it is clear, m.
 RISE_STEP_M = 0.2

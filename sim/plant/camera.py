@@ -8,19 +8,9 @@ centre) gives the same pixels a crop of a sharper sensor would, without renderin
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass(frozen=True)
-class Intrinsics:
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float     # principal point in pixel-centre coordinates (first pixel centre = 0)
-    cy: float
+from cameras.pinhole import PinholeCamera
 
 
 def view_matrix(pose: np.ndarray) -> list[float]:
@@ -34,7 +24,7 @@ def view_matrix(pose: np.ndarray) -> list[float]:
     return view.T.reshape(-1).tolist()
 
 
-def projection_matrix(k: Intrinsics, near: float, far: float) -> list[float]:
+def projection_matrix(k: PinholeCamera, near: float, far: float) -> list[float]:
     """Column-major OpenGL projection reproducing pinhole intrinsics (any principal point)."""
     # Frustum edges on the near plane, from pixel edges -0.5 and width - 0.5.
     left = near * (-0.5 - k.cx) / k.fx
@@ -50,14 +40,14 @@ def projection_matrix(k: Intrinsics, near: float, far: float) -> list[float]:
     return proj.T.reshape(-1).tolist()
 
 
-def tiny_renderer_intrinsics(k: Intrinsics) -> Intrinsics:
-    """Intrinsics to hand the projection so pybullet's TinyRenderer images obey `k`.
+def tiny_renderer_intrinsics(k: PinholeCamera) -> PinholeCamera:
+    """PinholeCamera to hand the projection so pybullet's TinyRenderer images obey `k`.
 
     TinyRenderer samples pixel (u, v) at the window corner, half a pixel left of and below the
     pixel centre (measured against ground-plane depth, tests/test_plant_physics.py); shifting
     the principal point by that half pixel puts every sample on its pixel centre.
     """
-    return Intrinsics(k.width, k.height, k.fx, k.fy, k.cx - 0.5, k.cy + 0.5)
+    return PinholeCamera(k.width, k.height, k.fx, k.fy, k.cx - 0.5, k.cy + 0.5)
 
 
 def metric_depth(buffer: np.ndarray, near: float, far: float, valid: tuple[float, float]
@@ -69,7 +59,7 @@ def metric_depth(buffer: np.ndarray, near: float, far: float, valid: tuple[float
     return z.astype(np.float32)
 
 
-def crop_window(k: Intrinsics, point_cam: np.ndarray, window_m: float, min_px: float = 32.0
+def crop_window(k: PinholeCamera, point_cam: np.ndarray, window_m: float, min_px: float = 32.0
                 ) -> tuple[float, float, float] | None:
     """Square crop (u0, v0, side, in pixel-edge coordinates of the full image) centred on a point
     given in the optical frame, `window_m` metres wide at its depth, kept inside the image.
@@ -85,9 +75,9 @@ def crop_window(k: Intrinsics, point_cam: np.ndarray, window_m: float, min_px: f
     return u0, v0, side
 
 
-def cropped_intrinsics(k: Intrinsics, window: tuple[float, float, float], size: int) -> Intrinsics:
-    """Intrinsics of the crop `window` of image `k` resampled to size x size pixels."""
+def cropped_intrinsics(k: PinholeCamera, window: tuple[float, float, float], size: int) -> PinholeCamera:
+    """PinholeCamera of the crop `window` of image `k` resampled to size x size pixels."""
     u0, v0, side = window
     scale = size / side
-    return Intrinsics(size, size, k.fx * scale, k.fy * scale,
+    return PinholeCamera(size, size, k.fx * scale, k.fy * scale,
                       (k.cx + 0.5 - u0) * scale - 0.5, (k.cy + 0.5 - v0) * scale - 0.5)

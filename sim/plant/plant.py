@@ -20,15 +20,16 @@ import numpy as np
 import pybullet as p
 
 from cameras import quaternion_from_rotation
+from cameras.pinhole import PinholeCamera
 from crane import description as desc
 from crane.kinematics import CraneModel
 from crane.urdf import URDF_PATH
 from sim.scenes import Scene
+from schemas.grapple import CLOSE as GRAPPLE_CLOSE, HOLD as GRAPPLE_HOLD, OPEN as GRAPPLE_OPEN
 
 from . import camera as cam
 from .settings import CameraSettings, PlantSettings
 
-GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD = 0, 1, 2
 CRANE_ID = 1000        # crane camera segmentation: logs keep their scene id (0..999)
 BUNK_ID = 1001
 BACKGROUND_ID = -1     # ground and sky
@@ -45,7 +46,7 @@ class CameraFrame:
     rgb: np.ndarray             # (H, W, 3) uint8
     depth: np.ndarray           # (H, W) float32 planar z, m, NaN = no return
     segmentation: np.ndarray    # (H, W) int32: crane camera object ids / grapple view classes
-    intrinsics: cam.Intrinsics
+    intrinsics: PinholeCamera
     pose: np.ndarray            # optical frame in the base frame (from encoder FK)
     stamp: float                # sim time, s
     window: tuple[float, float, float] | None = None   # grapple view: crop of the crane frame
@@ -314,12 +315,12 @@ class Plant:
         return worst
 
     # --- cameras ----------------------------------------------------------------------------
-    def crane_intrinsics(self) -> cam.Intrinsics:
+    def crane_intrinsics(self) -> PinholeCamera:
         c = self.cameras
         fx, fy, cx, cy = desc.ZED2I.intrinsics(c.width, c.height)
-        return cam.Intrinsics(c.width, c.height, fx, fy, cx, cy)
+        return PinholeCamera(c.width, c.height, fx, fy, cx, cy)
 
-    def _render(self, pose: np.ndarray, k: cam.Intrinsics):
+    def _render(self, pose: np.ndarray, k: PinholeCamera):
         near, far = 0.1, self.cameras.render_far_m
         if self._egl is not None:
             renderer, k_render = p.ER_BULLET_HARDWARE_OPENGL, k
