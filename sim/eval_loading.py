@@ -30,7 +30,6 @@ import json
 import math
 import queue
 import sys
-import threading
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
@@ -39,9 +38,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
-from runtime.session import declare_key_publisher
-from schemas import codec, frames, keys
+from schemas import codec, frames
 from sim.deployment import merge, namespace_env, parse_overrides, run_config
 from sim.scenes import scene_to_json, table43_scene
 
@@ -204,55 +203,6 @@ def classify_plan(log: TrueLog, grasp_point, grasp_yaw: float) -> tuple[str, str
 
 
 # --- talking to the stack ----------------------------------------------------------------------
-
-class Listener:
-    """Latest message per key and queues of chosen keys, over the stack's session."""
-
-    def __init__(self, zsession, latest=(), queued=()):
-        self.latest: dict[str, object] = {}
-        self.queues = {name: queue.Queue() for name in queued}
-        self.lock = threading.Lock()
-        self._subs = []
-        for name in set(latest) | set(queued):
-            key = keys.lookup(name)
-            self._subs.append(zsession.declare_subscriber(key.expr, self._handler(name, key.msgtype)))
-        self._pubs = {}
-        self._zs = zsession
-
-    def _handler(self, name, msgtype):
-        def handle(sample):
-            msg = codec.decode(sample.payload.to_bytes(), msgtype)
-            with self.lock:
-                self.latest[name] = msg
-            if name in self.queues:
-                self.queues[name].put(msg)
-        return handle
-
-    def put(self, name, msg) -> None:
-        if name not in self._pubs:
-            self._pubs[name] = declare_key_publisher(self._zs, keys.lookup(name))
-        self._pubs[name].put(codec.encode(msg).obj)
-
-    def get(self, name):
-        with self.lock:
-            return self.latest.get(name)
-
-    def drain(self, name) -> None:
-        q = self.queues[name]
-        while not q.empty():
-            q.get_nowait()
-
-    def close(self) -> None:
-        for s in self._subs:
-            s.undeclare()
-        for p in self._pubs.values():
-            p.undeclare()
-
-
-def sim_time(listener: Listener) -> float:
-    clock = listener.get("sim_clock")
-    return codec.seconds(clock.clock) if clock else 0.0
-
 
 def wait_sim(listener: Listener, dt: float, wall_limit: float = 30.0) -> None:
     end = sim_time(listener) + dt

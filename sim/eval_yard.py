@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from crane import description as desc
+from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
-from schemas import codec, keys
-from sim.eval_loading import Listener
+from schemas import keys
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
 from sim.scenes import Scene, scene_to_json
@@ -46,11 +46,6 @@ OUT = ROOT / "sim" / "results" / "yard"
 CHAOS_SERVICES = ("perception", "clustering", "rendering", "grasp", "trajectory", "can_bridge",
                   "counting", "coordinator")
 GRASP_AT = re.compile(r"grasp at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)")
-
-
-def sim_time(listener: Listener) -> float:
-    clock = listener.get("sim_clock")
-    return codec.seconds(clock.clock) if clock else 0.0
 
 
 def chaos_monkey(stack: Stack, listener: Listener, period_s: float, stop: threading.Event,

@@ -10,13 +10,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import zenoh
 
 from runtime import config as cfg
+from runtime.client import TypedPublisher, typed_pub, typed_sub  # noqa: F401 (the tests' harness)
 from runtime.health import health
 from runtime.processes import terminate
 from runtime.session import open_session
-from schemas import codec, keys
+from schemas import keys
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,43 +66,6 @@ def running(module: str, *args: str, service: str | None = None, zsession=None,
         proc.output = output
         if check_exit and proc.returncode != 0:
             raise AssertionError(f"{module} exited with {proc.returncode}:\n{output[-4000:]}")
-
-
-def typed_sub(zsession, name: str, **fields):
-    """Subscribe to a key; returns (subscriber, queue of decoded messages)."""
-    key = keys.lookup(name)
-    inbox: queue.Queue = queue.Queue()
-    sub = zsession.declare_subscriber(
-        key.format(**fields) if fields else key.expr,
-        lambda s: inbox.put(codec.decode(s.payload.to_bytes(), key.msgtype)),
-    )
-    return sub, inbox
-
-
-class TypedPublisher:
-    """Puts one key's typed messages: `send(msg)`; `send.wait_matched()` waits for a subscriber's route."""
-
-    def __init__(self, zsession, name: str, **fields):
-        key = keys.lookup(name)
-        # tests want every message delivered, even on a loaded host
-        self.publisher = zsession.declare_publisher(key.format(**fields) if fields else key.expr,
-                                                    congestion_control=zenoh.CongestionControl.BLOCK)
-
-    def __call__(self, msg) -> None:
-        self.publisher.put(codec.encode(msg).obj)
-
-    def wait_matched(self, timeout: float = 10.0) -> "TypedPublisher":
-        """Block until a subscriber's route to this publisher exists (puts before that are lost)."""
-        deadline = time.monotonic() + timeout
-        while not self.publisher.matching_status.matching:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"no subscriber for {self.publisher.key_expr} within {timeout} s")
-            time.sleep(0.02)
-        return self
-
-
-def typed_pub(zsession, name: str, **fields) -> TypedPublisher:
-    return TypedPublisher(zsession, name, **fields)
 
 
 def query_health(zsession, service: str, timeout: float = 2.0):

@@ -18,7 +18,8 @@ import pytest
 
 from runtime.launcher import Stack
 from schemas import codec
-from sim.eval_loading import Listener, reset_scene
+from runtime.client import Listener
+from sim.eval_loading import reset_scene
 from sim.deployment import namespace_env, run_config
 from sim.scenes import table43_scene
 
