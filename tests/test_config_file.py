@@ -31,3 +31,22 @@ def test_every_section_is_known_and_valid():
     assert not unknown, f"config/sim.toml sections nobody reads: {unknown}"
     for name, cls in classes.items():
         cfg.section(doc, name, cls, "config/sim.toml")
+
+
+def _defaults_repeated(values: dict, cls, where: str) -> list[str]:
+    """The settings in `values` (a parsed section) equal to `cls`'s defaults, recursing into tables."""
+    repeated = []
+    default = cls()
+    for name, value in values.items():
+        if isinstance(value, dict):
+            repeated += _defaults_repeated(value, type(getattr(default, name)), f"{where}.{name}")
+        elif getattr(cfg.build(cls, {name: value}, where), name) == getattr(default, name):
+            repeated.append(f"[{where}] {name}")
+    return repeated
+
+
+def test_the_deployment_file_holds_only_what_differs_from_the_defaults():
+    doc = cfg.load_file(ROOT / "config" / "sim.toml")
+    classes = settings_classes()
+    repeated = [r for name in doc for r in _defaults_repeated(doc[name], classes[name], name)]
+    assert not repeated, f"config/sim.toml repeats defaults (drop them): {repeated}"
