@@ -11,7 +11,7 @@ from crane.kinematics import grapple_yaw
 from services.trajectory.executor import Executor
 from services.trajectory.motions import CLOSE, HOLD, OPEN, MotionPlanner, RefusedError, Step
 from services.trajectory.planner import PlanningError, plan_path
-from services.trajectory.service import BridgeHolds
+from services.trajectory.node import BridgeHolds
 from services.trajectory.settings import Settings
 from services.trajectory.timing import TimingError, time_path
 
