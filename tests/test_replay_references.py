@@ -6,11 +6,15 @@ is judged on its own terms, with geometry and definitions the service does not s
 - clustering: the piles partition the frame's logs, complete linkage holds inside each pile and
   no two piles could merge, and the target is the pile nearest the base;
 - perception and rendering: along each reported (or rendered) log's axis, the depth image's
-  surface lies one radius from the axis, so the log is where the image says it is.
+  surface lies one radius from the axis, so the log is where the image says it is;
+- grasp: each grasp point is the rendered surface at its pixel, on a log (above the ground);
+- counting: the counts agree with what the plant's truth says the tongs held (truth.json, cut
+  from the same run), on most frames and never by more than one log.
 """
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
 import numpy as np
@@ -151,10 +155,41 @@ def test_echo_reference_answers_each_command():
         assert event.to_state.startswith("echo:")
 
 
-@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo"])
+def test_grasp_reference_points_lie_on_the_rendered_logs():
+    depth_msg, checked = None, 0
+    for name, msg in messages("grasp"):
+        if name == "virtual_depth":
+            depth_msg = msg
+        elif name == "grasp":
+            camera, depth = camera_of(depth_msg.info), codec.array_from_image(depth_msg.depth)
+            i, j = int(round(msg.image_y)), int(round(msg.image_x))
+            assert 0 <= i < camera.height and 0 <= j < camera.width and np.isfinite(depth[i, j])
+            q, p = depth_msg.camera_pose.orientation, depth_msg.camera_pose.position
+            ray = np.array([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, 1.0])
+            seen = rotation_from_quaternion(q.x, q.y, q.z, q.w) @ (ray * depth[i, j]) + np.array([p.x, p.y, p.z])
+            grasp = np.array([msg.position.x, msg.position.y, msg.position.z])
+            assert np.linalg.norm(seen - grasp) < 0.03, (seen, grasp)
+            assert seen[2] > 0.05            # a log's surface, not the ground
+            assert 0.0 <= msg.quality <= 1.0
+            checked += 1
+    assert checked >= 4
+
+
+def test_counting_reference_agrees_with_what_the_tongs_held():
+    truth = {t["publish_time"]: t["held_truth"] for t in json.loads((CASES / "counting" / "truth.json").read_text())}
+    frames = [m for m in read(CASES / "counting") if m.topic == keys.lookup("grapple_camera").expr]
+    counts = [msg.log_count for name, msg in messages("counting") if name == "grapple_state"]
+    assert len(counts) == len(frames) >= 10
+    held = [truth[f.publish_time] for f in frames]
+    assert {0, 1, 2} <= set(held)
+    assert sum(c == h for c, h in zip(counts, held)) >= 0.75 * len(held), list(zip(held, counts))
+    assert all(abs(c - h) <= 1 for c, h in zip(counts, held))
+
+
+@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo", "grasp", "counting"])
 def test_every_reference_case_is_judged_here(case):
     assert (CASES / case / "case.toml").exists()
-    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo"}, \
+    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo", "grasp", "counting"}, \
         "a new replay case needs its reference judged in this file"
 
 
