@@ -32,7 +32,7 @@ import queue
 import sys
 import time
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -42,165 +42,14 @@ from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
 from schemas import codec, frames
 from sim.deployment import merge, namespace_env, parse_overrides, run_config
+from sim.loading_judge import (TrueLog, classify_plan, held_log_ids, judge_attempt,
+                               true_log_from_msg)
+from sim.loading_tables import table44_markdown, table44_plot, table411_markdown, table411_plot
 from sim.scenes import scene_to_json, table43_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "sim" / "results" / "loading"
 T = codec.msgtype
-
-GROUND_CONTACT_M = 0.03
-MA_DEG = 30.0
-SE_MATCH_M = 0.6
-SE_CENTROID_M = 0.25
-SE_YAW_DEG = 15.0
-SE_LENGTH_M = 0.5
-F_LATERAL_SLACK_M = 0.05
-
-# Thesis Table 4.4 (simulation) and 4.5 (real crane): successes, optimal, sub-optimal labels.
-THESIS_44 = {1: (5, 5, ""), 2: (5, 3, "SE, NI"), 3: (5, 4, "NI"), 4: (5, 5, ""), 5: (4, 3, "SE"),
-             6: (5, 4, "NI"), 7: (5, 3, "SE, SE"), 8: (5, 5, ""), 9: (5, 4, "NI"),
-             10: (5, 2, "SE, SE, SE"), 11: (5, 5, ""), 12: (5, 5, "")}
-THESIS_45 = {1: (5, 5, ""), 2: (5, 5, ""), 3: (5, 4, "NI"), 4: (5, 3, "NI, NI"), 5: (5, 3, "MA, SE"),
-             6: (5, 5, ""), 7: (5, 5, ""), 8: (5, 5, ""), 9: (5, 4, "NI"), 10: (4, 4, ""),
-             11: (4, 4, ""), 12: (5, 4, "MA")}
-THESIS_411 = {"unaligned": {"O": 35, "NI": 22, "F": 3}, "aligned": {"O": 57, "NI": 3, "F": 0}}
-
-
-# --- geometry of the judgement (pure) ----------------------------------------------------------
-
-@dataclass(frozen=True)
-class TrueLog:
-    id: int
-    centre: tuple[float, float, float]
-    yaw: float
-    pitch: float
-    length: float
-    diameter: float
-
-    @property
-    def axis(self) -> np.ndarray:
-        return np.array([math.cos(self.yaw) * math.cos(self.pitch),
-                         math.sin(self.yaw) * math.cos(self.pitch), -math.sin(self.pitch)])
-
-    def ends(self) -> np.ndarray:
-        c = np.asarray(self.centre)
-        return np.stack([c - 0.5 * self.length * self.axis, c + 0.5 * self.length * self.axis])
-
-
-def true_log_from_msg(log) -> TrueLog:
-    p = log.pose.position
-    return TrueLog(int(log.id), (p.x, p.y, p.z), float(log.yaw), float(log.pitch), float(log.length),
-                   float(log.diameter))
-
-
-def axis_angle_deg(a: float, b: float) -> float:
-    """Angle between two undirected axes given by their yaws, 0..90 degrees."""
-    return abs(math.degrees(math.remainder(a - b, math.pi)))
-
-
-def grasp_offsets(log: TrueLog, point) -> tuple[float, float]:
-    """(along, lateral): the grasp point relative to the log's centre in the ground plane, m."""
-    axis = np.array([math.cos(log.yaw), math.sin(log.yaw)])
-    d = np.asarray(point[:2], float) - np.asarray(log.centre[:2])
-    along = float(d @ axis)
-    return along, float(abs(d[0] * axis[1] - d[1] * axis[0]))
-
-
-def lowest_point(log: TrueLog) -> float:
-    """Height of a log's lowest surface point, m."""
-    horizontal = math.sqrt(max(0.0, 1.0 - log.axis[2] ** 2))
-    return float(np.min(log.ends()[:, 2]) - 0.5 * log.diameter * horizontal)
-
-
-def _segment_closest(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray]:
-    """Closest points of segments p0-p1 and q0-q1 (clamped, sampled finely enough here)."""
-    ts = np.linspace(0.0, 1.0, 41)
-    ps = p0 + ts[:, None] * (p1 - p0)
-    qs = q0 + ts[:, None] * (q1 - q0)
-    d = np.linalg.norm(ps[:, None, :] - qs[None, :, :], axis=2)
-    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-    return ps[i], qs[j]
-
-
-def lies_under(log: TrueLog, other: TrueLog, slack: float = 0.04) -> bool:
-    """Whether `other` rests on `log` (touching, and above it where they touch)."""
-    a, b = _segment_closest(*log.ends(), *other.ends())
-    touching = np.linalg.norm(a - b) <= 0.5 * (log.diameter + other.diameter) + slack
-    return bool(touching and b[2] > a[2] + 0.25 * min(log.diameter, other.diameter))
-
-
-def estimate_errors(truth: TrueLog, estimates: list[TrueLog]) -> list[str]:
-    """Why the estimate of a true log is off (empty when within tolerance)."""
-    if not estimates:
-        return [f"log {truth.id} missed"]
-    dist = [float(np.linalg.norm(np.subtract(e.centre[:2], truth.centre[:2]))) for e in estimates]
-    best = estimates[int(np.argmin(dist))]
-    if min(dist) > SE_MATCH_M:
-        return [f"log {truth.id} missed (nearest estimate {min(dist):.2f} m)"]
-    errors = []
-    if min(dist) > SE_CENTROID_M:
-        errors.append(f"log {truth.id} centroid off {min(dist):.2f} m")
-    if axis_angle_deg(best.yaw, truth.yaw) > SE_YAW_DEG:
-        errors.append(f"log {truth.id} yaw off {axis_angle_deg(best.yaw, truth.yaw):.0f} deg")
-    if abs(best.length - truth.length) > SE_LENGTH_M:
-        errors.append(f"log {truth.id} length off {best.length - truth.length:+.2f} m")
-    return errors
-
-
-@dataclass
-class Verdict:
-    success: bool
-    category: str            # O | NI | SE | MA | F
-    reasons: list[str] = field(default_factory=list)
-
-
-def judge_attempt(before: list[TrueLog], after: list[TrueLog], held_ids: list[int],
-                  grasp_point, grasp_yaw: float, estimates: list[TrueLog]) -> Verdict:
-    """Thesis 4.3 success and optimal / sub-optimal category of one attempt (rules in __doc__)."""
-    after_by_id = {l.id: l for l in after}
-    held = [after_by_id[i] for i in held_ids if i in after_by_id]
-    if not held:
-        return Verdict(False, "F", ["no log held after the lift"])
-    low = min(lowest_point(l) for l in held)
-    if low <= GROUND_CONTACT_M:
-        return Verdict(False, "F", [f"a held log touches the ground (lowest point {low:.2f} m)"])
-    before_by_id = {l.id: l for l in before}
-    grasped = [before_by_id[i] for i in held_ids if i in before_by_id]
-    reference = min(grasped, key=lambda l: math.hypot(*grasp_offsets(l, grasp_point)))
-    along, _ = grasp_offsets(reference, grasp_point)
-    reasons = []
-    if abs(along) > 0.25 * reference.length:
-        reasons.append(f"NI: grasp {abs(along):.2f} m from the centre of log {reference.id} "
-                       f"(length {reference.length:.2f} m), nearer an end")
-    for g in grasped:
-        for other in before:
-            if other.id not in held_ids and lies_under(g, other):
-                reasons.append(f"NI: grasped log {g.id} lay under log {other.id}")
-    angle = axis_angle_deg(grasp_yaw, reference.yaw)
-    if angle > MA_DEG:
-        reasons.append(f"MA: grapple yaw {angle:.0f} deg from log {reference.id}'s axis")
-    if not reasons:
-        return Verdict(True, "O", [])
-    se = [e for g in grasped for e in estimate_errors(g, estimates)]
-    if se:
-        return Verdict(True, "SE", se + reasons)
-    return Verdict(True, "NI" if any(r.startswith("NI") for r in reasons) else "MA", reasons)
-
-
-def classify_plan(log: TrueLog, grasp_point, grasp_yaw: float) -> tuple[str, str]:
-    """Table 4.11 class (O / NI / F) and the 4.5.2 sub-case of one grasp plan on a single log."""
-    along, lateral = grasp_offsets(log, grasp_point)
-    angle = axis_angle_deg(grasp_yaw, log.yaw)
-    if lateral > 0.5 * log.diameter + F_LATERAL_SLACK_M or abs(along) > 0.5 * log.length:
-        return "F", "F-L"
-    if angle > 60.0:
-        return "F", "F-A"
-    if abs(along) > 0.25 * log.length:
-        return "NI", "NI-L"
-    if angle > 30.0:
-        return "NI", "NI-A"
-    return "O", "O"
-
 
 # --- talking to the stack ----------------------------------------------------------------------
 
@@ -353,13 +202,6 @@ def attempt_trace(listener: Listener, t0: float) -> list[str]:
     return [f"{t - t0:6.2f} {text}" for t, text in sorted(lines)]
 
 
-def held_log_ids(before: list[TrueLog], after: list[TrueLog], rise_m: float = 0.5) -> list[int]:
-    """Logs lifted with the grapple: their centroid rose more than rise_m since before the grasp
-    (the lift takes the grasp centre to 2 m and more; a log knocked onto another rises far less)."""
-    before_z = {l.id: l.centre[2] for l in before}
-    return [l.id for l in after if l.id in before_z and l.centre[2] - before_z[l.id] > rise_m]
-
-
 def drain_list(q: queue.Queue) -> list:
     items = []
     while not q.empty():
@@ -376,64 +218,6 @@ def parse_range(text: str) -> list[int]:
         else:
             out.append(int(part))
     return out
-
-
-def table44_markdown(result: dict) -> str:
-    attempts = result["attempts"]
-    rows = []
-    lines = ["## Table 4.4 protocol in simulation: ours beside the thesis", "",
-             "| Log config. | " + " | ".join(str(c) for c in range(1, 13)) + " | total |",
-             "|---|" + "---|" * 13]
-    per = {c: [a for a in attempts if a["config"] == c] for c in range(1, 13)}
-    succ = [sum(a["success"] for a in per[c]) for c in range(1, 13)]
-    opt = [sum(a["category"] == "O" for a in per[c]) for c in range(1, 13)]
-    sub = [", ".join(a["category"] for a in per[c] if a["success"] and a["category"] != "O") or "n/a"
-           for c in range(1, 13)]
-    n = [len(per[c]) for c in range(1, 13)]
-    rows.append("| Grasp success (ours) | " + " | ".join(f"{s}/{k}" if k else "-" for s, k in zip(succ, n))
-                + f" | **{sum(succ)}/{sum(n)}** |")
-    rows.append("| ↳ Optimal (ours) | " + " | ".join(str(o) for o in opt) + f" | **{sum(opt)}** |")
-    rows.append("| ↳ Sub-optimal (ours) | " + " | ".join(sub) + " | |")
-    for label, table in (("thesis sim. (4.4)", THESIS_44), ("thesis crane (4.5)", THESIS_45)):
-        rows.append(f"| Grasp success, {label} | " + " | ".join(str(table[c][0]) for c in range(1, 13))
-                    + f" | {sum(t[0] for t in table.values())} |")
-        rows.append(f"| ↳ Optimal, {label} | " + " | ".join(str(table[c][1]) for c in range(1, 13))
-                    + f" | {sum(t[1] for t in table.values())} |")
-        rows.append(f"| ↳ Sub-optimal, {label} | " + " | ".join(table[c][2] or "n/a" for c in range(1, 13)) + " | |")
-    cats = {k: sum(a["category"] == k for a in attempts if a["success"]) for k in ("NI", "SE", "MA")}
-    failures = [f"- config {a['config']} attempt {a['attempt']}: {'; '.join(a.get('reasons', []))}"
-                for a in attempts if not a["success"]]
-    return "\n".join(lines + rows + [
-        "", f"Sub-optimal: NI {cats['NI']}, SE {cats['SE']}, MA {cats['MA']}. "
-            f"Wall time {result['wall_s']:.0f} s for {len(attempts)} attempts "
-            f"(floors: >= 58/60 successes, >= 51/60 optimal, <= 900 s). Grasp network: "
-            f"{result.get('grasp_weights', '?')}; plant at --speed {result.get('plant_speed', '?')}.",
-        "", "Failures:" if failures else "No failures.", *failures, ""])
-
-
-def table44_plot(result: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    attempts = result["attempts"]
-    configs = np.arange(1, 13)
-    ours_s = [sum(a["success"] for a in attempts if a["config"] == c) for c in configs]
-    ours_o = [sum(a["category"] == "O" for a in attempts if a["config"] == c) for c in configs]
-    fig, ax = plt.subplots(figsize=(10, 4))
-    w = 0.2
-    ax.bar(configs - 1.5 * w, ours_s, w, label="success (ours)", color="tab:green")
-    ax.bar(configs - 0.5 * w, ours_o, w, label="optimal (ours)", color="tab:olive")
-    ax.bar(configs + 0.5 * w, [THESIS_44[c][0] for c in configs], w, label="success (thesis 4.4)", color="tab:blue")
-    ax.bar(configs + 1.5 * w, [THESIS_44[c][1] for c in configs], w, label="optimal (thesis 4.4)", color="tab:cyan")
-    ax.set_xticks(configs)
-    ax.set_xlabel("Table 4.3 log configuration")
-    ax.set_ylabel("attempts of 5")
-    ax.set_ylim(0, 5.8)
-    ax.legend(ncol=4, fontsize=8, loc="upper center")
-    ax.set_title("Grasp outcomes per configuration: ours vs thesis Table 4.4")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 # --- Table 4.11 --------------------------------------------------------------------------------
@@ -506,43 +290,6 @@ def run_table411(args) -> dict:
     result["wall_s"] = round(time.monotonic() - started, 1)
     result["grasp_weights"] = grasp_weights(config)
     return result
-
-
-def table411_markdown(result: dict) -> str:
-    u, a = result["cases"]["unaligned"]["counts"], result["cases"]["aligned"]["counts"]
-    tu, ta = THESIS_411["unaligned"], THESIS_411["aligned"]
-    n = sum(u.values())
-    lines = ["## Table 4.11 protocol: grasp plans on single logs by virtual camera orientation", "",
-             "| | θ_camera = 0 (ours) | θ_log − θ_camera = 0.79 rad (ours) | θ_camera = 0 (thesis) | 0.79 rad (thesis) |",
-             "|---|---|---|---|---|"]
-    for k, label in (("O", "Optimal"), ("NI", "Non Intuitive"), ("F", "Failure")):
-        lines.append(f"| {label} | {u[k]} | {a[k]} | {tu[k]} | {ta[k]} |")
-    lines += ["", f"{n} logs per case; floor: >= 57/60 optimal aligned. Wall time {result['wall_s']:.0f} s. "
-              f"Grasp network: {result.get('grasp_weights', '?')}.", ""]
-    return "\n".join(lines)
-
-
-def table411_plot(result: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4))
-    classes = ["O", "NI", "F"]
-    x = np.arange(len(classes))
-    w = 0.2
-    for k, (label, counts, colour) in enumerate((
-            ("yaw 0 (ours)", result["cases"]["unaligned"]["counts"], "tab:orange"),
-            ("aligned 0.79 (ours)", result["cases"]["aligned"]["counts"], "tab:green"),
-            ("yaw 0 (thesis)", THESIS_411["unaligned"], "navajowhite"),
-            ("aligned 0.79 (thesis)", THESIS_411["aligned"], "lightgreen"))):
-        ax.bar(x + (k - 1.5) * w, [counts[c] for c in classes], w, label=label, color=colour)
-    ax.set_xticks(x, ["Optimal", "Non intuitive", "Failure"])
-    ax.set_ylabel("grasp plans of 60")
-    ax.legend(fontsize=8)
-    ax.set_title("Table 4.11: virtual camera orientation and grasp plans")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def main(argv=None) -> int:

@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import math
 
-from sim.eval_loading import (TrueLog, axis_angle_deg, classify_plan, held_log_ids, judge_attempt,
-                              lies_under, lowest_point, parse_range, table43_scene)
+from sim.eval_loading import parse_range
+from sim.loading_judge import (TrueLog, axis_angle_deg, classify_plan, held_log_ids, judge_attempt,
+                               lies_under, lowest_point)
+from sim.scenes import table43_scene
 from sim.deployment import dump_toml, in_bunk
 from sim.main_job import job_scene
 
