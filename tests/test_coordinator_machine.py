@@ -9,7 +9,7 @@ import pytest
 from schemas import codec
 from crane import description as desc
 from services.coordinator.machine import (CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
-                                          RenderCommand)
+                                          RenderCommand, fused_count)
 from services.coordinator.settings import Settings
 
 T = codec.msgtype
@@ -46,10 +46,13 @@ def status_msg(t, request_id, state, phase="done", reason=""):
                                              action="", phase=phase, state=state, reason=reason)
 
 
-def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=5):
-    """A counting network of `classes` classes (0 .. classes-1 logs) sure of `count`."""
-    probabilities = np.full(classes, (1.0 - confidence) / (classes - 1))
-    probabilities[min(count, classes - 1)] = confidence
+def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=5, probabilities=None):
+    """A counting network of `classes` classes (0 .. classes-1 logs) sure of `count` (or with these
+    class probabilities)."""
+    if probabilities is None:
+        probabilities = np.full(classes, (1.0 - confidence) / (classes - 1))
+        probabilities[min(count, classes - 1)] = confidence
+    probabilities = np.asarray(probabilities, float)
     return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=opening,
                                              opening_confidence=0.9, log_count=count,
                                              count_confidence=confidence,
@@ -142,10 +145,10 @@ class Script:
         self.t += 0.1
         return self.feed(self.m.on_grasp(grasp_msg(self.t, render.request_id, **grasp), self.t))
 
-    def count(self, held, opening=-60.0, classes=5):
+    def count(self, held, opening=-60.0, classes=5, probabilities=None):
         self.t += 1.0
-        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening, classes=classes),
-                                                 self.t))
+        return self.feed(self.m.on_grapple_state(grapple_msg(self.t, held, opening=opening, classes=classes,
+                                                             probabilities=probabilities), self.t))
 
     def lift_and_face(self, target):
         self.render_and_grasp(x=target[0], y=target[1])
@@ -159,12 +162,12 @@ class Script:
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()
 
-    def load(self, target, held=1, classes=5):
+    def load(self, target, held=1, classes=5, probabilities=None):
         """One cycle from the cluster step: grasp `target` (x, y), lift, face, count (a network of
         `classes` classes), carry over the bunk, release."""
         self.cluster()
         self.lift_and_face(target)
-        self.count(held, classes=classes)
+        self.count(held, classes=classes, probabilities=probabilities)
         assert self.m.state == "unload", self.m.state
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
         self.finish_motion()                       # lowered over the bunk, still held
@@ -390,6 +393,28 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, 
     (check,) = s.events("check")
     assert ("recounted" in check.reason) == corrected
     assert s.m.inventory.logs_loaded == (4 if corrected else 3)
+
+
+def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
+    # two logs left with the grasp; the network said 3 at 0.55, 2 at 0.4: the map's 2 is likelier
+    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(8.0)]
+    s = Script(yard=pile)
+    s.scan()
+    s.load(pile[0], held=3, probabilities=[0.0, 0.02, 0.40, 0.55, 0.03])
+    s.yard = pile[2:]
+    s.looks_until("cluster")
+    (check,) = s.events("check")
+    assert "recounted -1" in check.reason and "2 is the likelier load" in check.reason
+    assert s.m.inventory.logs_loaded == 2
+
+
+def test_fused_count_keeps_a_sure_count_and_reads_the_top_class_as_or_more():
+    assert fused_count([0.0, 0.02, 0.40, 0.55, 0.03], 2, 0.75) == 2
+    assert fused_count([0.0, 0.02, 0.40, 0.55, 0.03], 3, 0.75) == 3
+    assert fused_count([0.02, 0.95, 0.03, 0.0, 0.0], 2, 0.75) == 1   # sure of 1: the map is off
+    assert fused_count([0.02, 0.95, 0.03, 0.0, 0.0], 0, 0.75) == 1
+    assert fused_count([0.0, 0.0, 0.05, 0.15, 0.80], 6, 0.75) == 4   # "4 or more" fits 6 gone
+    assert fused_count([0.0, 0.0, 0.05, 0.45, 0.50], 3, 0.75) == 3
 
 
 def test_a_restarted_trajectory_service_resumes_the_grasp():

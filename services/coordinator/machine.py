@@ -137,6 +137,21 @@ def _segment_gap(xy, entry) -> float:
     return float(np.linalg.norm(d - t * u))
 
 
+def fused_count(probabilities, gone: int, map_right: float) -> int:
+    """The likelier load given the counting network's class probabilities (classes 0..top, the
+    top one "top or more") and the map's count of logs gone from the pile, the map being right
+    with probability `map_right`, one off (either way) with most of the rest."""
+    p = np.asarray(probabilities, float)
+    top = len(p) - 1
+    off = (1.0 - map_right) * 0.45
+    far = (1.0 - map_right) * 0.1
+
+    def likelihood(k: int) -> float:
+        gap = 0 if k == top and gone >= top else abs(gone - k)
+        return map_right if gap == 0 else off if gap == 1 else far
+    return int(np.argmax([p[k] * likelihood(k) for k in range(top + 1)]))
+
+
 def median_count(counts: list[int]) -> int:
     """The held count from several frames: the median, rounded down (a vote between two)."""
     return int(math.floor(float(np.median(counts)))) if counts else 0
@@ -181,8 +196,10 @@ class CycleMachine:
         self.miss = ""              # set while the tongs open after a miss: the reason
         self.counts: list[int] = []         # counting frames of the load, facing the camera
         self.openings: list[float] = []     # and the tongs' opening in the same frames, cm
+        self.probabilities: list = []       # and the network's class probabilities in them
+        self.held_probabilities = None      # their mean, for the load held (None: no network's)
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
-        self.last_load: tuple[list[int], int] | None = None   # (pile ids, counted) to check on the next view
+        self.last_load: tuple | None = None   # (pile ids, counted, class probabilities) to check on the next view
         self.finish_reason = ""
         self._out: list = []
 
@@ -232,7 +249,8 @@ class CycleMachine:
                     else self.looks[0] if self.looks else math.nan)
             self._out.append(MotionCommand(self._next_id(), "release", return_slew=back))
         elif s == "verify":
-            self.counts, self.openings, self.counting_from = [], [], math.inf
+            self.counts, self.openings, self.probabilities, self.counting_from = [], [], [], math.inf
+            self.held_probabilities = None
             if self.settings.verify_source == "none":
                 self.held = 1
                 self._go("unload", now, "verification off: one log assumed")
@@ -421,14 +439,21 @@ class CycleMachine:
         """Perception's second opinion of the last load: logs of its pile gone from the map."""
         if self.last_load is None:
             return
-        ids, counted = self.last_load
+        ids, counted, probabilities = self.last_load
         self.last_load = None
         gone = sum(1 for i in ids if i not in self.map.entries)
         if gone == counted:
             return
         top = self.count_top
+        fused = counted
+        if probabilities is not None and counted <= len(probabilities) - 1:
+            fused = fused_count(probabilities, gone, self.settings.map_count_right)
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
             self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
+        elif fused != counted:
+            p = ", ".join(f"{v:.2f}" for v in probabilities)
+            self._correct(fused - counted, f"counted {counted} (class probabilities {p}), {gone} logs left "
+                                           f"the pile: {fused} is the likelier load")
         else:
             self._emit("check", self.state, f"disagreement: counted {counted}, {gone} logs left the pile")
 
@@ -718,11 +743,16 @@ class CycleMachine:
         if self.state == "verify" and stamp_of(msg) >= self.counting_from:
             self.counts.append(int(msg.log_count))
             self.openings.append(float(msg.opening_cm))
+            if len(msg.count_probabilities):
+                self.probabilities.append(np.asarray(msg.count_probabilities, float))
             if len(self.counts) >= s.verify_frames:
                 held = median_count(self.counts)
                 opening = float(np.median(self.openings))
+                if len(self.probabilities) == len(self.counts) and len({len(v) for v in self.probabilities}) == 1:
+                    self.held_probabilities = np.mean(self.probabilities, axis=0)
                 if held == 0 and s.mode == "load" and opening > s.held_open_min_cm:
                     held = 1
+                    self.held_probabilities = None   # overruled: the network's no longer the count
                     self._emit("check", self.state, f"counted 0, but the tongs stand open ({opening:.0f} cm "
                                                     f"> {s.held_open_min_cm:.0f} cm): taken as 1 log held")
                 self._verified(now, held, "grapple_state")
@@ -803,7 +833,7 @@ class CycleMachine:
             for eid in [i for i in pile if i in self.fallen_pending]:
                 self._fell(eid, "grasped again")
             self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
-            self.last_load = (pile, self.held)
+            self.last_load = (pile, self.held, self.held_probabilities)
             self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
                                       self.dropped_at, self.held, now))
             self.revisit = (self.grasp.position.x, self.grasp.position.y)

@@ -46,6 +46,13 @@ class Settings:
     # map (logs gone from the pile) then corrects the inventory. Each grapple_state's
     # count_probabilities tell the top class (4 now); this is used before the first one.
     count_top_class: int = 4
+    # The yard map's second opinion, as a sensor: the logs gone from a pile equal the load with
+    # this probability, and are otherwise one off (either way) or, rarely, further. Fused with
+    # the counting network's class probabilities (mean over the verify frames): the inventory
+    # takes the likelier count. (In the 20-yard run at 3e445d6 the map's count equalled the truth
+    # in about 77 % of loads; the network's wrong counts were mostly 2 <-> 3, at probabilities
+    # near 0.5, where the map then held the right one.)
+    map_count_right: float = 0.75
     # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
     # on Table 5.1's scale (-72.8 closed): something holds them open, so the load is taken as one
     # log, not opened over the pile. Empty tongs read -58..-72 at the count pose; a held thin log
@@ -97,6 +104,8 @@ class Settings:
     state_file: str = ""
 
     def __post_init__(self):
+        if not 0 < self.map_count_right < 1:
+            raise ValueError(f"map_count_right must be in (0, 1), got {self.map_count_right}")
         missing = sorted(set(_default_timeouts()) - set(self.timeouts_s))
         if missing:
             raise ValueError(f"timeouts_s lacks {missing}")
