@@ -173,6 +173,7 @@ ENV_OVERRIDES = {
     "LOADER_ZENOH_NAMESPACE": "namespace",
     "LOADER_ZENOH_USER": "user",
     "LOADER_ZENOH_PASSWORD": "password",
+    "LOADER_ZENOH_MULTICAST_SCOUTING": "multicast_scouting",
 }
 
 
@@ -189,5 +190,12 @@ def zenoh_settings(doc: dict[str, Any], source: str, environ: dict[str, str] | N
     for env, name in ENV_OVERRIDES.items():
         if env in environ:
             raw = environ[env]
-            values[name] = [e for e in raw.split(",") if e] if name in ("connect", "listen") else raw
+            if name in ("connect", "listen"):
+                values[name] = [e for e in raw.split(",") if e]
+            elif name == "multicast_scouting":
+                if raw.lower() not in ("true", "false"):
+                    raise ConfigError(f"{env}={raw!r}: expected true or false")
+                values[name] = raw.lower() == "true"
+            else:
+                values[name] = raw
     return build(ZenohSettings, values, f"{source}: [zenoh]")

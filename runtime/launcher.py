@@ -1,6 +1,6 @@
 """Run the stack as local processes (no Docker engine needed).
 
-    python -m runtime.launcher up [--profile sim] [--only plant,perception] [--config FILE]
+    python -m runtime.launcher up [--profile sim] [--only plant,perception] [--config FILE] [--secure]
     python -m runtime.launcher list [--profile sim]
 
 The process table (schemas/processes.py) is the one list of services: the launcher takes each
@@ -12,15 +12,24 @@ the router (LOADER_ZENOH_*) are left out, and services marked `x-local: {skip: t
 are not started. Each service is started, waited for until its liveliness token appears,
 restarted if it crashes (per its restart policy, with back-off), and stopped with SIGTERM (SIGKILL
 after a grace period) in reverse order.
+
+`--secure` runs the deployment's secured router on this host too (config/router/router.json5:
+usrpwd and the ACL generated from the key table), with fresh passwords per run, and makes every
+service its client with its own user, as compose does: then no other process on the host can put
+a key (setpoints included) that the key table does not give it.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import os
+import secrets
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -35,6 +44,7 @@ from .session import open_session
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
+ROUTER_CONFIG = ROOT / "config" / "router" / "router.json5"
 RESTARTING = {"always", "unless-stopped", "on-failure"}
 
 
@@ -115,6 +125,57 @@ class Process:
             self.proc.send_signal(sig)
 
 
+class SecureRouter:
+    """The deployment's secured router on this host: a fresh password per router user in a private
+    folder, the router (runtime.router with config/router/router.json5) on a loopback port, and
+    the environment that makes a process its client as one user."""
+
+    def __init__(self, log_dir: Path):
+        self.folder = Path(tempfile.mkdtemp(prefix="loader-router-"))   # 0700
+        self.log_path = log_dir / "zenoh-router.log"
+        lines = []
+        for user in processes.router_users():
+            password = secrets.token_urlsafe(18)
+            path = self.folder / user
+            path.write_text(password)
+            path.chmod(0o600)
+            lines.append(f"{user}:{password}")
+        self.credentials = self.folder / "credentials.txt"
+        self.credentials.write_text("\n".join(lines) + "\n")
+        self.credentials.chmod(0o600)
+        with socket.socket() as probe:   # a free loopback port for this run
+            probe.bind(("127.0.0.1", 0))
+            self.port = probe.getsockname()[1]
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 20.0) -> None:
+        log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen([sys.executable, "-m", "runtime.router", str(ROUTER_CONFIG), "--listen",
+                                      self.endpoint, "--credentials", str(self.credentials)],
+                                     cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        log.close()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"the router exited with {self.proc.returncode}; see {self.log_path}")
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", self.port)) == 0:
+                    return
+            time.sleep(0.1)
+        raise TimeoutError(f"the router did not listen on {self.endpoint} within {timeout:.0f} s; see {self.log_path}")
+
+    def client_env(self, user: str) -> dict[str, str]:
+        return {"LOADER_ZENOH_MODE": "client", "LOADER_ZENOH_CONNECT": self.endpoint,
+                "LOADER_ZENOH_MULTICAST_SCOUTING": "false", "LOADER_ZENOH_USER": user,
+                "LOADER_ZENOH_PASSWORD_FILE": str(self.folder / user)}
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            terminate(self.proc)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 class Stack:
     """The compose stack as local processes; a context manager for tests and evaluations.
 
@@ -126,7 +187,7 @@ class Stack:
                  only: list[str] | None = None, exclude: list[str] = (), config: str | None = None,
                  extra_args: dict[str, list[str]] | None = None, env: dict[str, str] | None = None,
                  log_dir: Path | str | None = None, live_timeout: float = 60.0,
-                 echo=print):
+                 echo=print, secure: bool = False):
         # compose None: the process table (schemas/processes.py); else that compose file's services
         if compose is None:
             specs, source = table_services(list(profiles)), "schemas/processes.py"
@@ -150,6 +211,10 @@ class Stack:
         self._stopping = threading.Event()
         self._watcher: threading.Thread | None = None
         self.session = None
+        self.secure = secure
+        self.router: SecureRouter | None = None
+        if secure:   # the router's ACL names the keys as they are, without a namespace prefix
+            self.env.pop("LOADER_ZENOH_NAMESPACE", None)
 
     def _command(self, spec: ServiceSpec) -> list[str]:
         command = list(spec.command)
@@ -159,10 +224,17 @@ class Stack:
 
     def start(self) -> "Stack":
         # the launcher's own session sees what its services see (namespace included)
-        settings = cfg.zenoh_settings(cfg.load_file(self.env.get("LOADER_CONFIG")), "launcher", self.env)
+        launcher_env = self.env
+        if self.secure:
+            self.router = SecureRouter(self.log_dir)
+            self.router.start()
+            launcher_env = dict(self.env, **self.router.client_env("operator"))
+        settings = cfg.zenoh_settings(cfg.load_file(self.env.get("LOADER_CONFIG")), "launcher", launcher_env)
         self.session = open_session(settings)
         for spec in self.specs:
             env = dict(self.env, **{k: v for k, v in spec.environment.items() if k != "LOADER_CONFIG" or not self.config})
+            if self.router is not None:
+                env.update(self.router.client_env(spec.name))
             process = Process(spec, self._command(spec), env, self.log_dir)
             self.processes[spec.name] = process
             process.start()
@@ -232,6 +304,8 @@ class Stack:
         if self.session is not None:
             self.session.close()
             self.session = None
+        if self.router is not None:
+            self.router.stop()
         return codes
 
     def status_table(self) -> str:
@@ -261,6 +335,8 @@ def main(argv=None) -> None:
     parser.add_argument("--only", help="comma-separated services")
     parser.add_argument("--exclude", default="", help="comma-separated services")
     parser.add_argument("--config", help="deployment file for every service")
+    parser.add_argument("--secure", action="store_true",
+                        help="run the secured router here too (usrpwd + ACL) with every service its client")
     args = parser.parse_args(argv)
     try:
         if args.action == "list":
@@ -270,7 +346,7 @@ def main(argv=None) -> None:
                 print(f"{spec.name:<16} restart={spec.restart:<15} {' '.join(spec.command)}")
             return
         stack = Stack(args.compose, args.profile, only=args.only.split(",") if args.only else None,
-                      exclude=[e for e in args.exclude.split(",") if e], config=args.config)
+                      exclude=[e for e in args.exclude.split(",") if e], config=args.config, secure=args.secure)
     except (ComposeError, cfg.ConfigError) as exc:
         raise SystemExit(f"launcher: {exc}")
     stop = threading.Event()
