@@ -9,7 +9,10 @@ is judged on its own terms, with geometry and definitions the service does not s
   surface lies one radius from the axis, so the log is where the image says it is;
 - grasp: each grasp point is the rendered surface at its pixel, on a log (above the ground);
 - counting: the counts agree with what the plant's truth says the tongs held (truth.json, cut
-  from the same run), on most frames and never by more than one log.
+  from the same run), on most frames and never by more than one log;
+- trajectory: each plan starts where the crane was measured, keeps to Table 4.2 and the joints'
+  speed limits, a look ends at the slew it asked for, a grasp over the grasp point and an
+  unload with the grasp centre at the drop point (forward kinematics).
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ import pytest
 
 from cameras import PinholeCamera
 from cameras.frames import rotation_from_quaternion
+from crane import description as desc
 from crane.kinematics import CraneModel
 from runtime.recording import read
 from schemas import codec, keys
@@ -186,10 +190,45 @@ def test_counting_reference_agrees_with_what_the_tongs_held():
     assert all(abs(c - h) <= 1 for c, h in zip(counts, held))
 
 
-@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo", "grasp", "counting"])
+def test_trajectory_reference_plans_start_at_the_crane_and_reach_what_was_asked():
+    crane = CraneModel()
+    joints, request, checked = None, None, 0
+    names = list(desc.ACTUATED_JOINTS)
+    for name, msg in messages("trajectory"):
+        if name == "joint_states":
+            joints = dict(zip(msg.name, msg.position))
+        elif name == "motion_request":
+            request = msg
+        elif name == "planned_trajectory":
+            assert list(msg.joint_names) == names
+            first, last = np.array(msg.points[0].positions), np.array(msg.points[-1].positions)
+            np.testing.assert_allclose(first, [joints[j] for j in names], atol=1e-3)
+            times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+            assert all(b >= a for a, b in zip(times[:-1], times[1:])) and times[-1] > times[0]
+            for p in msg.points:
+                for j, q, v in zip(names, p.positions, p.velocities):
+                    lo, hi = desc.JOINT_LIMITS[j]
+                    assert lo - 1e-6 <= q <= hi + 1e-6 and abs(v) <= desc.MAX_VELOCITY[j] + 1e-6, (j, q, v)
+            g = request.grasp.position
+            if request.action == "look":
+                assert last[0] == pytest.approx(request.grasp.yaw, abs=1e-3)
+            elif request.action == "unload":
+                centre = crane.grapple_centre(dict(zip(names, last)))
+                np.testing.assert_allclose(centre, (g.x, g.y, g.z), atol=0.03)
+            elif request.action == "grasp":   # it ends lifted straight above the grasp point
+                centre = crane.grapple_centre(dict(zip(names, last)))
+                np.testing.assert_allclose(centre[:2], (g.x, g.y), atol=0.06)
+                assert centre[2] > g.z + 0.5
+            checked += 1
+    assert checked == 5
+
+
+@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo", "grasp", "counting",
+                                  "trajectory"])
 def test_every_reference_case_is_judged_here(case):
     assert (CASES / case / "case.toml").exists()
-    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo", "grasp", "counting"}, \
+    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo", "grasp", "counting",
+                                                              "trajectory"}, \
         "a new replay case needs its reference judged in this file"
 
 
