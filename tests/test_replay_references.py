@@ -12,13 +12,17 @@ is judged on its own terms, with geometry and definitions the service does not s
   from the same run), on most frames and never by more than one log;
 - trajectory: each plan starts where the crane was measured, keeps to Table 4.2 and the joints'
   speed limits, a look ends at the slew it asked for, a grasp over the grasp point and an
-  unload with the grasp centre at the drop point (forward kinematics).
+  unload with the grasp centre at the drop point (forward kinematics);
+- coordinator: its requests count up by one from the case's first id, the grasp it asks for is
+  the grasp service's answer, the unload's drop point lies over the bunk's bed, and the
+  inventory after the tally is the load its verify event counted.
 """
 from __future__ import annotations
 
 import itertools
 import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -223,12 +227,37 @@ def test_trajectory_reference_plans_start_at_the_crane_and_reach_what_was_asked(
     assert checked == 5
 
 
+def test_coordinator_reference_asks_in_order_for_what_its_inputs_said():
+    first = tomllib.loads((CASES / "coordinator" / "config.toml").read_text())["coordinator"]["first_request_id"]
+    b = desc.BUNK
+    ids, grasps, held, loaded = [], [], None, None
+    for name, msg in messages("coordinator"):
+        if name in ("motion_request", "render_request"):
+            ids.append(msg.request_id)
+        if name == "grasp":
+            grasps.append(msg)
+        elif name == "motion_request" and msg.action == "grasp":
+            asked = grasps[-1].position
+            assert (msg.grasp.position.x, msg.grasp.position.y, msg.grasp.position.z) == \
+                pytest.approx((asked.x, asked.y, asked.z), abs=1e-6)
+        elif name == "motion_request" and msg.action == "unload":
+            p = msg.grasp.position
+            assert abs(p.x - b.centre[0]) <= 0.5 * b.length and abs(p.y - b.centre[1]) <= 0.5 * b.width - b.stake_section
+            assert p.z > b.bed_height
+        elif name == "cycle_events" and msg.from_state == "verify" and msg.to_state == "unload":
+            held = int(msg.reason.split(" log(s) held")[0])
+        elif name == "inventory" and msg.cycles == 1:
+            loaded = msg.logs_loaded
+    assert ids == list(range(first, first + len(ids))) and len(ids) >= 8
+    assert held is not None and loaded == held
+
+
 @pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo", "grasp", "counting",
-                                  "trajectory"])
+                                  "trajectory", "coordinator"])
 def test_every_reference_case_is_judged_here(case):
     assert (CASES / case / "case.toml").exists()
     assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo", "grasp", "counting",
-                                                              "trajectory"}, \
+                                                              "trajectory", "coordinator"}, \
         "a new replay case needs its reference judged in this file"
 
 

@@ -29,7 +29,7 @@ def main(argv=None):
                       extra={"state_file": s.state_file, "reason": problem})
     needed = set(processes.lookup("coordinator").needs) | ({"counting"} if s.verify_source == "grapple_state" else set())
     # Request ids from the wall clock: a restarted coordinator never reuses an old one.
-    node = Coordinator(s, inventory, time.time_ns() // 1_000_000, needed)
+    node = Coordinator(s, inventory, s.first_request_id or time.time_ns() // 1_000_000, needed)
     lock = threading.RLock()
     outs = {name: svc.publisher(name) for name in OUTPUTS}
 

@@ -102,6 +102,10 @@ class Settings:
     bunk_log_diameter_m: float = 0.22
     # Inventory kept across restarts of the coordinator ("" = not kept).
     state_file: str = ""
+    # The first request id (render and motion requests count up from it); 0: the wall clock's
+    # milliseconds, so a restarted coordinator never reuses an old one. A process-replay case
+    # sets its recording's, so that the recorded answers match its requests.
+    first_request_id: int = 0
 
     def __post_init__(self):
         if not 0 < self.map_count_right < 1:
