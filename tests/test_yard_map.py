@@ -175,3 +175,10 @@ def test_logs_loaded_in_the_bunk_are_not_mapped_but_one_on_the_ground_beside_or_
     m.observe(view(1.0, [loaded, beside, under]), -1.4, 1.0)
     mapped = sorted((round(e.xy[0], 2), round(e.xy[1], 2)) for e in m.entries.values())
     assert mapped == sorted([(round(b.centre[0], 2), round(side_y, 2)), (round(b.centre[0] + 0.9, 2), b.centre[1])])
+
+
+def test_the_logs_loaded_fill_the_bunk_by_their_own_diameter():
+    # six 0.2 m logs loaded; the next pile seen as 0.45 m logs (two merged): the bunk has room
+    assert bunk.next_drop(6, 3, 0.45, 2, 0.85) is None   # as if the six were that thick
+    drop = bunk.next_drop(6, 3, 0.45, 2, 0.85, fill_diameter=0.2)
+    assert drop is not None and drop.fill_height == pytest.approx(bunk.fill_height(6, 0.2))

@@ -35,10 +35,11 @@ def fill_height(logs_in_bunk: int, diameter: float) -> float:
 
 
 def next_drop(logs_in_bunk: int, loads_so_far: int, diameter: float, load_logs: int,
-              clearance: float) -> Drop | None:
-    """Where to drop a load of `load_logs` logs of about `diameter`; None when the bunk is full."""
+              clearance: float, fill_diameter: float | None = None) -> Drop | None:
+    """Where to drop a load of `load_logs` logs of about `diameter` onto `logs_in_bunk` logs of
+    about `fill_diameter` (default: `diameter`); None when the bunk is full."""
     b = desc.BUNK
-    height = fill_height(logs_in_bunk, diameter)
+    height = fill_height(logs_in_bunk, diameter if fill_diameter is None else fill_diameter)
     load_height = diameter * (1 + LAYER_PITCH * (max(load_logs, 1) - 1) / 2)
     if height + load_height > b.stake_height:
         return None

@@ -198,6 +198,7 @@ class CycleMachine:
         self.openings: list[float] = []     # and the tongs' opening in the same frames, cm
         self.probabilities: list = []       # and the network's class probabilities in them
         self.held_probabilities = None      # their mean, for the load held (None: no network's)
+        self.loaded_diameters: list[float] = []   # a diameter per log tallied (its pile's median)
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple | None = None   # (pile ids, counted, class probabilities) to check on the next view
         self.finish_reason = ""
@@ -541,8 +542,11 @@ class CycleMachine:
         s = self.settings
         diameters = [log.diameter for log in self.target.logs] if self.target is not None else []
         diameter = float(np.median(diameters)) if diameters else s.bunk_log_diameter_m
+        # the logs already loaded fill the bunk by their own diameters, not this pile's (a pile seen
+        # as one thick log once made a bunk of 6 logs look full)
+        fill = float(np.median(self.loaded_diameters)) if self.loaded_diameters else diameter
         return next_drop(self.inventory.logs_loaded, self.inventory.grasps_succeeded, diameter,
-                         max(self.held, 1), s.bunk_drop_clearance_m)
+                         max(self.held, 1), s.bunk_drop_clearance_m, fill)
 
     # --- operator ------------------------------------------------------------------------------
     def start(self, now: float) -> list:
@@ -824,6 +828,8 @@ class CycleMachine:
         inv.grasps_succeeded += 1
         inv.logs_loaded += self.held
         inv.held_pending, inv.grasping = 0, False
+        if self.target is not None and self.target.logs:
+            self.loaded_diameters += [float(np.median([log.diameter for log in self.target.logs]))] * self.held
         inv.cycle_times.append(now - (self.cycle_start if self.cycle_start is not None else now))
         self.failed_cycles = 0
         self._out.append(inv)
