@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from cameras import Cylinders, PinholeCamera, d435_depth, look_down_pose, render_depth
+from crane.kinematics import wrap_angle
 
 from .settings import Settings
 
@@ -125,7 +126,7 @@ def place_camera(logs: Cylinders, yaw: float, s: Settings, camera: PinholeCamera
 def view_yaws(logs: Cylinders, s: Settings) -> list[float]:
     """Camera yaw of each view: dominant log yaw minus yaw_offset (4.5.2), plus each view offset."""
     base = dominant_yaw(logs) - s.yaw_offset if s.align_yaw else 0.0
-    return [math.remainder(base + offset, 2 * math.pi) for offset in s.view_yaw_offsets]
+    return [wrap_angle(base + offset) for offset in s.view_yaw_offsets]
 
 
 def render_views(logs: Cylinders, s: Settings) -> list[View]:
