@@ -74,7 +74,7 @@ def stamp_now(buffer: bytearray) -> None:
 def bench_config(shm: bool) -> Path:
     """config/sim.toml on the wall clock, shared memory on or off."""
     text = (ROOT / "config" / "sim.toml").read_text().replace('source = "sim"', 'source = "wall"')
-    text = text.replace("[zenoh]\n", f"[zenoh]\nshared_memory = {str(shm).lower()}\n", 1)
+    text = text.rstrip("\n") + f"\n\n[zenoh]\nshared_memory = {str(shm).lower()}\n"   # sim.toml has no [zenoh]
     path = Path(tempfile.mkdtemp(prefix="bench-zenoh-")) / "bench.toml"
     path.write_text(text)
     return path

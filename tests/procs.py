@@ -95,3 +95,14 @@ def next_of(inbox: queue.Queue, pred=lambda m: True, timeout: float = 10.0, what
         if pred(msg):
             return msg
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def set_in_config(path: Path, section: str, *lines: str) -> None:
+    """Put setting lines into `[section]` of a deployment file (the section added if missing)."""
+    text = Path(path).read_text()
+    header = f"[{section}]\n"
+    if header in text:
+        text = text.replace(header, header + "".join(line + "\n" for line in lines), 1)
+    else:
+        text = text.rstrip("\n") + "\n\n" + header + "".join(line + "\n" for line in lines)
+    Path(path).write_text(text)

@@ -14,8 +14,7 @@ def control_command(text: str):
 
 
 def test_unknown_cycle_control_command_is_counted_malformed_and_the_next_one_works(zenoh_ns, wall_config, tmp_path):
-    wall_config.write_text(wall_config.read_text().replace(
-        "autostart = true", f'autostart = false\nstate_file = "{tmp_path / "inventory.json"}"'))
+    procs.set_in_config(wall_config, "coordinator", "autostart = false", f'state_file = "{tmp_path / "inventory.json"}"')
     zs = procs.session()
     try:
         _, events = procs.typed_sub(zs, "cycle_events")

@@ -7,9 +7,9 @@ import math
 import pytest
 
 from runtime import MalformedMessage
-from schemas import codec, frames
+from schemas import codec, frames, keys
 from services.coordinator.machine import (CycleCommandOut, Event, Inventory, MotionCommand)
-from services.coordinator.node import OUTPUTS, Coordinator, message_of
+from services.coordinator.node import Coordinator, message_of
 from services.coordinator.settings import Settings
 
 NEEDED = {"perception", "trajectory", "can_bridge"}
@@ -71,7 +71,6 @@ def test_each_action_goes_out_as_its_keys_message():
     assert key == "inventory" and inventory.logs_loaded == 3 and list(inventory.cycle_times) == [50.0, 60.0]
     assert message_of(CycleCommandOut("stop", 4), 3.0)[0] == "cycle_command"
     for key_name, msg in (("cycle_events", event), ("motion_request", request), ("inventory", inventory)):
-        assert key_name in OUTPUTS
-        codec.encode(msg)   # a valid message of its type
+        assert codec.decode(codec.encode(msg), keys.lookup(key_name).msgtype) is not None   # the key's type
     with pytest.raises(TypeError, match="not a coordinator action"):
         message_of("nonsense", 0.0)

@@ -17,8 +17,7 @@ T = codec.msgtype
 
 def test_start_scan_restart_map(zenoh_ns, wall_config, tmp_path):
     state = tmp_path / "inventory.json"
-    wall_config.write_text(wall_config.read_text().replace(
-        "autostart = true", f'autostart = false\nstate_file = "{state}"'))
+    procs.set_in_config(wall_config, "coordinator", "autostart = false", f'state_file = "{state}"')
     zs = procs.session()
     try:
         _, motions = procs.typed_sub(zs, "motion_request")

@@ -150,8 +150,7 @@ def test_a_writer_killed_at_any_moment_leaves_the_old_or_the_new_inventory(tmp_p
 # --- the coordinator process -------------------------------------------------------------------
 
 def coordinator_config(wall_config, state):
-    wall_config.write_text(wall_config.read_text().replace(
-        "autostart = true", f'autostart = false\nstate_file = "{state}"'))
+    procs.set_in_config(wall_config, "coordinator", "autostart = false", f'state_file = "{state}"')
 
 
 def first_cycle_after_start(zs, timeout: float = 20.0) -> int:

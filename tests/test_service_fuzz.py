@@ -275,8 +275,7 @@ def case_can_bridge(z, tmp_path, config):
 
 
 def case_coordinator(z, tmp_path, config):
-    config.write_text(config.read_text().replace(
-        "autostart = true", f'autostart = false\nstate_file = "{tmp_path / "inventory.json"}"'))
+    procs.set_in_config(config, "coordinator", "autostart = false", f'state_file = "{tmp_path / "inventory.json"}"')
     _sub, events = procs.typed_sub(z, "cycle_events")
     with running("services.coordinator", "--config", str(config), zsession=z) as proc:
         fuzz_all(z, proc, "coordinator", ["logs", "clusters", "virtual_depth", "grasp", "motion_status",

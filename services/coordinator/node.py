@@ -13,8 +13,6 @@ from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate
 from .settings import Settings
 
 T = codec.msgtype
-# The keys the coordinator puts.
-OUTPUTS = ("cycle_events", "render_request", "motion_request", "cycle_command", "inventory", "yard_map")
 
 
 def motion_grasp(command: MotionCommand):
@@ -91,8 +89,11 @@ class Coordinator:
             actions += self.machine.start(now)
         return actions + self.machine.tick(now)
 
-    def joint_states(self, msg) -> None:
+    def joint_states(self, msg, now: float) -> list:
+        """The measured slew and rotator (which view a frame was taken from, which way the tongs
+        point); no actions."""
         if "slew" in msg.name and len(msg.position) == len(msg.name):
             names = list(msg.name)
             rotator = float(msg.position[names.index("rotator")]) if "rotator" in names else None
             self.machine.on_slew(float(msg.position[names.index("slew")]), rotator)
+        return []

@@ -15,7 +15,7 @@ from runtime import Service
 from schemas import keys, processes
 
 from .machine import Event, Inventory
-from .node import OUTPUTS, Coordinator, message_of
+from .node import Coordinator, message_of
 from .settings import Settings
 from .state_file import load_inventory, save_inventory
 
@@ -27,11 +27,14 @@ def main(argv=None):
     if problem:  # a torn or corrupt file: count from zero rather than die or guess
         svc.log.error("state file refused, starting a fresh inventory",
                       extra={"state_file": s.state_file, "reason": problem})
-    needed = set(processes.lookup("coordinator").needs) | ({"counting"} if s.verify_source == "grapple_state" else set())
+    needed = set(processes.lookup("coordinator").needs)   # the process table's
+    if s.verify_source == "grapple_state":
+        needed.add("counting")
     # Request ids from the wall clock: a restarted coordinator never reuses an old one.
     node = Coordinator(s, inventory, s.first_request_id or time.time_ns() // 1_000_000, needed)
     lock = threading.RLock()
-    outs = {name: svc.publisher(name) for name in OUTPUTS}
+    outs = {name: svc.publisher(name) for name in
+            ("cycle_events", "render_request", "motion_request", "cycle_command", "inventory", "yard_map")}
 
     def publish(actions) -> None:
         now = svc.clock.now()
@@ -61,19 +64,15 @@ def main(argv=None):
             publish(actions)
 
     m = node.machine
-    for name, step, options in (("logs", m.on_logs, {"latest": True}), ("clusters", m.on_clusters, {"latest": True}),
-                                ("virtual_depth", m.on_virtual_depth, {}), ("grasp", m.on_grasp, {}),
-                                ("motion_status", m.on_motion_status, {}),
-                                ("grapple_state", m.on_grapple_state, {"latest": True})):
-        svc.subscribe(name, locked(step), **options)
+    svc.subscribe("logs", locked(m.on_logs), latest=True)
+    svc.subscribe("clusters", locked(m.on_clusters), latest=True)
+    svc.subscribe("virtual_depth", locked(m.on_virtual_depth))
+    svc.subscribe("grasp", locked(m.on_grasp))
+    svc.subscribe("motion_status", locked(m.on_motion_status))
+    svc.subscribe("grapple_state", locked(m.on_grapple_state), latest=True)
     control = locked(node.control)
     svc.subscribe("cycle_control", lambda msg: control(msg.command))
-
-    def on_joint_states(msg) -> None:
-        with lock:
-            node.joint_states(msg)
-
-    svc.subscribe("joint_states", on_joint_states, latest=True)
+    svc.subscribe("joint_states", locked(node.joint_states), latest=True)
     svc.session.liveliness().declare_subscriber(keys.lookup("alive").format(service="*"), on_liveliness, history=True)
     svc.every(0.25, locked(node.tick), name="cycle")
     svc.run()

@@ -17,8 +17,6 @@ from schemas import keys
 from .node import Trajectory, status_message
 from .settings import Settings
 
-OUTPUTS = ("joint_setpoints", "grapple_command", "motion_status", "planned_trajectory")
-
 
 def main(argv=None):
     svc = Service("trajectory", Settings, argv)
@@ -29,7 +27,8 @@ def main(argv=None):
         except OSError as exc:
             svc.log.warning("real-time scheduling refused; running at normal priority", extra={"error": str(exc)})
     node = Trajectory(s)
-    outs = {name: svc.publisher(name) for name in OUTPUTS}
+    outs = {name: svc.publisher(name) for name in
+            ("joint_setpoints", "grapple_command", "motion_status", "planned_trajectory")}
     requests: queue.Queue = queue.Queue()
 
     def publish(messages) -> None:

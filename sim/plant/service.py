@@ -22,8 +22,6 @@ from .plant import Plant
 from .render_worker import RenderWorker
 from .settings import CameraSettings, PlantSettings
 
-OUTPUTS = ("sim_clock", "sim_truth_logs", "sim_truth_grapple", "sim_truth_joints")
-
 
 def add_arguments(parser) -> None:
     parser.add_argument("--speed", type=float, help="1.0 real time, 0 = as fast as possible")
@@ -58,7 +56,8 @@ def main(argv=None) -> None:
     if not settings.direct:
         from sim.can_devices import SimulatedCraneDevices
         devices = SimulatedCraneDevices(svc.section("can_bridge.bus", CanBusSettings))
-    outs = {name: svc.publisher(name) for name in OUTPUTS}
+    outs = {name: svc.publisher(name) for name in
+            ("sim_clock", "sim_truth_logs", "sim_truth_grapple", "sim_truth_joints")}
     loop = PlantLoop(plant, settings, cameras, devices, lambda key, msg: outs[key].put(msg),
                      lambda snapshot, wait: renderer.submit(snapshot, wait=wait), svc.log)
     svc.subscribe("sim_command", loop.on_command)
