@@ -1,6 +1,5 @@
 """The pybullet plant in-process: friction grasps, passive swing, scene plausibility, cameras."""
 import math
-import random
 
 import numpy as np
 import pybullet as p
@@ -9,12 +8,7 @@ import pytest
 from crane.kinematics import solve_grasp_ik
 from sim.plant.plant import (BUNK_ID, CRANE_ID, GRAPPLE_CLASS, GRAPPLE_CLOSE, GRAPPLE_OPEN,
                              HELD_LOG_CLASS, Plant)
-from services.trajectory.motions import MotionPlanner
-from services.trajectory.settings import Settings
 from sim.plant.settings import CameraSettings, PlantSettings
-from sim.probe_grasp_holds import hold_schedule
-from sim.replay_grasps import execute
-from sim.scenes.model import LogSpec
 from sim.scenes import Scene, table43_scene
 
 CAMERAS = CameraSettings(width=320, height=180)
@@ -122,26 +116,3 @@ def test_bunk_is_segmented_when_slewed_towards_it(single_log_plant):
     plant.reset(Scene("empty", ()))
     plant.move_joints({"slew": -1.2}, 3.0, 0.5)
     assert BUNK_ID in plant.render_crane_camera().segmentation
-
-
-def test_a_hold_keeps_the_clamp_of_closed_tongs():
-    """The CAN bridge's holds (valves latched, grapple HOLD) during grasps and the carry: the
-    tongs' load-holding valves keep the clamp, so the held log stays held. (With a zero-velocity
-    hold, 5 of 12 ground logs were held after the lift with a hold every ~3 s, 12 of 12 without.)"""
-    plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
-    planner = MotionPlanner(Settings())
-    joints = ("slew", "main_boom", "outer_boom", "telescope", "rotator")
-    try:
-        for (x, y), yaw, d in (((4.3, -1.2), -0.5, 0.17), ((4.8, 1.0), -1.2, 0.25)):
-            plant.reset(Scene("hold", (LogSpec(1, 2.6, d, (x, y, d / 2), (0.0, 0.0, yaw)),)), 0)
-            enc = plant.encoder_joints()
-            start = np.array([enc[j] for j in joints])
-            holding = hold_schedule(3.0, random.Random(1))
-            home = execute(plant, planner, planner.plan("home", start), start, holding)
-            lifted = execute(plant, planner, planner.plan("grasp", home, (x, y, d), yaw), home, holding)
-            execute(plant, planner, planner.plan("face", lifted), lifted, holding)
-            plant.set_grapple(GRAPPLE_CLOSE)
-            plant.step(int(1.0 / plant.dt))
-            assert plant.grapple_truth().count == 1, (x, y, d)
-    finally:
-        plant.close()

@@ -30,9 +30,6 @@ from schemas.grapple import CLOSE as GRAPPLE_CLOSE, HOLD as GRAPPLE_HOLD, OPEN a
 from . import camera as cam
 from .settings import CameraSettings, PlantSettings
 
-# A hold after a close: the tongs keep pressing this far past where they stand (set_grapple), rad.
-CLAMP_RAD = 0.05
-CLAMPED = -1   # grapple_command while a hold keeps the clamp
 CRANE_ID = 1000        # crane camera segmentation: logs keep their scene id (0..999)
 BUNK_ID = 1001
 BACKGROUND_ID = -1     # ground and sky
@@ -179,7 +176,6 @@ class Plant:
         for name in desc.TONG_JOINTS:
             self._call(p.resetJointState, self.crane, self.joint_index[name], 0.0)
         self.set_joint_targets(HOME)
-        self.grapple_command = GRAPPLE_HOLD   # a reset holds the tongs where they are, clamping nothing
         self.set_grapple(GRAPPLE_HOLD)
         self.step(int(round(self.settings.settle_s * self.settings.physics_hz)))
 
@@ -238,29 +234,15 @@ class Plant:
                        force=desc.MAX_EFFORT[name], maxVelocity=desc.MAX_VELOCITY[name])
 
     def set_grapple(self, command: int) -> None:
-        """0 open, 1 close, 2 hold: the tongs move at their speed until blocked, with full force.
-
-        A hold after a close keeps the clamp: a grapple's cylinders have load-holding (pilot-
-        operated check) valves, so with the control valve shut the trapped oil keeps pressing the
-        tongs on what they hold, and they travel no further. Modelled as a stiff push CLAMP_RAD
-        past where the tongs stand. (A plain zero-velocity hold let a held log slip out of the
-        tongs at every hold of the CAN bridge: in-process, 1 of 10 loads reached the bunk with a
-        hold every ~8 s.)"""
+        """0 open, 1 close, 2 hold: the tongs move at their speed until blocked, with full force."""
         if command not in (GRAPPLE_OPEN, GRAPPLE_CLOSE, GRAPPLE_HOLD):
             raise ValueError(f"grapple command must be 0 open, 1 close or 2 hold, got {command!r}")
-        clamped = command == GRAPPLE_HOLD and self.grapple_command in (GRAPPLE_CLOSE, CLAMPED)
-        self.grapple_command = CLAMPED if clamped else command
-        angles = self.joint_positions(desc.TONG_JOINTS) if clamped else {}
+        self.grapple_command = command
         speed = {GRAPPLE_OPEN: 1.0, GRAPPLE_CLOSE: -1.0, GRAPPLE_HOLD: 0.0}[command]
         for name in desc.TONG_JOINTS:
-            if clamped:
-                self._call(p.setJointMotorControl2, self.crane, self.joint_index[name], p.POSITION_CONTROL,
-                           targetPosition=max(0.0, angles[name] - CLAMP_RAD), force=desc.MAX_EFFORT[name],
-                           maxVelocity=desc.MAX_VELOCITY[name])
-            else:
-                self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
-                           p.VELOCITY_CONTROL, targetVelocity=speed * desc.MAX_VELOCITY[name],
-                           force=desc.MAX_EFFORT[name])
+            self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
+                       p.VELOCITY_CONTROL, targetVelocity=speed * desc.MAX_VELOCITY[name],
+                       force=desc.MAX_EFFORT[name])
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):
