@@ -8,8 +8,9 @@ release), and count what stays in the bunk.
 CAN-bridge holds about every S s of sim time (sim.probe_grasp_holds). --clearance: how far the
 lowest held log is above the load when the tongs open (the coordinator's bunk_drop_clearance_m).
 Single logs stayed 40 of 40 at 0.85 m (4 seeds); pairs lost one log in 16 at 0.85 m (4 seeds) and
-none of 47 at 0.35 m (3 seeds); with holds every ~8 s, single loads stayed 1 of 10 before the
-plant's grapple kept its clamp through a hold, 10 of 10 after.
+none of 47 at 0.35 m (3 seeds); with holds every ~8 s, single loads stayed 1 of 10, and 10 of 10
+with the plant's grapple keeping its clamp through a hold (cb819b7, reverted until the counting
+network is retrained with it).
 """
 from __future__ import annotations
 
