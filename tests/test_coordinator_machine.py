@@ -417,6 +417,13 @@ def test_fused_count_keeps_a_sure_count_and_reads_the_top_class_as_or_more():
     assert fused_count([0.0, 0.0, 0.05, 0.45, 0.50], 3, 0.75) == 3
 
 
+def test_the_fusion_and_request_id_settings_refuse_bad_values():
+    with pytest.raises(ValueError, match="map_count_right"):
+        Settings(map_count_right=1.5)
+    with pytest.raises(ValueError, match="first_request_id"):
+        Settings(first_request_id=-1)
+
+
 def test_a_restarted_trajectory_service_resumes_the_grasp():
     target = at_bearing(0.0)
     s = Script(yard=[target])

@@ -55,6 +55,12 @@ def axis(log) -> np.ndarray:
                      -math.sin(log.pitch)])   # RPY: a positive pitch tips the x axis down
 
 
+def surface_point(depth, camera: PinholeCamera, i: int, j: int, position, rotation) -> np.ndarray:
+    """The base-frame point the depth image sees at pixel (row i, column j)."""
+    ray = np.array([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, 1.0])
+    return rotation @ (ray * depth[i, j]) + position
+
+
 def surface_gaps(log, depth, camera: PinholeCamera, position, rotation, along=0.35):
     """Distance from the log's axis, minus its radius, of the depth image's surface seen at points
     along the axis (the middle `along` fraction of its length each side); NaN where no return."""
@@ -67,8 +73,7 @@ def surface_gaps(log, depth, camera: PinholeCamera, position, rotation, along=0.
         if not (0 <= i < camera.height and 0 <= j < camera.width) or not np.isfinite(depth[i, j]):
             gaps.append(np.nan)
             continue
-        ray = np.array([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, 1.0])
-        seen = rotation @ (ray * depth[i, j]) + position
+        seen = surface_point(depth, camera, i, j, position, rotation)
         offset = seen - centre(log)
         gaps.append(np.linalg.norm(offset - (offset @ axis(log)) * axis(log)) - log.diameter / 2)
     return np.array(gaps)
@@ -173,8 +178,8 @@ def test_grasp_reference_points_lie_on_the_rendered_logs():
             i, j = int(round(msg.image_y)), int(round(msg.image_x))
             assert 0 <= i < camera.height and 0 <= j < camera.width and np.isfinite(depth[i, j])
             q, p = depth_msg.camera_pose.orientation, depth_msg.camera_pose.position
-            ray = np.array([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, 1.0])
-            seen = rotation_from_quaternion(q.x, q.y, q.z, q.w) @ (ray * depth[i, j]) + np.array([p.x, p.y, p.z])
+            seen = surface_point(depth, camera, i, j, np.array([p.x, p.y, p.z]),
+                                 rotation_from_quaternion(q.x, q.y, q.z, q.w))
             grasp = np.array([msg.position.x, msg.position.y, msg.position.z])
             assert np.linalg.norm(seen - grasp) < 0.03, (seen, grasp)
             assert seen[2] > 0.05            # a log's surface, not the ground

@@ -202,3 +202,11 @@ def test_unknown_config_setting_stops_the_service_with_its_name(tmp_path, zenoh_
                             cwd=procs.ROOT, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "unknown setting 'preffix'" in result.stderr and "bad.toml" in result.stderr
+
+
+def test_multicast_scouting_from_the_environment_is_a_boolean_or_refused():
+    env = {"LOADER_ZENOH_MULTICAST_SCOUTING": "false"}
+    assert cfg.zenoh_settings({}, "t", env).multicast_scouting is False
+    assert cfg.zenoh_settings({}, "t", {"LOADER_ZENOH_MULTICAST_SCOUTING": "True"}).multicast_scouting is True
+    with pytest.raises(cfg.ConfigError, match="LOADER_ZENOH_MULTICAST_SCOUTING='maybe': expected true or false"):
+        cfg.zenoh_settings({}, "t", {"LOADER_ZENOH_MULTICAST_SCOUTING": "maybe"})

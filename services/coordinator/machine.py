@@ -446,9 +446,7 @@ class CycleMachine:
         if gone == counted:
             return
         top = self.count_top
-        fused = counted
-        if probabilities is not None and counted <= len(probabilities) - 1:
-            fused = fused_count(probabilities, gone, self.settings.map_count_right)
+        fused = counted if probabilities is None else fused_count(probabilities, gone, self.settings.map_count_right)
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
             self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
         elif fused != counted:
@@ -538,10 +536,14 @@ class CycleMachine:
                                             f"x {x:.2f} instead of {drop.point[0]:.2f}")
         return (x, y, drop.point[2]), yaw
 
+    def _pile_diameter(self) -> float:
+        """The target pile's median log diameter (bunk_log_diameter_m when none is known), m."""
+        logs = self.target.logs if self.target is not None else []
+        return float(np.median([log.diameter for log in logs])) if logs else self.settings.bunk_log_diameter_m
+
     def _drop(self):
         s = self.settings
-        diameters = [log.diameter for log in self.target.logs] if self.target is not None else []
-        diameter = float(np.median(diameters)) if diameters else s.bunk_log_diameter_m
+        diameter = self._pile_diameter()
         # the logs already loaded fill the bunk by their own diameters, not this pile's (a pile seen
         # as one thick log once made a bunk of 6 logs look full)
         fill = float(np.median(self.loaded_diameters)) if self.loaded_diameters else diameter
@@ -828,8 +830,7 @@ class CycleMachine:
         inv.grasps_succeeded += 1
         inv.logs_loaded += self.held
         inv.held_pending, inv.grasping = 0, False
-        if self.target is not None and self.target.logs:
-            self.loaded_diameters += [float(np.median([log.diameter for log in self.target.logs]))] * self.held
+        self.loaded_diameters += [self._pile_diameter()] * self.held
         inv.cycle_times.append(now - (self.cycle_start if self.cycle_start is not None else now))
         self.failed_cycles = 0
         self._out.append(inv)

@@ -110,6 +110,8 @@ class Settings:
     def __post_init__(self):
         if not 0 < self.map_count_right < 1:
             raise ValueError(f"map_count_right must be in (0, 1), got {self.map_count_right}")
+        if self.first_request_id < 0:
+            raise ValueError(f"first_request_id must be 0 (from the wall clock) or positive, got {self.first_request_id}")
         missing = sorted(set(_default_timeouts()) - set(self.timeouts_s))
         if missing:
             raise ValueError(f"timeouts_s lacks {missing}")
