@@ -2,7 +2,7 @@
 as the yard's cycle takes them (grasp, face the camera, unload at the coordinator's drop point,
 release), and count what stays in the bunk.
 
-    python -m sim.probe_bunk_fill [--loads 8] [--seed 1] [--pairs] [--clearance 0.85] [--holds 0]
+    python -m sim.probe_bunk_fill [--loads 8] [--seed 1] [--pairs] [--clearance 0.35] [--holds 0]
 
 --pairs: each load is two parallel logs side by side, grasped between them. --holds S: short
 CAN-bridge holds about every S s of sim time (sim.probe_grasp_holds). --clearance: how far the
@@ -58,7 +58,7 @@ def main(argv=None) -> None:
     ap.add_argument("--loads", type=int, default=8)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--pairs", action="store_true")
-    ap.add_argument("--clearance", type=float, default=0.85)
+    ap.add_argument("--clearance", type=float, default=0.35)
     ap.add_argument("--holds", type=float, default=0.0, help="mean s of sim time between bridge holds (0: none)")
     args = ap.parse_args(argv)
     rng = random.Random(args.seed)

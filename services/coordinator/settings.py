@@ -77,9 +77,10 @@ class Settings:
     # replaced by one across the middle of the mapped log it aims at, as after a miss.
     min_grasp_quality: float = 0.2
     attempt_radius_m: float = 0.3
-    # The lowest held log clears the bunk's load by this much when the tongs open, m (an empty
-    # bunk: the grasp centre 1.1 m above the bed, where loads were dropped before lanes).
-    bunk_drop_clearance_m: float = 0.85
+    # The lowest held log clears the bunk's load by this much when the tongs open, m. A load
+    # dropped from higher bounces off the logs below it: in sim.probe_bunk_fill --pairs, two-log
+    # loads lost 1 of 16 from 0.85 m and 0 of 47 from 0.35 m.
+    bunk_drop_clearance_m: float = 0.35
     # Load mode: a grasp is slid along the log it closes on towards the log's middle (where it
     # hangs level) when it lies farther than balance_slide_min_m from it, as far as no other mapped
     # log lies over the log (within balance_clearance_m of touching it), m.
