@@ -6,7 +6,7 @@
 # In containers every service is a Zenoh client of the zenoh-router service (usrpwd + ACL,
 # config/router/); as local processes they are peers on loopback and the launcher drops the
 # LOADER_ZENOH_* settings below. Profiles: sim (the pybullet plant stands in for the crane),
-# view (the viz service's tf and markers, and the Foxglove bridge).
+# view (the viz service's tf and markers, and the Foxglove bridge), ros2 (the ROS 2 bridge: rmw_zenoh topics).
 name: logloader
 
 x-loader-service: &loader-service
@@ -165,6 +165,17 @@ services:
     healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "foxglove_bridge"]}
     ports: ["127.0.0.1:8765:8765"]
 
+  ros2_bridge:
+    <<: *loader-service
+    profiles: ["ros2"]
+    command: ["python", "-m", "services.ros2_bridge", "--config", "config/sim.toml"]
+    environment:
+      <<: *loader-env
+      LOADER_ZENOH_USER: ros2_bridge
+      LOADER_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_ros2_bridge
+    secrets: [zenoh_ros2_bridge]
+    healthcheck: {<<: *loader-health, test: ["CMD", "python", "-m", "runtime.health", "ros2_bridge"]}
+
 # One password per service, written by config/router/make-secrets.sh (never committed).
 secrets:
   zenoh_plant: {file: ./config/router/secrets/plant}
@@ -179,3 +190,4 @@ secrets:
   zenoh_recorder: {file: ./config/router/secrets/recorder}
   zenoh_viz: {file: ./config/router/secrets/viz}
   zenoh_foxglove_bridge: {file: ./config/router/secrets/foxglove_bridge}
+  zenoh_ros2_bridge: {file: ./config/router/secrets/ros2_bridge}

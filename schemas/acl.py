@@ -6,8 +6,11 @@
 
 Every router user (one per process of schemas/processes.py, and the operator) may put exactly the
 topics the key table names it a publisher of; nothing else under loader/ is put by anyone.
-Subscribing, queries, replies (health) and liveliness are open to every user on loader/**, and
-every put that was let in is delivered to whoever subscribes. Anything else is denied.
+ROS 2 (rmw_zenoh) keys are <domain>/loader/...: the ROS 2 bridge may put them all (its topics), and
+the user "ros2", a ROS 2 node, only those the bridge takes back (cycle control and the e-stop).
+Subscribing, queries, replies (health) and liveliness are open to every user on loader/**,
+*/loader/** and @ros2_lv/** (rmw_zenoh's graph), and every put that was let in is delivered to
+whoever subscribes. Anything else is denied.
 """
 from __future__ import annotations
 
@@ -21,22 +24,29 @@ from . import keys, processes
 ROOT = Path(__file__).resolve().parent.parent
 ROUTER_FILE = ROOT / "config" / "router" / "router.json5"
 
+READABLE = ["loader/**", "*/loader/**", "@ros2_lv/**"]
+DELIVERED = ["loader/**", "*/loader/**"]
 OPEN_MESSAGES = ["declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
                  "declare_liveliness_subscriber", "liveliness_query"]
 
 
 def puts(user: str) -> list[str]:
-    """The key expressions a router user may put: the topics it publishes."""
-    return [k.expr for k in processes.publishes(user)]
+    """The key expressions a router user may put: the topics it publishes, and the ROS 2 ones."""
+    exprs = [k.expr for k in processes.publishes(user)]
+    if user == "ros2_bridge":
+        exprs.append("*/loader/**")    # every topic it republishes, in any ROS domain
+    elif user == processes.ROS2_USER:
+        exprs += [f"*/{k.expr}/**" for k in processes.publishes("ros2_bridge")]
+    return exprs
 
 
 def access_control() -> dict:
     """The access_control section, as zenoh reads it."""
     rules = [
         {"id": "open", "permission": "allow", "flows": ["ingress", "egress"],
-         "messages": OPEN_MESSAGES, "key_exprs": ["loader/**"]},
+         "messages": OPEN_MESSAGES, "key_exprs": READABLE},
         {"id": "deliver", "permission": "allow", "flows": ["egress"],
-         "messages": ["put", "delete"], "key_exprs": ["loader/**"]},
+         "messages": ["put", "delete"], "key_exprs": DELIVERED},
     ]
     subjects, policies = [], []
     users = processes.router_users()
@@ -77,8 +87,10 @@ def router_json5() -> str:
         "// edit the tables, not this file (tests/test_dataflow.py fails where they differ).",
         "// Every service connects as a client with its own user (usrpwd); each user may put exactly",
         "// the keys the key table names it a publisher of (so only the trajectory service puts joint",
-        "// setpoints and grapple commands, only the cycle coordinator cycle commands). Subscribing,",
-        "// queries, replies and liveliness are open on loader/**. Anything not allowed is denied.",
+        "// setpoints and grapple commands, only the cycle coordinator cycle commands). A ROS 2 node",
+        "// (user ros2, rmw_zenoh) may put only cycle control and the e-stop topics. Subscribing,",
+        "// queries, replies and liveliness are open on loader/**, */loader/** and @ros2_lv/**.",
+        "// Anything not allowed is denied.",
         "{",
         '  mode: "router",',
         '  listen: { endpoints: ["tcp/0.0.0.0:7447"] },',

@@ -1,4 +1,7 @@
-"""CDR encoding of every message through one rosbags typestore (ROS 2 Humble + loader_msgs)."""
+"""CDR encoding of every message through one rosbags typestore (ROS 2 Jazzy + loader_msgs).
+
+Jazzy, not Humble: its types carry RIHS01 hashes (REP 2011), which rmw_zenoh puts in every key, and
+Humble traffic does not mix with it. The CDR of every type we use is the same in both."""
 from __future__ import annotations
 
 from functools import lru_cache
@@ -19,7 +22,7 @@ class DecodeError(ValueError):
 
 @lru_cache(maxsize=1)
 def typestore():
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for path in sorted(MSG_DIR.glob("*.msg")):
         types.update(get_types_from_msg(path.read_text(), f"{PACKAGE}/msg/{path.stem}"))
@@ -43,6 +46,13 @@ def decode(data: bytes | bytearray | memoryview, name: str) -> Any:
         return typestore().deserialize_cdr(data, name)
     except Exception as exc:  # rosbags raises several types on truncated or garbled input
         raise DecodeError(f"payload does not decode as {name}: {type(exc).__name__}: {exc}") from exc
+
+
+@lru_cache(maxsize=None)
+def type_hash(name: str) -> str:
+    """The RIHS01 type hash of 'pkg/msg/Name' (REP 2011: sha256 of its type description, as
+    rosidl computes it), e.g. 'RIHS01_df66...1a18' for std_msgs/msg/String."""
+    return typestore().hash_rihs01(name)
 
 
 @lru_cache(maxsize=None)

@@ -12,8 +12,9 @@ The names in `publishers` and `subscribers` are the processes of `schemas/proces
 - "operator": a person at the crane, or a tool on their behalf (router user "operator");
 - "harness": the evaluation harnesses and tests that run beside a stack in simulation
   (sim/eval_*.py, sim/main_job.py, tests/); listed only for what they need the stack for.
-The recorder and the Foxglove bridge subscribe to loader/** (one wildcard subscriber each) and keep
-the recorded keys: the table adds them to the subscribers of every recorded topic (WILDCARD).
+The recorder, the Foxglove bridge and the ROS 2 bridge subscribe to loader/** (one wildcard subscriber
+each) and keep the recorded keys: the table adds them to the subscribers of every recorded topic
+(WILDCARD). The ROS 2 bridge also puts what ROS 2 nodes send on the keys it is named a publisher of.
 `when` names the setting that chooses a conditional publisher or subscriber; anything not in it
 publishes or subscribes always. For a queryable, the publishers answer and the subscribers ask; for a
 liveliness token, the publishers declare it and the subscribers watch it.
@@ -56,8 +57,8 @@ class UnknownKeyError(KeyError):
 EVERY = "*"
 OPERATOR = "operator"
 HARNESS = "harness"
-# the processes with one subscriber on loader/** that keep the recorded keys (MCAP, Foxglove)
-WILDCARD = ("recorder", "foxglove_bridge")
+# the processes with one subscriber on loader/** that keep the recorded keys (MCAP, Foxglove, ROS 2)
+WILDCARD = ("recorder", "foxglove_bridge", "ros2_bridge")
 
 
 def _table(*rows: tuple) -> dict[str, Key]:
@@ -131,7 +132,7 @@ KEYS: dict[str, Key] = _table(
      ("can_bridge",), ("trajectory", HARNESS)),
     ("estop", "loader/crane/estop", "loader_msgs/msg/EStop", 0, True, "topic",
      "engage or reset the emergency stop",
-     (OPERATOR,), ("can_bridge",)),
+     (OPERATOR, "ros2_bridge"), ("can_bridge",)),
     # --- perception and planning
     ("logs", "loader/perception/logs", "loader_msgs/msg/LogArray", 5, True, "topic",
      "logs found in the crane camera frame, in the base frame",
@@ -179,7 +180,7 @@ KEYS: dict[str, Key] = _table(
      ("coordinator",), ()),
     ("cycle_control", "loader/cycle/control", "loader_msgs/msg/CycleCommand", 0, True, "topic",
      "operator or evaluation harness to the cycle coordinator: start | stop | pause | resume",
-     (OPERATOR, HARNESS), ("coordinator",)),
+     (OPERATOR, HARNESS, "ros2_bridge"), ("coordinator",)),
     ("cycle_events", "loader/cycle/events", "loader_msgs/msg/CycleEvent", 0, True, "topic",
      "every state transition and abort, with its reason",
      ("coordinator",), (HARNESS,)),

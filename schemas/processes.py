@@ -10,7 +10,8 @@ key) it is the dataflow graph.
   process may put exactly the keys the key table names it a publisher of.
 - The coordinator waits for its `needs` before it starts the first cycle by itself.
 
-Profiles: () is always started; "sim" only with the simulated plant; "view" only for a live view.
+Profiles: () is always started; "sim" only with the simulated plant; "view" only for a live view;
+"ros2" only for ROS 2 users (rmw_zenoh topics).
 """
 from __future__ import annotations
 
@@ -66,11 +67,15 @@ PROCESSES: dict[str, Process] = {p.name: p for p in (
             doc="joint states to tf, the pipeline's logs, piles and grasp to markers (Foxglove's 3D panel)"),
     Process("foxglove_bridge", "services.foxglove_bridge", profiles=("view",),
             doc="the recorded keys to Foxglove over WebSocket (one subscriber on loader/**)"),
+    Process("ros2_bridge", "services.ros2_bridge", profiles=("ros2",),
+            doc="the recorded keys as rmw_zenoh topics; cycle control and the e-stop back from ROS 2"),
 )}
 
 # Router users that are not processes of the stack (see schemas/keys.py): they may put what the
 # key table names them a publisher of. The harness runs beside a local stack, not through the router.
-EXTERNAL_USERS = (keys.OPERATOR,)
+# "ros2": a ROS 2 node over rmw_zenoh; it puts ROS 2 topics only, which the ROS 2 bridge takes in.
+ROS2_USER = "ros2"
+EXTERNAL_USERS = (keys.OPERATOR, ROS2_USER)
 
 
 def lookup(name: str) -> Process:

@@ -38,11 +38,13 @@ def test_every_key_has_a_publisher_or_is_named_as_not_yet_published():
     assert orphans == NOT_YET_PUBLISHED
 
 
-def test_the_recorder_and_the_bridge_subscribe_to_every_recorded_topic_and_nothing_else():
+def test_the_recorder_and_the_bridges_subscribe_to_every_recorded_topic_and_nothing_else():
     recorded = {k.name for k in keys.recorded_keys()}
     for name in keys.WILDCARD:
         assert {k.name for k in keys.KEYS.values() if name in k.subscribers} == recorded
-        assert not processes.publishes(name)
+    # of them only the ROS 2 bridge puts keys of ours: what ROS 2 sends back, cycle control and the e-stop
+    assert not processes.publishes("recorder") and not processes.publishes("foxglove_bridge")
+    assert {k.name for k in processes.publishes("ros2_bridge")} == {"cycle_control", "estop"}
 
 
 def test_every_process_does_something_and_the_start_order_puts_needs_first():
@@ -51,7 +53,7 @@ def test_every_process_does_something_and_the_start_order_puts_needs_first():
         assert processes.publishes(p.name) or p.name in keys.WILDCARD, f"{p.name} publishes nothing"
         assert processes.subscribes(p.name), f"{p.name} subscribes to nothing"
         assert p.restart in launcher.RESTARTING, p.name
-        assert set(p.profiles) <= {"sim", "view"}, p.name
+        assert set(p.profiles) <= {"sim", "view", "ros2"}, p.name
         needs = list(p.needs) + [n for n, _ in p.needs_when]
         for need in needs:
             assert need in processes.upstream(p.name), f"{p.name} needs {need}, but reads nothing of it"
@@ -250,15 +252,21 @@ def test_the_router_lets_each_user_put_exactly_the_keys_it_publishes():
     named = {u for s in acl_doc["subjects"] for u in s["usernames"]}
     assert named == set(processes.router_users())
     assert all(r["permission"] == "allow" for r in acl_doc["rules"])   # no deny rule to reason about
+    ros2_inbound = {f"*/{k.expr}/**" for k in processes.publishes("ros2_bridge")}
     for user in processes.router_users():
         puts = _allowed(acl_doc, user, "ingress", "put")
-        assert puts == {k.expr for k in processes.publishes(user)}, f"{user} may put {sorted(puts)}"
-        assert all("*" not in expr for expr in puts), user
+        ours = {e for e in puts if e.startswith("loader/")}
+        assert ours == {k.expr for k in processes.publishes(user)}, f"{user} may put {sorted(puts)}"
+        assert all("*" not in expr for expr in ours), user
+        # ROS 2 keys (<domain>/loader/...): the bridge puts its topics, a ROS 2 node only what the bridge takes in
+        assert puts - ours == {"ros2_bridge": {"*/loader/**"}, "ros2": ros2_inbound}.get(user, set()), user
         # and may hear everything, answer health queries, hold and watch liveliness tokens
-        assert _allowed(acl_doc, user, "egress", "put") == {"loader/**"}, user
+        assert _allowed(acl_doc, user, "egress", "put") == {"loader/**", "*/loader/**"}, user
         for message in ("declare_subscriber", "reply", "declare_queryable", "liveliness_token",
                         "declare_liveliness_subscriber", "query"):
-            assert _allowed(acl_doc, user, "ingress", message) == {"loader/**"}, (user, message)
+            assert _allowed(acl_doc, user, "ingress", message) == {"loader/**", "*/loader/**", "@ros2_lv/**"}, \
+                (user, message)
+    assert ros2_inbound == {"*/loader/cycle/control/**", "*/loader/crane/estop/**"}
     # the rules the ACL exists for
     assert _allowed(acl_doc, "trajectory", "ingress", "put") >= {"loader/crane/setpoints", "loader/crane/grapple_command"}
     for user in set(processes.router_users()) - {"trajectory"}:

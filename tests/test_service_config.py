@@ -36,6 +36,7 @@ CASES = {
     "recorder.compression_level": ("services.recorder", "recorder", "compression_level", 1.5,
                                    "expected an integer, got 1.5"),
     "foxglove_bridge": ("services.foxglove_bridge", "foxglove_bridge", "port", 70000, "within 0..65535"),
+    "ros2_bridge": ("services.ros2_bridge", "ros2_bridge", "domain_id", 300, "within 0..232"),
     "plant": ("sim.plant", "plant", "physics_hz", 0.0, "must be positive"),
     "viz": ("services.viz", "viz", "tf_hz", 0.0, "must be positive"),
 }

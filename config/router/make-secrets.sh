@@ -8,7 +8,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 mkdir -p "$here/secrets"
 : > "$here/credentials.txt"
 for user in trajectory coordinator plant can_bridge perception clustering rendering grasp counting \
-            recorder viz foxglove_bridge operator; do
+            recorder viz foxglove_bridge ros2_bridge operator ros2; do
   [ -s "$here/secrets/$user" ] || head -c 18 /dev/urandom | base64 | tr -d '/+=' > "$here/secrets/$user"
   echo "$user:$(cat "$here/secrets/$user")" >> "$here/credentials.txt"
 done
