@@ -52,6 +52,7 @@ def test_writer_output_decodes_with_independent_readers(tmp_path):
         summary = make_reader(fh).get_summary()
     assert summary.statistics.message_count == 40 and summary.statistics.chunk_count == 6
     assert summary.schemas[1].encoding == "ros2msg" and summary.channels[1].message_encoding == "cdr"
+    assert summary.channels[1].topic == "/loader/cycle/command"   # the ROS name (test_mcap_ros2_profile.py)
     assert summary.schemas[1].data.decode() == codec.schema_text("loader_msgs/msg/CycleCommand")
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
 

@@ -68,9 +68,9 @@ def test_flood_beyond_the_queue_is_counted_as_dropped_and_the_file_stays_valid(t
     (path,) = sorted(out.glob("*.mcap"))
     summary, messages = summary_and_messages(path)   # finished: summary, footer, valid chunks
     assert summary.statistics.message_count == written + len(after) == len(messages)
-    images_kept = [data for topic, data in messages if topic == "loader/grasp/quality"]
+    images_kept = [data for topic, data in messages if topic == "/loader/grasp/quality"]
     assert len(images_kept) == written and all(data in flood for data in images_kept)
-    assert [data for topic, data in messages if topic == "loader/cycle/command"] == after
+    assert [data for topic, data in messages if topic == "/loader/cycle/command"] == after
 
 
 def _file_size_limit(limit: int):

@@ -1,5 +1,8 @@
 """Writing MCAP recordings: chunked, compressed, ros2msg schemas, cdr payloads as received.
 
+The files follow the MCAP `ros2` profile, so ROS 2 bag tools take them: each key is a channel
+under its ROS topic name (`ros_topic`) with the `offered_qos_profiles` metadata the profile requires.
+
 The `mcap` package's Writer compresses at a fixed zstd level and copies each payload several times;
 at ~95 MB/s of camera frames on two cores that matters, so this writer packs Message and Chunk
 records itself (one copy of the payload into the chunk buffer), compresses with a configurable
@@ -34,6 +37,39 @@ Compression = Literal["zstd", "lz4", "none"]
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")          # opcode, record length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<BQQQQI")            # opcode, length, start, end, uncompressed size, crc
 _CDR_STAMP = {b"\x00\x01": struct.Struct("<iI"), b"\x00\x00": struct.Struct(">iI")}  # by CDR encapsulation
+
+# The ros2 profile requires this channel metadata; `ros2 bag play` offers it to subscribers. One
+# profile, rmw_qos_profile_default, in the YAML rosbag2 writes since Jazzy (policies by name, which
+# Humble's reader does not take; durations {0, 0}: unspecified, the DDS default). Zenoh publishers
+# set none of these, so the ROS default is what a subscriber expects.
+OFFERED_QOS_PROFILES = """\
+- history: keep_last
+  depth: 10
+  reliability: reliable
+  durability: volatile
+  deadline:
+    sec: 0
+    nsec: 0
+  lifespan:
+    sec: 0
+    nsec: 0
+  liveliness: system_default
+  liveliness_lease_duration:
+    sec: 0
+    nsec: 0
+  avoid_ros_namespace_conventions: false"""
+
+
+def ros_topic(expr: str) -> str:
+    """The ROS 2 topic a key expression is recorded under: ROS names are absolute ('/' first),
+    Zenoh key expressions never start with '/'."""
+    return "/" + expr
+
+
+def key_expr(topic: str) -> str:
+    """The key expression of a channel topic; files written before topics had their '/' read the
+    same."""
+    return topic.removeprefix("/")
 
 
 def stamp_first(msgtype: str) -> bool:
@@ -117,9 +153,9 @@ class McapWriter:
         self._write(builder.end())
 
     # --- schemas and channels
-    def channel(self, topic: str, schema_name: str, schema_text: str) -> int:
-        """The channel id of a topic (registered, with its ros2msg schema, on first use)."""
-        channel = self._channels.get(topic)
+    def channel(self, expr: str, schema_name: str, schema_text: str) -> int:
+        """The channel id of a key expression (registered, with its ros2msg schema, on first use)."""
+        channel = self._channels.get(expr)
         if channel is not None:
             return channel.id
         schema = self._schemas.get(schema_name)
@@ -128,17 +164,17 @@ class McapWriter:
                             data=schema_text.encode())
             self._schemas[schema_name] = schema
             self._write_records(schema)
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding="cdr",
-                          schema_id=schema.id, metadata={})
-        self._channels[topic] = channel
+        channel = Channel(id=len(self._channels) + 1, topic=ros_topic(expr), message_encoding="cdr",
+                          schema_id=schema.id, metadata={"offered_qos_profiles": OFFERED_QOS_PROFILES})
+        self._channels[expr] = channel
         self._counts[channel.id] = 0
         self._sequence[channel.id] = 0
         self._write_records(channel)
         return channel.id
 
-    def key_channel(self, key: keys.Key, topic: str) -> int:
+    def key_channel(self, key: keys.Key, expr: str) -> int:
         """A key table row's channel: schema named like ROS 2 bags do (pkg/msg/Name)."""
-        return self.channel(topic, key.msgtype, codec.schema_text(key.msgtype))
+        return self.channel(expr, key.msgtype, codec.schema_text(key.msgtype))
 
     # --- messages
     def add_message(self, channel_id: int, log_time: int, publish_time: int, data) -> None:
@@ -269,9 +305,9 @@ class RotatingWriter:
         self.files.append(path)
         return McapWriter(path, **self._options)
 
-    def write(self, key: keys.Key, topic: str, log_time: int, publish_time: int, data) -> None:
+    def write(self, key: keys.Key, expr: str, log_time: int, publish_time: int, data) -> None:
         writer = self.current
-        writer.add_message(writer.key_channel(key, topic), log_time, publish_time, data)
+        writer.add_message(writer.key_channel(key, expr), log_time, publish_time, data)
         if writer.size >= self._rotate_bytes:
             self.rotate()
 

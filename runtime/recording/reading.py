@@ -13,12 +13,12 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
-from .mcapfile import McapWriter
+from .mcapfile import McapWriter, key_expr
 
 
 @dataclass(frozen=True)
 class Recorded:
-    topic: str          # the key expression it was received on
+    topic: str          # the key expression it was received on (the channel topic without its '/')
     msgtype: str        # schema name, pkg/msg/Name
     log_time: int       # ns, when the recorder received it
     publish_time: int   # ns, the header stamp (or log_time when the message has none)
@@ -62,11 +62,11 @@ def read(path: str | os.PathLike, keys: Iterable[str] | None = None) -> Iterator
                                  f"run `python -m runtime.recording recover` on it") from None
             if summary is None:
                 raise ValueError(f"{file}: no summary section; run recover on it")
-            topics = [c.topic for c in summary.channels.values() if matches(c.topic, keys)]
+            topics = [c.topic for c in summary.channels.values() if matches(key_expr(c.topic), keys)]
             if not topics:
                 continue
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                yield Recorded(channel.topic, schema.name if schema else "", message.log_time,
+                yield Recorded(key_expr(channel.topic), schema.name if schema else "", message.log_time,
                                message.publish_time, message.data)
 
 
@@ -100,7 +100,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, **writer_optio
                             channel = channels[record.channel_id]
                             schema = schemas[channel.schema_id]
                             out_channels[record.channel_id] = writer.channel(
-                                channel.topic, schema.name, schema.data.decode())
+                                key_expr(channel.topic), schema.name, schema.data.decode())
                         writer.add_message(out_channels[record.channel_id], record.log_time,
                                            record.publish_time, record.data)
                         count += 1
