@@ -16,7 +16,7 @@ import zenoh
 from runtime import config as cfg
 from runtime.launcher import Stack
 from runtime.session import open_session
-from schemas import codec, keys
+from schemas import codec, keys, processes
 from services.ros2_bridge import rmw
 from services.ros2_bridge.bridge import Bridge, Refused
 from services.ros2_bridge.settings import Settings
@@ -313,3 +313,10 @@ def test_the_router_lets_a_ros_2_node_read_everything_and_put_only_cycle_control
         finally:
             ros.close()
             operator.close()
+
+
+def test_the_ros_2_session_template_is_a_client_of_the_ros2_user():
+    conf = zenoh.Config.from_file(str(procs.ROOT / "ros2" / "zenoh-session.json5"))
+    assert conf.get_json("mode") == '"client"'
+    assert conf.get_json("transport/auth/usrpwd/user") == '"ros2"'
+    assert processes.ROS2_USER == "ros2" and "ros2" in processes.router_users()

@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<package format="3">
+  <name>loader_msgs</name>
+  <version>0.1.0</version>
+  <description>The log loader's message types (schemas/msg), for ROS 2 nodes that talk to the stack over rmw_zenoh.</description>
+  <maintainer email="dev@logloader.example">logloader</maintainer>
+  <license>Apache-2.0</license>
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+  <depend>std_msgs</depend>
+  <depend>geometry_msgs</depend>
+  <depend>sensor_msgs</depend>
+  <depend>builtin_interfaces</depend>
+  <exec_depend>rosidl_default_runtime</exec_depend>
+  <member_of_group>rosidl_interface_packages</member_of_group>
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>
