@@ -50,7 +50,7 @@ def text() -> str:
         lines.append(f"    published by  {_who(key, key.publishers)}")
         named = _who(key, tuple(s for s in key.subscribers if s not in keys.WILDCARD))
         if key.recorded and key.kind == "topic":   # the table adds them to every recorded topic
-            named = ("" if named == "-" else named + " + ") + "recorder, foxglove_bridge (loader/**)"
+            named = ("" if named == "-" else named + " + ") + ", ".join(keys.WILDCARD) + " (loader/**)"
         lines.append(f"    subscribed by {named}")
     clock = keys.lookup("sim_clock").condition(keys.EVERY)
     lines += ["", "process table (schemas/processes.py): module, profiles, restart, needs",
