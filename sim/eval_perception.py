@@ -35,6 +35,7 @@ from services.perception.crane_body import CraneBody
 from services.perception.pipeline import make_mask_source, perceive
 from services.perception.settings import Settings
 from sim.plant.plant import Plant
+from cameras.stereo import PRESETS
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
 
@@ -229,28 +230,17 @@ def plot(path: Path, rows) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--configs", type=int, nargs="*", default=list(range(1, 13)))
-    parser.add_argument("--attempts", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--width", type=int, default=1280)
-    parser.add_argument("--height", type=int, default=720)
-    parser.add_argument("--view-offset", type=float, default=0.35,
-                        help="slew so the pile is this far (rad) left of the boom")
-    parser.add_argument("--mask-source", choices=["geometric", "onnx"], default="geometric")
-    parser.add_argument("--onnx-model", default="")
-    parser.add_argument("--out", type=Path, default=ROOT / "sim" / "results" / "perception")
-    args = parser.parse_args(argv)
-
+def run(args, preset: str, scale: float) -> tuple[list, dict, list]:
+    """Every configuration's placements under one camera model: rows, summary, per config."""
     settings = Settings(mask_source=args.mask_source, onnx_model=args.onnx_model)
     source = make_mask_source(settings)
-    plant = Plant(PlantSettings(seed=args.seed), CameraSettings(width=args.width, height=args.height))
+    cameras = CameraSettings(width=args.width, height=args.height, preset=preset, noise_scale=scale)
+    plant = Plant(PlantSettings(seed=args.seed), cameras)
     crane = CraneModel()
     body = CraneBody(crane)
     rows, false_positives, times, per_config = [], 0, [], []
     try:
-        for config in tqdm(args.configs, desc="configurations"):
+        for config in tqdm(args.configs, desc=f"configurations ({preset}, scale {scale:g})"):
             config_rows, config_fp, config_times = [], 0, []
             for attempt in range(args.attempts):
                 r, fp, t = evaluate_scene(plant, crane, body, source, settings, config, attempt, args.seed,
@@ -264,9 +254,74 @@ def main(argv=None) -> dict:
             times += config_times
     finally:
         plant.close()
-    summary = summarise(rows, false_positives, times)
-    write_results(args.out, rows, summary, per_config, args)
-    print((args.out / "summary.md").read_text())
+    return rows, summarise(rows, false_positives, times), per_config
+
+
+def write_sensitivity(out_dir: Path, summaries: dict[float, dict], args) -> None:
+    """Recall and median errors against the zed2i noise scale: a table and a plot."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "sensitivity.json").write_text(json.dumps({str(k): v for k, v in summaries.items()}, indent=1))
+    median = lambda s, key: s[key].get("median", float("nan"))
+    lines = ["# Perception against stereo noise (issue 15)", "",
+             f"`python -m sim.eval_perception --preset zed2i --noise-scale {args.noise_scale} --attempts "
+             f"{args.attempts} --width {args.width} --height {args.height} --seed {args.seed}`; scale 0 is the "
+             f"ideal render, 1 the ZED 2i model of cameras/stereo.py.", "",
+             "| scale | recall (half visible) | false positives | centroid cm | yaw deg | length cm | diameter cm |",
+             "|---|---|---|---|---|---|---|"]
+    for scale, s in summaries.items():
+        lines.append(f"| {scale:g} | {s['recall']:.1%} | {s['false_positives']} | {100 * median(s, 'centroid_m'):.1f} | "
+                     f"{median(s, 'yaw_deg'):.2f} | {100 * median(s, 'length_m'):.1f} | {100 * median(s, 'diameter_m'):.1f} |")
+    (out_dir / "sensitivity.md").write_text("\n".join(lines) + "\n")
+    scales = list(summaries)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    axes[0].plot(scales, [100 * summaries[k]["recall"] for k in scales], "o-")
+    axes[0].axhline(95, ls="--", c="grey")
+    axes[0].set(xlabel="noise scale", ylabel="recall of half-visible logs, %", title="recall")
+    for key, unit, floor in (("centroid_m", 100, 5), ("length_m", 100, 10), ("diameter_m", 100, 2)):
+        axes[1].plot(scales, [unit * median(summaries[k], key) for k in scales], "o-", label=f"{key[:-2]} (floor {floor} cm)")
+    axes[1].plot(scales, [median(summaries[k], "yaw_deg") for k in scales], "o-", label="yaw, deg (floor 3)")
+    axes[1].set(xlabel="noise scale", ylabel="median error, cm / deg", yscale="log", title="median errors")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "sensitivity.png", dpi=90)
+    plt.close(fig)
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--configs", type=int, nargs="*", default=list(range(1, 13)))
+    parser.add_argument("--attempts", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--height", type=int, default=720)
+    parser.add_argument("--view-offset", type=float, default=0.35,
+                        help="slew so the pile is this far (rad) left of the boom")
+    parser.add_argument("--mask-source", choices=["geometric", "onnx"], default="geometric")
+    parser.add_argument("--onnx-model", default="")
+    parser.add_argument("--preset", choices=list(PRESETS), default="ideal", help="the cameras' model")
+    parser.add_argument("--noise-scale", default="1",
+                        help="zed2i noise scale, or a comma list for a sensitivity sweep (0,1,2,4)")
+    parser.add_argument("--out", type=Path, default=ROOT / "sim" / "results" / "perception")
+    args = parser.parse_args(argv)
+    try:
+        scales = [float(v) for v in args.noise_scale.split(",")]
+    except ValueError:
+        parser.error(f"--noise-scale: expected numbers separated by commas, got {args.noise_scale!r}")
+    if len(scales) > 1:
+        summaries = {}
+        for scale in scales:
+            rows, summaries[scale], per_config = run(args, "zed2i", scale)
+            write_results(args.out / f"zed2i_scale{scale:g}", rows, summaries[scale], per_config, args)
+        write_sensitivity(args.out, summaries, args)
+        print((args.out / "sensitivity.md").read_text())
+        return summaries
+    rows, summary, per_config = run(args, args.preset, scales[0])
+    out = args.out if args.preset == "ideal" else args.out / f"{args.preset}_scale{scales[0]:g}"
+    write_results(out, rows, summary, per_config, args)
+    print((out / "summary.md").read_text())
     return summary
 
 

@@ -42,6 +42,8 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
             bad.info.width = 640
             send_frame(bad)                                   # CameraInfo does not fit the image
             malformed_reaches(2)
+            send_frame(rgbd_message(np.full_like(depth, np.nan), t=10.0))   # stereo found nothing
+            malformed_reaches(3)
             send_frame(rgbd_message(depth, t=10.0))
             out = found.get(timeout=20)
             assert out.header.stamp.sec == 10 and len(out.logs) == 2
@@ -52,6 +54,7 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
                 assert abs(nearest.diameter - logs.diameters[i]) < 0.015
             assert found.empty()
             health = procs.query_health(z, "perception")
-            assert health.malformed == 2 and health.errors == 0 and proc.poll() is None
+            assert health.malformed == 3 and health.errors == 0 and proc.poll() is None
+        assert "depth has no valid pixel" in proc.output
     finally:
         z.close()

@@ -35,6 +35,9 @@ def frame_from_message(rgbd, camera_position, camera_rotation, settings: Setting
                          f"{camera.width}x{camera.height}")
     if not (camera.fx > 0 and camera.fy > 0):
         raise ValueError(f"CameraInfo has no focal length (k = {list(rgbd.info.k)})")
+    if not np.isfinite(depth).any():
+        raise ValueError(f"depth has no valid pixel ({camera.width}x{camera.height}, all NaN): the stereo "
+                         f"matcher found nothing (lens covered, too dark, or nothing within range)")
     rgb = None
     if rgbd.rgb.width and rgbd.rgb.height:
         if rgbd.rgb.encoding != "rgb8":

@@ -14,13 +14,16 @@ generators and tests drive it directly. The camera's pose comes from FK of the e
 from __future__ import annotations
 
 import math
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
 
 from cameras import quaternion_from_rotation
 from cameras.pinhole import PinholeCamera
+from cameras.stereo import StereoModel
 from crane import description as desc
 from crane.kinematics import CraneModel
 from crane.urdf import URDF_PATH
@@ -28,6 +31,7 @@ from sim.scenes import Scene
 from schemas.grapple import CLOSE as GRAPPLE_CLOSE, HOLD as GRAPPLE_HOLD, OPEN as GRAPPLE_OPEN
 
 from . import camera as cam
+from . import textures
 from .settings import CameraSettings, PlantSettings
 
 CRANE_ID = 1000        # crane camera segmentation: logs keep their scene id (0..999)
@@ -37,6 +41,7 @@ GRAPPLE_CLASS, HELD_LOG_CLASS = 1, 2
 # Standing pose: boom up and folded, grapple clear of the working area.
 HOME = {"slew": 0.0, "main_boom": 1.1, "outer_boom": -1.6, "telescope": 0.13, "rotator": 0.0}
 GROUND_COLOUR = (0.42, 0.42, 0.40, 1.0)
+TEXTURE_DIR = Path(tempfile.gettempdir()) / "loader-plant-textures"   # written once, the same each time
 GRAPPLE_LINKS = ("grapple_pitch_link", "grapple_roll_link", "rotator_link", "tong_left_link",
                  "tong_right_link")
 
@@ -89,6 +94,7 @@ class Plant:
                  seed: int | None = None):
         self.settings = settings or PlantSettings()
         self.cameras = cameras or CameraSettings()
+        self.stereo = StereoModel.preset(self.cameras.preset, self.cameras.noise_scale)
         self.kinematics = CraneModel()
         self.client = p.connect(p.DIRECT)
         self._egl = None
@@ -117,9 +123,20 @@ class Plant:
         self._call(p.setPhysicsEngineParameter, numSolverIterations=s.solver_iterations)
         half = [30.0, 30.0, 0.05]
         ground_shape = self._call(p.createCollisionShape, p.GEOM_BOX, halfExtents=half)
-        ground_visual = self._call(p.createVisualShape, p.GEOM_BOX, halfExtents=half,
-                                   rgbaColor=GROUND_COLOUR)
+        self._bark = None
+        if self.stereo.ideal:
+            ground_visual = self._call(p.createVisualShape, p.GEOM_BOX, halfExtents=half,
+                                       rgbaColor=GROUND_COLOUR)
+        else:   # stereo matches on texture: gravel tiled on the ground (3 mm a texel), bark on logs
+            self._bark, gravel = (self._call(p.loadTexture, str(path)) for path in textures.write(TEXTURE_DIR))
+            n, top, tiles = half[0], half[2], 20.0
+            ground_visual = self._call(
+                p.createVisualShape, p.GEOM_MESH, vertices=[[-n, -n, top], [n, -n, top], [n, n, top], [-n, n, top]],
+                indices=[0, 1, 2, 0, 2, 3], uvs=[[0, 0], [tiles, 0], [tiles, tiles], [0, tiles]],
+                normals=[[0, 0, 1]] * 4, rgbaColor=[1, 1, 1, 1])
         self.ground = self._call(p.createMultiBody, 0, ground_shape, ground_visual, [0, 0, -0.05])
+        if not self.stereo.ideal:
+            self._call(p.changeVisualShape, self.ground, -1, textureUniqueId=gravel)
         self._call(p.changeDynamics, self.ground, -1, lateralFriction=s.ground_friction)
         self.crane = self._call(p.loadURDF, str(URDF_PATH), useFixedBase=True,
                                 flags=p.URDF_USE_INERTIA_FROM_FILE)
@@ -159,6 +176,9 @@ class Plant:
         rot = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ _LOG_TO_BODY
         body = self._call(p.createMultiBody, mass, shape, visual, list(spec.position),
                           list(quaternion_from_rotation(rot)))
+        if self._bark is not None:
+            self._call(p.changeVisualShape, body, -1, textureUniqueId=self._bark,
+                       rgbaColor=[min(1.0, 1.25 * shade)] * 3 + [1.0])
         self._call(p.changeDynamics, body, -1, lateralFriction=s.log_friction,
                    rollingFriction=s.rolling_friction, spinningFriction=s.rolling_friction,
                    restitution=0.0, linearDamping=0.04, angularDamping=0.04,
@@ -181,6 +201,10 @@ class Plant:
 
     def load_logs(self, scene: Scene | None) -> None:
         """Replace the logs by `scene`'s, as they are in the scene (no settling)."""
+        # the camera sits where its mount calibration says, give or take (one error per scene;
+        # the rendering mirror loads the scene with the same seed, so it has the same error)
+        self.extrinsic_error = self.stereo.extrinsic_error(np.random.default_rng([self.seed, 15]))
+        self.sun_direction = textures.sun_direction(np.random.default_rng([self.seed, 16]))
         rng = np.random.default_rng(self.seed)
         for body in self._logs:
             self._call(p.removeBody, body)
@@ -326,10 +350,12 @@ class Plant:
             renderer, k_render = p.ER_BULLET_HARDWARE_OPENGL, k
         else:
             renderer, k_render = p.ER_TINY_RENDERER, cam.tiny_renderer_intrinsics(k)
+        light = {} if self.stereo.ideal else {"lightDirection": self.sun_direction,
+                                              "shadow": int(self.cameras.shadows)}
         _, _, rgba, depth, seg = self._call(
             p.getCameraImage, k.width, k.height, cam.view_matrix(pose),
-            cam.projection_matrix(k_render, near, far), renderer=renderer, shadow=0,
-            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX)
+            cam.projection_matrix(k_render, near, far), renderer=renderer,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, **({"shadow": 0} | light))
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[:, :, :3].copy()
         z = cam.metric_depth(np.asarray(depth).reshape(k.height, k.width), near, far,
                              (desc.ZED2I.near, desc.ZED2I.far))
@@ -339,12 +365,25 @@ class Plant:
         return rgb, z, objects, links
 
     def camera_pose(self) -> np.ndarray:
+        """Where the pipeline believes the camera is: encoder FK and the nominal mount."""
         return self.kinematics.camera_pose(self.encoder_joints())
+
+    def true_camera_pose(self) -> np.ndarray:
+        """Where the camera is (the rendering's viewpoint): off the believed pose by the mount's
+        calibration error."""
+        return self.camera_pose() @ self.extrinsic_error
+
+    def _sensed(self, rgb: np.ndarray, depth: np.ndarray, k: PinholeCamera, stream: int):
+        """The render as the stereo camera gives it; the same scene seed and time, the same noise."""
+        rng = np.random.default_rng([self.seed, stream, int(round(self.time * 1e3))])
+        depth, rgb = self.stereo.apply(depth, rgb, k, rng)
+        return rgb, depth
 
     def render_crane_camera(self) -> CameraFrame:
         """The crane ZED 2i frame; segmentation holds log ids, CRANE_ID, BUNK_ID or -1."""
         pose, k = self.camera_pose(), self.crane_intrinsics()
-        rgb, depth, objects, links = self._render(pose, k)
+        rgb, depth, objects, links = self._render(self.true_camera_pose(), k)
+        rgb, depth = self._sensed(rgb, depth, k, 1)
         ids = np.full(objects.shape, BACKGROUND_ID, dtype=np.int32)
         ids[objects == self.crane] = CRANE_ID
         ids[(objects == self.crane) & (links == self._bunk_link)] = BUNK_ID
@@ -369,7 +408,8 @@ class Plant:
             return None
         pose = self.camera_pose()
         k = cam.cropped_intrinsics(self.crane_intrinsics(), window, self.cameras.grapple_size)
-        rgb, depth, objects, links = self._render(pose, k)
+        rgb, depth, objects, links = self._render(self.true_camera_pose(), k)
+        rgb, depth = self._sensed(rgb, depth, k, 2)
         classes = np.zeros(objects.shape, dtype=np.int32)
         grapple = (objects == self.crane) & np.isin(links, list(self._grapple_links))
         classes[grapple] = GRAPPLE_CLASS

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from cameras.stereo import PRESETS
 from models.counting.inputs import FRAME_SIZE
 
 
@@ -51,10 +52,19 @@ class CameraSettings:
     grapple_window_m: float = 2.2     # metric width of the crop around the grapple centre
     renderer: str = "tiny"            # "tiny" (CPU TinyRenderer) or "egl" (pybullet EGL plugin)
     render_far_m: float = 40.0        # far clip plane of the renderer
+    # What the cameras' frames go through (cameras/stereo.py): "zed2i" (depth noise growing with
+    # the square of range, holes, flying pixels, colour noise, a mount calibration error) or
+    # "ideal" (the render as it is); noise_scale multiplies every noise magnitude of zed2i.
+    preset: str = "ideal"
+    noise_scale: float = 1.0
+    # zed2i: cast the scene's sun shadows (TinyRenderer renders twice: about 1.7x the time)
+    shadows: bool = False
 
     def __post_init__(self):
         _positive(self, "width", "height", "grapple_size", "grapple_window_m", "render_far_m")
-        _not_negative(self, "crane_rate_hz", "grapple_rate_hz")
+        _not_negative(self, "crane_rate_hz", "grapple_rate_hz", "noise_scale")
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
         if self.renderer not in ("tiny", "egl"):
             raise ValueError(f"renderer must be 'tiny' or 'egl', got {self.renderer!r}")
 
