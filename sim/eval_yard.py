@@ -34,6 +34,7 @@ from crane import description as desc
 from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
 from schemas import keys
+from sim.cycle_phases import cycle_phases, log_volume_m3, phase_statistics
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
 from sim.scenes import Scene, scene_to_json
@@ -186,6 +187,7 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
     start = ({l.id: (reachable(*pose), pose[0]) for l, pose in zip(initial.logs, truth_positions(initial))}
              if initial is not None else {})
     bunk = [in_bunk(p) for p, _ in logs]
+    volume = sum(log_volume_m3(l.length, l.diameter) for l, b in zip(truth.logs, bunk) if b) if truth else 0.0
     reach_now = [reachable(p, yaw) for p, yaw in logs]
     reach = [b or start.get(i, (False,))[0] or r for i, b, r in zip(ids, bunk, reach_now)]
     failures = dict.fromkeys(FAILURE_KINDS, 0)
@@ -223,6 +225,8 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
         "sim_time_s": round(sim_s, 1),
         "wall_time_s": round(wall_s, 1),
         "logs_per_sim_hour": round(3600.0 * in_bunk_count / sim_s, 1) if sim_s > 0 else 0.0,
+        "m3_in_bunk_truth": round(volume, 3),
+        "m3_per_sim_hour": round(3600.0 * volume / sim_s, 2) if sim_s > 0 else 0.0,
         "finished": finish is not None,
         "finish_reason": finish_reason,
         "area_clear_with_reachable_left": finish_reason.startswith("area clear") and any(
@@ -275,7 +279,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
                                                    "sim_truth_grapple", "sim_clock"),
-                            queued=("cycle_events", "crane_faults"))
+                            queued=("cycle_events", "crane_faults", "motion_status"))
         initial = None   # the logs as they lie before the first grasp (settled)
         stop = threading.Event()
         if chaos_period_s > 0:
@@ -320,7 +324,12 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         wall = time.monotonic() - started
         record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
                        timed_out=finish is None, initial=initial)
+        statuses = []
+        while not listener.queues["motion_status"].empty():
+            statuses.append(listener.queues["motion_status"].get_nowait())
         listener.close()
+    phases = cycle_phases(events, statuses)
+    record.update({"phases": phase_statistics(phases), "cycle_phases": phases})
     record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts,
                    "bridge_faults": hold_total})
     (out / "record.json").write_text(json.dumps(record, indent=2))

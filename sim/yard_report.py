@@ -17,6 +17,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
+from sim.cycle_phases import PHASES, phase_statistics
+
 FAILURE_KINDS = ("never_seen", "grasp_missed", "dropped_in_carry", "unreachable",
                  "unload_refused", "bunk_full", "timeout")
 SUMMED = ("logs_in_scene", "reachable_logs_truth", "logs_in_bunk_truth",
@@ -73,7 +75,11 @@ def totals_of(records: list[dict], chaos: bool = False) -> dict:
         "mean_wall_per_yard_s": totals["wall_time_s"] / len(records) if records else None,
         "failures": {kind: sum(r["failures"][kind] for r in records) for kind in FAILURE_KINDS},
         "finish_reasons": dict(Counter(r["finish_reason"] for r in records)),
+        "m3_in_bunk_truth": round(sum(r.get("m3_in_bunk_truth", 0.0) for r in records), 3),
+        "phases": phase_statistics([row for r in records for row in r.get("cycle_phases", [])]),
     })
+    totals["m3_per_sim_hour"] = (round(3600.0 * totals["m3_in_bunk_truth"] / totals["sim_time_s"], 2)
+                                 if totals["sim_time_s"] else None)
     totals["floors"] = floors_of(records, totals, chaos)
     totals["all_floors_pass"] = all(f["pass"] for f in totals["floors"].values())
     return totals
@@ -128,6 +134,7 @@ def write_summary(records: list[dict], out_dir: Path, meta: dict) -> dict:
         {"meta": meta, "totals": totals, "yards": records}, indent=1))
     (out_dir / "summary.md").write_text(summary_markdown(records, totals, meta))
     plot_summary(records, totals, meta, out_dir / "summary.png")
+    plot_phases(records, out_dir / "phases.png")
     return totals
 
 
@@ -179,17 +186,45 @@ def summary_markdown(records: list[dict], totals: dict, meta: dict) -> str:
         f"simulated hour.",
         f"- Time: {t['wall_time_s']:.0f} s wall ({_fmt(t['mean_wall_per_yard_s'], 0)} s per yard), "
         f"{t['sim_time_s']:.0f} s simulated.",
+        f"- Volume in the bunk (truth, logs as cylinders): {_fmt(t['m3_in_bunk_truth'], 2)} m3, "
+        f"{_fmt(t['m3_per_sim_hour'], 2)} m3 per simulated hour.",
         "- Failures: " + ", ".join(f"{k} {v}" for k, v in t["failures"].items()) + ".",
         "- Finish: " + ", ".join(f"{k} ({v})" for k, v in t["finish_reasons"].items()) + ".",
         "", "## Floors", "", "| floor | measured | |", "|---|---|---|",
     ]
     lines += [f"| {f['required'].replace('|', '&#124;')} | {_fmt(f['value'])} | "
               f"{'pass' if f['pass'] else '**FAIL**'} |" for f in t["floors"].values()]
+    lines += ["", "## Where a cycle's time goes (simulated s, cycles that reached a grasp)", "",
+              "| phase | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|"]
+    for stat in ("mean", "median"):
+        lines.append(f"| {stat} | " + " | ".join(_fmt(t["phases"][p][stat]) for p in (*PHASES, "total")) + " |")
+    lines += ["", "![phases per cycle](phases.png)"]
     lines += ["", "## Logs left in the yard", ""]
     lines += [f"- seed {r['seed']}: " + "; ".join(
         f"({log['x']:.2f}, {log['y']:.2f}) {log['distance_m']:.1f} m: {log['reason']}"
         for log in r["left"]) for r in records if r["left"]] or ["None."]
     return "\n".join(lines + ["", "![reachable logs per yard](summary.png)", ""])
+
+
+def plot_phases(records: list[dict], path: Path) -> None:
+    """A stacked bar per yard: the median cycle's phases (simulated s)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * len(records) + 3), 5.0))
+    bottom = [0.0] * len(records)
+    colours = plt.get_cmap("tab20").colors
+    for i, phase in enumerate(PHASES):
+        values = [phase_statistics(r.get("cycle_phases", []))[phase]["median"] or 0.0 for r in records]
+        ax.bar(range(len(records)), values, bottom=bottom, color=colours[i % len(colours)], label=phase)
+        bottom = [b + v for b, v in zip(bottom, values)]
+    ax.set_xticks(range(len(records)), [str(r["seed"]) for r in records], rotation=45)
+    ax.set(xlabel="yard seed", ylabel="median cycle, simulated s", title="Where a loading cycle's time goes")
+    ax.legend(ncol=4, fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def reachable_left_by_kind(record: dict) -> dict[str, float]:

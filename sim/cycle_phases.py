@@ -1,0 +1,74 @@
+"""Where a loading cycle's time goes: the coordinator's states and the trajectory service's motion
+phases, on the simulated clock, cut into the phases an operator would name (issue 16).
+
+    phases = cycle_phases(events, statuses)      # [{"cycle": 3, "perceive": 4.1, "plan": 2.0, ...}]
+    table = phase_statistics(phases)             # {"perceive": {"mean": .., "median": ..}, ...}
+
+Each mark (a state entered, a motion phase started) opens an interval that the next mark closes;
+the interval goes to the mark's phase and to the cycle of the last event before it. Planning is
+what the crane waits for: clustering, rendering and grasp inference, and the time from a motion
+request to its first motion phase (the trajectory service planning). `verify` is the turn to the
+grapple camera and the count; `carry` the transfer and the lowering over the bunk.
+"""
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+
+from schemas import codec
+
+PHASES = ("perceive", "plan", "approach", "descend", "close", "creep", "lift", "verify", "carry",
+          "release", "return")
+STATE_PHASE = {"home": "return", "look": "perceive", "perceive": "perceive", "cluster": "plan",
+               "render": "plan", "grasp": "plan", "execute": "plan", "verify": "verify",
+               "unload": "plan", "release": "release", "tally": "plan", "decide": "plan"}
+MOTION_PHASE = {"look": "perceive", "above_target": "approach", "descend": "descend", "close": "close",
+                "press": "close", "creep": "creep", "lift": "lift", "face": "verify", "transfer": "carry",
+                "lower": "carry", "open": "release", "return": "return"}
+
+
+def _marks(events: Iterable, statuses: Iterable) -> list[tuple[float, int, object, str | None]]:
+    """(time, order, event or None, phase or None) sorted; None phase: nothing is timed from here."""
+    marks = []
+    for i, e in enumerate(events):
+        marks.append((codec.seconds(e.header.stamp), 0, e, STATE_PHASE.get(e.to_state)))
+    for s in statuses:
+        if s.state == "running" and s.phase in MOTION_PHASE:
+            marks.append((codec.seconds(s.header.stamp), 1, None, MOTION_PHASE[s.phase]))
+    marks.sort(key=lambda m: (m[0], m[1]))
+    return marks
+
+
+def cycle_phases(events: list, statuses: list) -> list[dict]:
+    """Seconds per phase for each cycle that reached a grasp (sim time), in cycle order."""
+    per_cycle: dict[int, dict[str, float]] = {}
+    cycle = 0
+    grasped: set[int] = set()
+    marks = _marks(events, statuses)
+    for (t, _, event, phase), (t_next, *_) in zip(marks, marks[1:]):
+        if event is not None:
+            cycle = int(event.cycle)
+            if event.to_state == "execute":
+                grasped.add(cycle)
+        if phase is None or cycle == 0:
+            continue
+        row = per_cycle.setdefault(cycle, dict.fromkeys(PHASES, 0.0))
+        row[phase] += max(0.0, t_next - t)
+    return [{"cycle": c, **{p: round(v, 2) for p, v in row.items()}, "total": round(sum(row.values()), 2)}
+            for c, row in sorted(per_cycle.items()) if c in grasped]
+
+
+def phase_statistics(phases: list[dict]) -> dict[str, dict[str, float]]:
+    """Mean and median of each phase (and the total) over the cycles."""
+    out = {}
+    for name in (*PHASES, "total"):
+        values = np.array([row[name] for row in phases], float)
+        out[name] = ({"mean": round(float(values.mean()), 2), "median": round(float(np.median(values)), 2)}
+                     if len(values) else {"mean": None, "median": None})
+    return out
+
+
+def log_volume_m3(length: float, diameter: float) -> float:
+    """A log as a cylinder, m3 (what a buyer pays for, to first order)."""
+    return float(np.pi * (0.5 * diameter) ** 2 * length)

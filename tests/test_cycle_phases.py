@@ -1,0 +1,48 @@
+"""Cutting a cycle's simulated time into phases from the coordinator's events and the motion
+statuses (sim/cycle_phases.py)."""
+from __future__ import annotations
+
+import pytest
+
+from schemas import codec
+from sim.cycle_phases import PHASES, cycle_phases, log_volume_m3, phase_statistics
+
+T = codec.msgtype
+
+
+def event(t, cycle, to_state, from_state="", kind="transition"):
+    return T("loader_msgs/msg/CycleEvent")(header=codec.header(t), cycle=cycle, from_state=from_state,
+                                           to_state=to_state, kind=kind, reason="", attempt=0)
+
+
+def status(t, phase, state="running"):
+    return T("loader_msgs/msg/MotionStatus")(header=codec.header(t), request_id=1, action="grasp",
+                                             phase=phase, state=state, reason="")
+
+
+def test_a_cycle_is_cut_into_the_operators_phases():
+    events = [event(0.0, 0, "look"), event(3.0, 1, "perceive"), event(4.0, 1, "cluster"), event(4.5, 1, "render"),
+              event(5.0, 1, "grasp"), event(6.0, 1, "execute"), event(20.0, 1, "verify"), event(24.0, 1, "unload"),
+              event(33.0, 1, "release"), event(38.0, 1, "tally"), event(38.1, 2, "look")]
+    statuses = [status(6.5, "above_target"), status(10.0, "descend"), status(12.0, "close"), status(14.0, "press"),
+                status(15.0, "creep"), status(17.0, "lift"), status(19.9, "done", "done"),
+                status(20.5, "face"), status(24.5, "transfer"), status(30.0, "lower"), status(33.5, "open"),
+                status(35.0, "return"), status(38.0, "done", "done")]
+    (cycle,) = cycle_phases(events, statuses)
+    assert cycle["cycle"] == 1
+    assert cycle == pytest.approx({"cycle": 1, "perceive": 1.0, "plan": 0.5 + 0.5 + 1.0 + 0.5 + 0.5 + 0.1,
+                                   "approach": 3.5, "descend": 2.0, "close": 3.0, "creep": 2.0, "lift": 3.0,
+                                   "verify": 0.5 + 3.5, "carry": 5.5 + 3.0, "release": 0.5 + 1.5,
+                                   "return": 3.0, "total": 38.1 - 3.0}, abs=1e-6)
+    stats = phase_statistics([cycle, {**cycle, "lift": 5.0}])
+    assert stats["lift"] == {"mean": 4.0, "median": 4.0} and set(stats) == {*PHASES, "total"}
+
+
+def test_a_cycle_that_never_grasped_is_left_out_and_no_cycles_give_no_figures():
+    events = [event(0.0, 1, "perceive"), event(2.0, 1, "cluster"), event(3.0, 1, "done", kind="done")]
+    assert cycle_phases(events, []) == []
+    assert phase_statistics([])["total"] == {"mean": None, "median": None}
+
+
+def test_log_volume():
+    assert log_volume_m3(2.5, 0.2) == pytest.approx(3.14159265 * 0.01 * 2.5)
