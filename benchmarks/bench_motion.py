@@ -1,4 +1,5 @@
-"""Motion planning figures: IK, ruckig timing, collision checks, OMPL planning, phase planning.
+"""Motion planning figures: IK, ruckig timing, collision checks, OMPL planning, phase planning, and
+the two parameterisations (ruckig, toppra) compared on the same paths.
 
     PYTHONPATH=. python benchmarks/bench_motion.py [--n 300]
 
@@ -17,7 +18,7 @@ from crane.kinematics import UnreachableError, solve_grasp_ik
 from services.trajectory.motions import MotionPlanner, RefusedError
 from services.trajectory.planner import plan_path
 from services.trajectory.settings import Settings
-from services.trajectory.timing import time_path
+from services.trajectory.timing import OptimalPath, time_path, time_path_optimal
 
 
 def timed(fn, *args):
@@ -79,11 +80,60 @@ def main(argv=None):
     print(f"{'':34s} refused {refused}/60; nominal cycle motion {np.mean(durations):.1f} s "
           f"(median {np.median(durations):.1f} s) of simulated time")
 
+    compare_parameterisations(planner, targets[:60])
+
     b = desc.BUNK
     near = planner.ik((b.centre[0] + 1.7, b.centre[1] - 1.6, 2.0), 0.0, 0.0, "a")
     far = planner.ik((b.centre[0] + 2.5, b.centre[1] + 1.8, 1.8), 0.0, 0.0, "b")
     rrt = [timed(plan_path, planner.loaded, near, far)[1] for _ in range(20)]
     report("OMPL RRTConnect across the bunk", rrt)
+
+
+GENTLE = ("press", "creep", "lift")
+
+
+def compare_parameterisations(planner: MotionPlanner, targets) -> None:
+    """The same planned paths (each grasp and unload step's waypoints) timed by ruckig and by
+    toppra, each under the step's own limits: the duration ratio and the timing cost."""
+    limits = {"press": planner.creep_limits, "creep": planner.creep_limits, "lift": planner.lift_limits,
+              "transfer": planner.loaded_limits, "lower": planner.loaded_limits, "face": planner.loaded_limits}
+    loaded = {"transfer", "lower", "face"}
+    per_step, cycle_ruckig, cycle_toppra, ruckig_ms, toppra_ms, straight = {}, [], [], [], [], 0
+    for p, yaw in targets:
+        try:
+            steps = planner.grasp(planner.home_joints, p, yaw)
+            steps += planner.unload(steps[-1].end)
+        except RefusedError:
+            continue
+        total_r = total_t = 0.0
+        for step in steps:
+            if step.path is None:
+                continue
+            lim = limits.get(step.phase, planner.limits)
+            model = planner.loaded if step.phase in loaded else planner.free
+            rk, ms_r = timed(time_path, step.path.waypoints, lim)
+            if step.phase in GENTLE:   # the planner keeps ruckig there (motions.MotionPlanner.timed)
+                tp, ms_t = rk, ms_r
+            else:
+                tp, ms_t = timed(time_path_optimal, step.path.waypoints, lim, model.is_valid)
+            ruckig_ms.append(ms_r)
+            toppra_ms.append(ms_t)
+            straight += not isinstance(tp, OptimalPath)
+            per_step.setdefault(step.phase, []).append(tp.duration / rk.duration if rk.duration else 1.0)
+            total_r += rk.duration
+            total_t += tp.duration
+        cycle_ruckig.append(total_r)
+        cycle_toppra.append(total_t)
+    ratio = np.array(cycle_toppra) / np.array(cycle_ruckig)
+    print(f"parameterisation, same paths: toppra / ruckig duration, median over {len(ratio)} grasp+unload "
+          f"motions {np.median(ratio):.3f} (ruckig {np.median(cycle_ruckig):.1f} s, toppra "
+          f"{np.median(cycle_toppra):.1f} s of motion)")
+    for name, values in per_step.items():
+        print(f"{'':4s}{name:14s} ratio median {np.median(values):.3f}  n={len(values)}")
+    print(f"{'':4s}{straight} of {len(toppra_ms)} paths kept ruckig's timing (the press, creep and lift, or a "
+          f"spline that left Table 4.2 or the collision-free space)")
+    report("timing a step: ruckig", ruckig_ms)
+    report("timing a step: toppra (+ checks)", toppra_ms)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from schemas.grapple import CLOSE, HOLD, OPEN
 from .collision import CollisionModel
 from .planner import PlanningError, plan_path
 from .settings import Settings
-from .timing import Limits, TimedPath, TimingError, time_path
+from .timing import Limits, TimedPath, TimingError, time_path, time_path_optimal
 
 JOINTS = desc.ACTUATED_JOINTS
 ACTIONS = ("grasp", "unload", "release", "look", "face", "home", "stop")
@@ -129,8 +129,13 @@ class MotionPlanner:
         return self.vertical(qa, qm, depth + 1) + self.vertical(qm, qb, depth + 1)
 
     def timed(self, waypoints, loaded: bool = False, limits: Limits | None = None) -> TimedPath:
+        # the press, creep and lift keep their gentle jerk-limited profiles: their pace is the point
+        gentle = limits is not None
         limits = limits or (self.loaded_limits if loaded else self.limits)
         try:
+            if self.settings.parameterisation == "toppra" and not gentle:
+                model = self.loaded if loaded else self.free
+                return time_path_optimal(np.asarray(waypoints), limits, model.is_valid)
             return time_path(np.asarray(waypoints), limits)
         except TimingError as exc:
             raise RefusedError(f"cannot time the path: {exc}") from None

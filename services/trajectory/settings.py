@@ -33,6 +33,11 @@ class Settings:
     # a warning). The setpoint stream must not starve on a busy host: the CAN bridge holds the
     # crane after setpoint_timeout_s without one, and every hold is an abrupt stop.
     realtime_priority: int = 0
+    # How paths are timed: "ruckig" (jerk-limited, at rest at every waypoint) or "toppra"
+    # (time-optimal under the velocity and acceleration limits along a spline through the
+    # waypoints, no stop between them; checked against Table 4.2 and the collision model, and
+    # the ruckig path where that fails). benchmarks/bench_motion.py compares the two.
+    parameterisation: str = "ruckig"
     # Per-joint limits of the time parameterisation (rad or m, per s, s^2, s^3).
     max_velocity: dict[str, float] = field(default_factory=_default_velocity)
     max_acceleration: dict[str, float] = field(default_factory=_default_acceleration)
@@ -138,6 +143,8 @@ class Settings:
     edge_resolution: float = 0.004
 
     def __post_init__(self):
+        if self.parameterisation not in ("ruckig", "toppra"):
+            raise ValueError(f"parameterisation must be 'ruckig' or 'toppra', got {self.parameterisation!r}")
         for name in ("max_velocity", "max_acceleration", "max_jerk", "home"):
             table = getattr(self, name)
             missing = [j for j in desc.ACTUATED_JOINTS if j not in table]

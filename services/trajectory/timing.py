@@ -1,4 +1,6 @@
-"""Time parameterisation of joint paths with ruckig (jerk-limited, rest to rest at each waypoint).
+"""Time parameterisation of joint paths: ruckig (jerk-limited, rest to rest at each waypoint), or
+toppra (time-optimal under velocity and acceleration limits along a spline through the waypoints,
+with no stop between them: `time_path_optimal`).
 
 Each segment between waypoints is a one-dimensional ruckig trajectory of the path parameter
 s in [0, 1] with q = a + s (b - a), limited by the tightest joint, so every joint starts and stops
@@ -105,8 +107,7 @@ def _segment(otg: Ruckig, start: np.ndarray, goal: np.ndarray, limits: Limits) -
     return Segment(start, delta, profile)
 
 
-def time_path(waypoints, limits: Limits) -> TimedPath:
-    """Time a joint path (N, 5) in ACTUATED_JOINTS order, stopping at every waypoint."""
+def _checked(waypoints, limits: Limits) -> np.ndarray:
     points = np.asarray(waypoints, dtype=float)
     if points.ndim != 2 or points.shape[1] != len(JOINTS) or len(points) == 0:
         raise TimingError(f"waypoints must be (N, {len(JOINTS)}), got {points.shape}")
@@ -117,10 +118,74 @@ def time_path(waypoints, limits: Limits) -> TimedPath:
         i, j = map(int, np.argwhere(outside)[0])
         raise TimingError(f"waypoint {i}: {JOINTS[j]} = {points[i, j]:.4f} outside Table 4.2 "
                           f"[{limits.lower[j]}, {limits.upper[j]}]")
+    return points
+
+
+def time_path(waypoints, limits: Limits) -> TimedPath:
+    """Time a joint path (N, 5) in ACTUATED_JOINTS order, stopping at every waypoint."""
+    points = _checked(waypoints, limits)
     otg = Ruckig(1)
     segments = [_segment(otg, a, b, limits) for a, b in zip(points[:-1], points[1:])
                 if np.max(np.abs(b - a)) > 1e-9]
     return TimedPath(segments, points)
+
+
+class OptimalPath:
+    """A toppra trajectory: sample(t) gives position, velocity, acceleration at t (same interface
+    as TimedPath; the waypoints are those it passes through)."""
+
+    def __init__(self, trajectory, waypoints: np.ndarray):
+        self._trajectory = trajectory
+        self.waypoints = waypoints
+        self.duration = float(trajectory.duration)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if t >= self.duration:
+            end = self.waypoints[-1]
+            return end.copy(), np.zeros_like(end), np.zeros_like(end)
+        t = max(t, 0.0)
+        return (np.asarray(self._trajectory(t), float), np.asarray(self._trajectory(t, 1), float),
+                np.asarray(self._trajectory(t, 2), float))
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.waypoints[-1].copy()
+
+
+def time_path_optimal(waypoints, limits: Limits, is_valid=None, check_dt: float = 0.02,
+                      gridpoints: int = 200) -> TimedPath | OptimalPath:
+    """Time-optimal under the velocity and acceleration limits (toppra, rest to rest at the ends
+    only) along a cubic spline through the waypoints, parameterised by their joint-space distance
+    in seconds at full speed. The spline leaves the straight lines between waypoints, so every
+    check_dt of the result is checked against Table 4.2 and `is_valid` (the collision model);
+    where it fails the ruckig path (straight, stopping at each waypoint) is returned instead. No
+    jerk limit: the executor streams it as it is."""
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    points = _checked(waypoints, limits)
+    keep = np.concatenate([[True], np.max(np.abs(np.diff(points, axis=0)), axis=1) > 1e-9])
+    points = points[keep]
+    if len(points) < 2:
+        return time_path(points, limits)
+    steps = np.max(np.abs(np.diff(points, axis=0)) / limits.velocity, axis=1)
+    ss = np.concatenate([[0.0], np.cumsum(steps)])
+    path = ta.SplineInterpolator(ss, points, bc_type="natural")
+    problem = algo.TOPPRA(
+        [constraint.JointVelocityConstraint(np.stack([-limits.velocity, limits.velocity], axis=1)),
+         constraint.JointAccelerationConstraint(np.stack([-limits.acceleration, limits.acceleration], axis=1))],
+        path, gridpoints=np.linspace(0.0, ss[-1], gridpoints), parametrizer="ParametrizeConstAccel")
+    trajectory = problem.compute_trajectory(0.0, 0.0)
+    if trajectory is None:
+        return time_path(points, limits)
+    out = OptimalPath(trajectory, points)
+    for t in np.append(np.arange(0.0, out.duration, check_dt), out.duration):
+        q = out.sample(float(t))[0] if t < out.duration else out.end
+        if np.any(q < limits.lower - 1e-6) or np.any(q > limits.upper + 1e-6) or (
+                is_valid is not None and not is_valid(q)):
+            return time_path(points, limits)
+    return out
 
 
 def joint_trajectory_points(path: TimedPath, dt: float) -> list[tuple[float, np.ndarray, np.ndarray]]:
