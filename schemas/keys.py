@@ -109,7 +109,7 @@ KEYS: dict[str, Key] = _table(
      ("plant",), (HARNESS,)),
     ("sim_truth_joints", "loader/sim/truth/joints", "sensor_msgs/msg/JointState", 50, True, "topic",
      "every joint of the simulated crane, passive ones included",
-     ("plant",), ()),
+     ("plant",), (HARNESS,)),
     # --- cameras
     ("crane_camera", "loader/camera/crane/rgbd", "loader_msgs/msg/RgbdFrame", 5, True, "topic",
      "the crane-mounted ZED 2i RGB-D frame",

@@ -69,6 +69,42 @@ def phase_statistics(phases: list[dict]) -> dict[str, dict[str, float]]:
     return out
 
 
+SWING_AT = {"descend": "approach", "open": "release"}   # a motion phase starting: where swing is read
+SWING_WINDOW_S = 1.0
+
+
+def swing_amplitudes(statuses: list, joints: list, passive=("grapple_pitch", "grapple_roll")) -> dict[str, list[float]]:
+    """The grapple's swing where it matters: as the descent onto a pile begins (the end of the
+    approach) and as the tongs open over the bunk. Swing = the largest tilt of the passive
+    grapple joints from plumb, sqrt(pitch^2 + roll^2), over the SWING_WINDOW_S before (plant
+    truth, sim_truth_joints; rad)."""
+    samples = []
+    for m in joints:
+        names = list(m.name)
+        if all(p in names for p in passive):
+            tilt = float(np.hypot(*(m.position[names.index(p)] for p in passive)))
+            samples.append((codec.seconds(m.header.stamp), tilt))
+    samples.sort()
+    times = np.array([t for t, _ in samples])
+    tilts = np.array([v for _, v in samples])
+    out: dict[str, list[float]] = {name: [] for name in SWING_AT.values()}
+    for s in statuses:
+        where = SWING_AT.get(s.phase)
+        if where is None or s.state != "running" or not len(times):
+            continue
+        t = codec.seconds(s.header.stamp)
+        window = tilts[(times > t - SWING_WINDOW_S) & (times <= t)]
+        if len(window):
+            out[where].append(round(float(window.max()), 4))
+    return out
+
+
+def swing_statistics(amplitudes: dict[str, list[float]]) -> dict[str, dict]:
+    return {where: ({"median_deg": round(float(np.degrees(np.median(v))), 2),
+                     "max_deg": round(float(np.degrees(np.max(v))), 2), "n": len(v)} if v else {"n": 0})
+            for where, v in amplitudes.items()}
+
+
 def log_volume_m3(length: float, diameter: float) -> float:
     """A log as a cylinder, m3 (what a buyer pays for, to first order)."""
     return float(np.pi * (0.5 * diameter) ** 2 * length)

@@ -34,7 +34,8 @@ from crane import description as desc
 from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
 from schemas import keys
-from sim.cycle_phases import cycle_phases, log_volume_m3, phase_statistics
+from sim.cycle_phases import (cycle_phases, log_volume_m3, phase_statistics, swing_amplitudes,
+                              swing_statistics)
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
 from sim.scenes import Scene, scene_to_json
@@ -241,6 +242,13 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
 
 # --- one yard ----------------------------------------------------------------------------------
 
+def drained(listener: Listener, name: str) -> list:
+    q, out = listener.queues[name], []
+    while not q.empty():
+        out.append(q.get_nowait())
+    return out
+
+
 def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_s: float = 1200.0,
              overrides: dict | None = None, chaos_period_s: float = 0.0, record: bool = True,
              echo=print) -> dict:
@@ -279,7 +287,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
                                                    "sim_truth_grapple", "sim_clock"),
-                            queued=("cycle_events", "crane_faults", "motion_status"))
+                            queued=("cycle_events", "crane_faults", "motion_status", "sim_truth_joints"))
         initial = None   # the logs as they lie before the first grasp (settled)
         stop = threading.Event()
         if chaos_period_s > 0:
@@ -324,12 +332,12 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         wall = time.monotonic() - started
         record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
                        timed_out=finish is None, initial=initial)
-        statuses = []
-        while not listener.queues["motion_status"].empty():
-            statuses.append(listener.queues["motion_status"].get_nowait())
+        statuses, joints = drained(listener, "motion_status"), drained(listener, "sim_truth_joints")
         listener.close()
     phases = cycle_phases(events, statuses)
-    record.update({"phases": phase_statistics(phases), "cycle_phases": phases})
+    swing = swing_amplitudes(statuses, joints)
+    record.update({"phases": phase_statistics(phases), "cycle_phases": phases,
+                   "swing": swing_statistics(swing), "swing_rad": swing})
     record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts,
                    "bridge_faults": hold_total})
     (out / "record.json").write_text(json.dumps(record, indent=2))

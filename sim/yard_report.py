@@ -17,7 +17,7 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from sim.cycle_phases import PHASES, phase_statistics
+from sim.cycle_phases import PHASES, SWING_AT, phase_statistics, swing_statistics
 
 FAILURE_KINDS = ("never_seen", "grasp_missed", "dropped_in_carry", "unreachable",
                  "unload_refused", "bunk_full", "timeout")
@@ -77,6 +77,8 @@ def totals_of(records: list[dict], chaos: bool = False) -> dict:
         "finish_reasons": dict(Counter(r["finish_reason"] for r in records)),
         "m3_in_bunk_truth": round(sum(r.get("m3_in_bunk_truth", 0.0) for r in records), 3),
         "phases": phase_statistics([row for r in records for row in r.get("cycle_phases", [])]),
+        "swing": swing_statistics({where: [a for r in records for a in r.get("swing_rad", {}).get(where, [])]
+                                   for where in SWING_AT.values()}),
     })
     totals["m3_per_sim_hour"] = (round(3600.0 * totals["m3_in_bunk_truth"] / totals["sim_time_s"], 2)
                                  if totals["sim_time_s"] else None)
@@ -198,7 +200,11 @@ def summary_markdown(records: list[dict], totals: dict, meta: dict) -> str:
               "| phase | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|"]
     for stat in ("mean", "median"):
         lines.append(f"| {stat} | " + " | ".join(_fmt(t["phases"][p][stat]) for p in (*PHASES, "total")) + " |")
-    lines += ["", "![phases per cycle](phases.png)"]
+    lines += ["", "![phases per cycle](phases.png)", "",
+              "Grapple swing (plant truth: the passive joints' tilt from plumb, largest over the second "
+              "before): " + "; ".join(f"{where} median {_fmt(v.get('median_deg'), 2)} deg, max "
+                                      f"{_fmt(v.get('max_deg'), 2)} deg (n = {v['n']})"
+                                      for where, v in t["swing"].items()) + "."]
     lines += ["", "## Logs left in the yard", ""]
     lines += [f"- seed {r['seed']}: " + "; ".join(
         f"({log['x']:.2f}, {log['y']:.2f}) {log['distance_m']:.1f} m: {log['reason']}"

@@ -46,3 +46,24 @@ def test_a_cycle_that_never_grasped_is_left_out_and_no_cycles_give_no_figures():
 
 def test_log_volume():
     assert log_volume_m3(2.5, 0.2) == pytest.approx(3.14159265 * 0.01 * 2.5)
+
+
+def joints(t, pitch, roll):
+    import numpy as np
+    return T("sensor_msgs/msg/JointState")(header=codec.header(t), name=["slew", "grapple_pitch", "grapple_roll"],
+                                           position=np.array([0.0, pitch, roll]), velocity=np.zeros(3),
+                                           effort=np.zeros(0))
+
+
+def test_swing_is_read_before_the_descent_and_the_opening():
+    import math
+    from sim.cycle_phases import swing_amplitudes, swing_statistics
+    truth = [joints(0.1 * k, 0.05 * math.sin(k), 0.0) for k in range(100)]
+    truth += [joints(20.0, 0.03, 0.04)]
+    statuses = [status(5.0, "descend"), status(9.0, "descend", "done"), status(20.0, "open")]
+    swing = swing_amplitudes(statuses, truth)
+    # before 5.0 s: the largest |0.05 sin k| for k in 41..50
+    assert swing["approach"] == [pytest.approx(max(abs(0.05 * math.sin(k)) for k in range(41, 51)), abs=1e-4)]
+    assert swing["release"] == [pytest.approx(0.05, abs=1e-4)]
+    stats = swing_statistics(swing)
+    assert stats["release"]["n"] == 1 and stats["release"]["max_deg"] == pytest.approx(2.86, abs=0.01)
