@@ -6,6 +6,7 @@ available in this kernel); socketcan is a real interface on the crane; virtual i
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 import threading
 import time
@@ -34,6 +35,14 @@ class CanBusSettings:
             if env in os.environ:
                 values[name] = int(os.environ[env]) if name == "port" else os.environ[env]
         return dataclasses.replace(self, **values)
+
+
+def isolated_env(name: str) -> dict[str, str]:
+    """$LOADER_CAN_CHANNEL and $LOADER_CAN_PORT of a udp_multicast bus of `name`'s own: multicast
+    is not namespaced, so two stacks (or tests) on one group and port would drive each other's crane."""
+    seed = int(hashlib.sha1(name.encode()).hexdigest(), 16)
+    return {"LOADER_CAN_CHANNEL": f"239.76.{1 + seed % 254}.{1 + (seed >> 8) % 254}",
+            "LOADER_CAN_PORT": str(30000 + (seed >> 16) % 30000)}
 
 
 def bus_settings(value: CanBusSettings | dict | None) -> CanBusSettings:

@@ -156,6 +156,9 @@ class Service:
         self.log = get_logger(name, self.args.log_level or logging_settings.level, logging_settings.format)
 
         self.counters = Counters()
+        # what the health message's detail says (default: the dropped count); a service sets it
+        # to report its own figures
+        self.detail: Callable[[], str] | None = None
         self.stopping = threading.Event()
         self.started = time.monotonic()
         self.status = "starting"
@@ -233,14 +236,14 @@ class Service:
                 args = (codec.decode(payload, key.msgtype),)
             except codec.DecodeError as exc:
                 self.counters.malformed += 1
-                self._warn_malformed("malformed payload", expr, str(exc), bytes=len(payload))
+                self.warn_malformed("malformed payload", expr, str(exc), bytes=len(payload))
                 return
         started = time.perf_counter()
         try:
             handler(*args)
         except MalformedMessage as exc:
             self.counters.malformed += 1
-            self._warn_malformed("malformed message", expr, str(exc))
+            self.warn_malformed("malformed message", expr, str(exc))
         except Exception:
             self.counters.errors += 1
             self.log.exception("handler failed", extra={"key": expr})
@@ -248,7 +251,7 @@ class Service:
             if counted:
                 self.counters.last_processing_ms = (time.perf_counter() - started) * 1e3
 
-    def _warn_malformed(self, what: str, expr: str, error: str, **fields) -> None:
+    def warn_malformed(self, what: str, expr: str, error: str, **fields) -> None:
         """Log malformed input at most once a second per key, so a flood cannot drown the log."""
         now = time.monotonic()
         last, suppressed = self._malformed_log.get(expr, (0.0, 0))
@@ -282,7 +285,7 @@ class Service:
             errors=c.errors,
             last_processing_ms=c.last_processing_ms,
             uptime_s=time.monotonic() - self.started,
-            detail=f"dropped={c.dropped}",
+            detail=self.detail() if self.detail is not None else f"dropped={c.dropped}",
         )
 
     def _on_health_query(self, query: zenoh.Query) -> None:

@@ -2,12 +2,12 @@
 Zenoh namespace and CAN bus, the verifier its weights allow, and the bunk's truth."""
 from __future__ import annotations
 
-import hashlib
 import json
 import signal
 import tomllib
 from pathlib import Path
 
+from canbus.bus import isolated_env
 from crane import description as desc
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,11 +59,7 @@ def namespace_env(namespace: str) -> dict[str, str]:
     """Run a stack in its own Zenoh namespace (the launcher's session and every service it starts
     get it through Stack(env=...)) and on its own simulated CAN bus: udp_multicast
     is not namespaced, so two stacks on one group and port would drive each other's crane."""
-    seed = int(hashlib.sha1(namespace.encode()).hexdigest(), 16)
-    env = {"LOADER_ZENOH_NAMESPACE": namespace,
-           "LOADER_CAN_CHANNEL": f"239.76.{1 + seed % 254}.{1 + (seed >> 8) % 254}",
-           "LOADER_CAN_PORT": str(30000 + (seed >> 16) % 30000)}
-    return env
+    return {"LOADER_ZENOH_NAMESPACE": namespace, **isolated_env(namespace)}
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:

@@ -13,6 +13,12 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
     ignore = ["header.stamp"]          # field paths not compared (fnmatch, list items as .N.)
     rtol = 1e-6                        # float tolerances (numpy isclose, NaN == NaN)
     atol = 1e-9
+    companions = ["sim.can_devices --tau 0"]   # processes started beside the service (python -m,
+                                       # with the case's config), on a CAN bus of the run's own
+    last = ["joint_states"]            # streams: only each input's last message is compared, and
+                                       # each input gets quiet_s (no waiting on counts)
+    can_frames = "can_frames.json"     # the CAN bus is heard too: per input, the last data of each
+                                       # CAN id, compared with this file (make-case writes it)
 
 The service runs as a real process in a Zenoh namespace of its own, with config/sim.toml on the wall
 clock (or the case's `config` file, relative to the case directory).
@@ -21,7 +27,9 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -35,6 +43,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from canbus import CanBusSettings
+from canbus.bus import isolated_env
 from runtime import config as cfg
 from runtime.processes import terminate
 from runtime.session import declare_key_publisher, open_session
@@ -62,6 +72,9 @@ class Case:
     quiet_s: float = 0.3        # how long to listen for outputs nobody expected
     config: str = ""
     args: list[str] = field(default_factory=list)
+    companions: list[str] = field(default_factory=list)
+    last: list[str] = field(default_factory=list)
+    can_frames: str = ""
     directory: Path = Path(".")
 
     @property
@@ -87,6 +100,8 @@ def load_case(path: str | os.PathLike) -> Case:
     case = cfg.build(Case, values, str(path))
     for name in case.inputs + case.outputs:
         keys.lookup(name)
+    if not set(case.last) <= set(case.outputs):
+        raise cfg.ConfigError(f"{path}: last {sorted(set(case.last) - set(case.outputs))} are not outputs")
     return dataclasses.replace(case, directory=path.parent)
 
 
@@ -174,6 +189,18 @@ def compare(case: Case, expected: list[Recorded], produced: list[Recorded]) -> l
     return out
 
 
+def compare_frames(expected: list[dict[str, str]], actual: list[dict[str, str]]) -> list[str]:
+    """Per input, each CAN id's last data on the bus against the recorded."""
+    if len(expected) != len(actual):
+        return [f"can_frames: {len(expected)} input windows recorded, {len(actual)} heard"]
+    out = []
+    for i, (e, a) in enumerate(zip(expected, actual)):
+        for can_id in sorted(e.keys() | a.keys()):
+            if e.get(can_id) != a.get(can_id):
+                out.append(f"can_frames[{i}].{can_id}: {e.get(can_id)} != {a.get(can_id)}")
+    return out
+
+
 # --- running a service on recorded inputs
 
 @dataclass
@@ -182,6 +209,57 @@ class Run:
     inputs: list[Recorded]
     returncode: int | None
     service_output: str
+    can_frames: list[dict[str, str]] = field(default_factory=list)   # per input: CAN id -> last data
+
+
+class BusListener:
+    """Every CAN frame on the run's bus, with its arrival time (the case's `can_frames`)."""
+
+    def __init__(self, settings):
+        from canbus import open_bus
+        self._bus = open_bus(settings)
+        self.frames: list[tuple[int, int, bytes]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._bus.recv(0.1)
+            if msg is not None:
+                self.frames.append((time.monotonic_ns(), msg.arbitration_id, bytes(msg.data)))
+
+    def windows(self, marks: list[int]) -> list[dict[str, str]]:
+        """Per window [marks[i], marks[i + 1]): the last data of each CAN id, as hex."""
+        bounds = list(marks) + [2 ** 63]
+        out = [{} for _ in marks]
+        for at, can_id, data in self.frames:
+            for i in range(len(marks)):
+                if bounds[i] <= at < bounds[i + 1]:
+                    out[i][f"{can_id:03x}"] = data.hex()
+                    break
+        return [dict(sorted(w.items())) for w in out]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+        self._bus.shutdown()
+
+
+def _lasts(case: Case, inputs: list[Recorded], produced: list[Recorded]) -> list[Recorded]:
+    """Of the `last` keys, only each input's last message is kept (streams have no fixed count)."""
+    if not case.last:
+        return produced
+    exprs = {keys.lookup(n).expr for n in case.last}
+    bounds = [m.log_time for m in inputs] + [float("inf")]
+    keep, final = [], {}
+    for m in produced:
+        if m.topic not in exprs:
+            keep.append(m)
+            continue
+        window = max(i for i in range(len(inputs)) if bounds[i] <= m.log_time) if inputs else 0
+        final[(window, m.topic)] = m
+    return sorted(keep + list(final.values()), key=lambda m: m.log_time)
 
 
 WALL_CONFIG = "wall.toml"   # the sim config on wall time, written per run and removed after it
@@ -225,7 +303,17 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
     namespace = f"replay-{uuid.uuid4().hex[:10]}"
     config_path = _config_file(case, config)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", LOADER_ZENOH_NAMESPACE=namespace,
-               LOADER_CONFIG=str(config_path))
+               LOADER_CONFIG=str(config_path), **isolated_env(namespace))
+    companions = [subprocess.Popen([sys.executable, "-m", *shlex.split(c), "--config", str(config_path)],
+                                   cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                  for c in case.companions]
+    bus = None
+    if case.can_frames:
+        section = cfg.load_file(config_path).get("can_bridge", {}).get("bus", {})
+        bus = BusListener(dataclasses.replace(
+            cfg.build(CanBusSettings, section, str(config_path)),
+            channel=env["LOADER_CAN_CHANNEL"], port=int(env["LOADER_CAN_PORT"])))
+    marks: list[int] = []
     log = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen([sys.executable, "-m", case.service, "--config", str(config_path), *case.args],
                             cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
@@ -253,8 +341,11 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
         if case.mode == "response":
             for m, count in zip(inputs, counts):
                 before = len(captured)
+                marks.append(time.monotonic_ns())
                 pubs[m.topic].put(m.data)
-                if count:
+                if case.last:   # a stream's count says nothing: give each input its time
+                    time.sleep(case.quiet_s)
+                elif count:
                     wait_count(before + count, case.timeout_s)
                 else:
                     time.sleep(case.quiet_s)
@@ -276,6 +367,7 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
                 delay = (started + m.log_time - first - time.monotonic_ns()) / 1e9
                 if delay > 0:
                     time.sleep(delay)
+                marks.append(time.monotonic_ns())
                 pubs[m.topic].put(m.data)
             wait_count(sum(counts), case.timeout_s)
             time.sleep(case.quiet_s)
@@ -287,12 +379,17 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
     finally:
         session.close()
         terminate(proc)
+        for companion in companions:
+            terminate(companion)
+        frames = bus.windows(marks) if bus is not None else []
+        if bus is not None:
+            bus.close()
         log.seek(0)
         output = log.read()
         log.close()
         if config is None and not case.config:
             shutil.rmtree(config_path.parent, ignore_errors=True)
-    return Run(produced, inputs, proc.returncode, output)
+    return Run(_lasts(case, inputs, produced), inputs, proc.returncode, output, frames)
 
 
 @dataclass
@@ -310,7 +407,9 @@ def run_case(case: Case, config: Path | None = None) -> Result:
     inputs = [m for m in messages if m.topic in input_exprs]
     expected = [m for m in messages if m.topic in output_exprs]
     run = run_service(case, inputs, expected_counts(case, inputs, expected), config)
-    diffs = compare(case, expected, run.produced)
+    diffs = compare(case, _lasts(case, inputs, expected), run.produced)
+    if case.can_frames:
+        diffs += compare_frames(json.loads((case.directory / case.can_frames).read_text()), run.can_frames)
     if run.returncode not in (0, None):
         diffs.append(f"{case.service} exited with {run.returncode}")
     return Result(case, diffs, run)
@@ -346,6 +445,8 @@ def write_case(case: Case, source: str | os.PathLike, directory: str | os.PathLi
         writer.add_message(writer.key_channel(key, m.topic), m.log_time, m.publish_time, m.data)
     writer.finish()
     scratch.replace(target)
+    if case.can_frames:
+        (directory / case.can_frames).write_text(json.dumps(run.can_frames, indent=1) + "\n")
     toml = directory / "case.toml"
     toml.write_text(_case_toml(case))
     against_source = compare(case, source_outputs, run.produced) if source_outputs else []

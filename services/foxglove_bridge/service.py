@@ -13,21 +13,8 @@ from .bridge import Bridge, channel_specs
 from .settings import Settings
 
 
-class BridgeService(Service):
-    bridge: Bridge | None = None
-    port: int = 0
-
-    def health_message(self):
-        msg = super().health_message()
-        if self.bridge is not None:
-            b = self.bridge
-            msg.detail = (f"port={self.port} channels={len(b.channels)} forwarded={b.forwarded} "
-                          f"unwatched={b.unwatched} other={b.other}")
-        return msg
-
-
 def main(argv=None):
-    svc = BridgeService("foxglove_bridge", Settings, argv)
+    svc = Service("foxglove_bridge", Settings, argv)
     settings = svc.settings
     context = foxglove.Context()
     bridge = Bridge(channel_specs(settings.keys), context)
@@ -38,7 +25,8 @@ def main(argv=None):
         svc.log.error("cannot serve", extra={"host": settings.host, "port": settings.port, "error": str(exc)})
         svc.close()
         raise SystemExit(2) from None
-    svc.bridge, svc.port = bridge, server.port
+    svc.detail = lambda: (f"port={server.port} channels={len(bridge.channels)} forwarded={bridge.forwarded} "
+                          f"unwatched={bridge.unwatched} other={bridge.other}")
 
     def on_sample(sample):
         svc.counters.messages_in += 1

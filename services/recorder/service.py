@@ -16,19 +16,12 @@ from .recorder import Recorder
 from .settings import Settings
 
 
-class RecorderService(Service):
-    recorder: Recorder | None = None
-
-    def health_message(self):
-        msg = super().health_message()
-        if self.recorder is not None:
-            c = self.recorder.counts
-            w = self.recorder.writer
-            msg.detail = (f"dropped={c.dropped} ignored={c.ignored} unrecorded={c.unrecorded} "
-                          f"written={c.written} write_errors={c.write_errors} files={len(w.files)} "
-                          f"queued_bytes={self.recorder.queued_bytes} open_chunk_bytes={w.current.open_chunk_bytes} "
-                          f"file={w.current.path}")
-        return msg
+def health_detail(recorder: Recorder) -> str:
+    c, w = recorder.counts, recorder.writer
+    return (f"dropped={c.dropped} ignored={c.ignored} unrecorded={c.unrecorded} "
+            f"written={c.written} write_errors={c.write_errors} files={len(w.files)} "
+            f"queued_bytes={recorder.queued_bytes} open_chunk_bytes={w.current.open_chunk_bytes} "
+            f"file={w.current.path}")
 
 
 def _arguments(parser):
@@ -36,7 +29,7 @@ def _arguments(parser):
 
 
 def main(argv=None):
-    svc = RecorderService("recorder", Settings, argv, add_arguments=_arguments)
+    svc = Service("recorder", Settings, argv, add_arguments=_arguments)
     # past a file size limit (ulimit -f) a write fails with EFBIG, like a full disk's ENOSPC,
     # instead of the default SIGXFSZ killing the process with the file torn and nothing logged
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -52,7 +45,7 @@ def main(argv=None):
         svc.log.error("cannot record", extra={"error": str(exc)})
         svc.close()
         raise SystemExit(2) from None
-    svc.recorder = recorder
+    svc.detail = lambda: health_detail(recorder)
 
     def on_sample(sample):
         recorder.on_sample(str(sample.key_expr), sample.payload.to_bytes)

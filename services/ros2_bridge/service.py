@@ -18,24 +18,13 @@ from .bridge import Bridge, Refused
 from .settings import Settings
 
 
-class BridgeService(Service):
-    bridge: Bridge | None = None
-
-    def health_message(self):
-        msg = super().health_message()
-        if self.bridge is not None:
-            b = self.bridge
-            msg.detail = (f"topics={len(b.outlets)} inbound={len(b.inlets)} forwarded={b.forwarded} "
-                          f"received={b.received} refused={b.refused} other={b.other}")
-        return msg
-
-    def refuse(self, expr: str, reason: str, size: int) -> None:
-        self.counters.malformed += 1
-        self._warn_malformed("refused ROS 2 sample", expr, reason, bytes=size)
+def refuse(svc: Service, expr: str, reason: str, size: int) -> None:
+    svc.counters.malformed += 1
+    svc.warn_malformed("refused ROS 2 sample", expr, reason, bytes=size)
 
 
 def main(argv=None):
-    svc = BridgeService("ros2_bridge", Settings, argv)
+    svc = Service("ros2_bridge", Settings, argv)
     settings = svc.settings
     takes = {k.name for k in processes.publishes("ros2_bridge")}
     if not set(settings.inbound) <= takes:
@@ -46,8 +35,10 @@ def main(argv=None):
         raise SystemExit(2)
     node = rmw.Node(settings.domain_id, str(svc.session.info.zid()), 0, settings.node, settings.namespace)
     ours = {"cycle_control": svc.publisher("cycle_control"), "estop": svc.publisher("estop")}
-    bridge = svc.bridge = Bridge.create(node, settings.keys, [ours[name].key for name in settings.inbound],
+    bridge = Bridge.create(node, settings.keys, [ours[name].key for name in settings.inbound],
                                         settings.depth)
+    svc.detail = lambda: (f"topics={len(bridge.outlets)} inbound={len(bridge.inlets)} forwarded={bridge.forwarded} "
+                          f"received={bridge.received} refused={bridge.refused} other={bridge.other}")
     ros_publishers = {expr: svc.session.declare_publisher(o.ros_key) for expr, o in bridge.outlets.items()}
     tokens = [svc.session.liveliness().declare_token(t) for t in bridge.tokens()]
 
@@ -68,7 +59,7 @@ def main(argv=None):
             try:
                 key = bridge.inbound(name, str(sample.key_expr), payload, attachment)
             except Refused as exc:
-                svc.refuse(str(sample.key_expr), str(exc), len(payload))
+                refuse(svc, str(sample.key_expr), str(exc), len(payload))
                 return
             ours[key.name].put_raw(payload)
         return handle
