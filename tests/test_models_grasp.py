@@ -6,7 +6,7 @@ import torch
 
 from cameras import d435_depth, look_down_pose, render_depth
 from models import grasp_success, rectangle_iou
-from models.grasp.dataset import (Scene, augment, draw_maps, graspable_groups, image_rectangles,
+from models.grasp.dataset import (JAW_SPAN_M, Scene, augment, draw_maps, graspable_groups, image_rectangles,
                                   make_sample, normalise_depth, sample_scene, world_grasps)
 from models.grasp.inference import NETWORKS, build_network, post_process
 from models.grasp.metrics import angle_difference
@@ -221,3 +221,46 @@ def test_best_grasp_moves_to_the_middle_of_the_quality_ridge(angle):
     assert np.hypot(moved.x - centre[0], moved.y - centre[1]) < 3.0
     kept = post_process(q, cos2, sin2, sigma=0.0, ridge_fraction=0.0)
     assert np.hypot(kept.x - u, kept.y - v) < 1e-6
+
+
+# --- the pile rules (issue 17): top-most logs, a jaw that fits between the neighbours, several
+# parallel logs in one grasp
+
+def test_pile_rule_only_the_top_most_logs_are_labelled():
+    scene = Scene()
+    scene.drop(0.0, -0.16, 0.0, 3.0, 0.3)
+    scene.drop(0.0, 0.16, 0.0, 3.0, 0.3)
+    scene.drop(0.0, 0.0, 0.0, 2.6, 0.25)                 # in the groove, on both
+    (grasp,) = world_grasps(scene)
+    assert grasp.logs == (2,)
+
+
+def test_pile_rule_the_jaw_must_fit_between_the_neighbours():
+    alone = Scene()
+    alone.drop(0.0, 0.0, 0.0, 3.0, 0.15)
+    (free,) = world_grasps(alone)
+    beside = Scene()
+    beside.drop(0.0, 0.0, 0.0, 3.0, 0.15)                 # a thin log ...
+    beside.drop(0.8, 0.35, 0.0, 1.2, 0.4)                 # ... with a thick one beside its +x half
+    grasp = next(g for g in world_grasps(beside) if g.logs == (0,))
+    assert grasp.length < free.length - 0.5               # cut to where the tongs can come down
+    along = grasp.centre[0]
+    assert along < -0.2                                   # away from the thick log
+    assert along + grasp.length / 2 <= 0.8 - 0.6 - JAW_SPAN_M / 2 + 0.05
+    boxed = Scene()
+    boxed.drop(0.0, 0.0, 0.0, 2.6, 0.15)
+    boxed.drop(0.0, 0.35, 0.0, 3.0, 0.4)                  # thick logs on both sides, all along
+    boxed.drop(0.0, -0.35, 0.0, 3.0, 0.4)
+    assert [g.logs for g in world_grasps(boxed)] == [(1,), (2,)]   # the thin one between: no label
+
+
+def test_pile_rule_parallel_logs_that_fit_in_the_jaw_are_one_grasp():
+    scene = Scene()
+    scene.drop(0.0, 0.0, 0.0, 3.0, 0.3)
+    scene.drop(0.0, 0.45, 0.0, 3.0, 0.3)                  # 15 cm apart: not touching, 0.75 m across
+    (grasp,) = world_grasps(scene)
+    assert sorted(grasp.logs) == [0, 1] and grasp.width == pytest.approx(0.75, abs=0.01)
+    wide = Scene()
+    wide.drop(0.0, 0.0, 0.0, 3.0, 0.3)
+    wide.drop(0.0, 0.7, 0.0, 3.0, 0.3)                    # 1.0 m across: more than the jaw takes
+    assert sorted(g.logs for g in world_grasps(wide)) == [(0,), (1,)]

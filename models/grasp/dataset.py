@@ -6,12 +6,20 @@ already there), so a log on top rests on the ones below (no physics engine). Dep
 with `cameras.virtual` (the renderer the virtual rendering service uses) from a nadir camera
 3-5 m above the pile, then D435-like noise and missing-depth holes are added.
 
-Labels: every *top* log (no other log rests on it) is graspable; parallel touching top logs at
-the same height form one group and get one rectangle. The rectangle covers the group's
-graspable part, centred on it: along the log axis the stretch all its logs share once each log
-loses the tong width and 10 % of its length (the shortening of thesis 3.3, which keeps grasps
-off the log ends), across the logs the whole group. Its length side runs along the log axis
-(the grapple closes across the logs), its width spans the group.
+Labels, as an operator picks a pile:
+- only *top* logs (no other log rests on them) are graspable;
+- parallel top logs at the same height that fit in the open jaw together (their span across at
+  most JAW_FIT_M) form one group and get one rectangle: a grasp that lifts several parallel logs
+  at once is valid;
+- the open jaw must fit between the neighbours: a grasp centre is kept only where no other log
+  stands up above the group's top (by JAW_STANDS_UP_M) inside the tongs' sweep (JAW_OPENING_M
+  across, the fingers' JAW_SPAN_M along the axis); a group with no such place is split into its
+  logs, and a log with none gets no label.
+The rectangle covers where the grasp centre may go: along the log axis the stretch all its logs
+share once each log loses the tong width and 10 % of its length (the shortening of thesis 3.3,
+which keeps grasps off the log ends), cut to where the jaw fits; across the logs the whole group.
+Its length side runs along the log axis (the grapple closes across the logs), its width spans the
+group.
 Angle convention: `models.grasp.metrics` (counter-clockwise from image right, image y up); with
 a nadir camera of yaw psi_c (cameras.look_down_pose) a log of world yaw psi has image angle
 psi - psi_c (mod pi), and the grasp service inverts exactly that.
@@ -29,6 +37,11 @@ from cameras import Cylinders, PinholeCamera, d435_depth, look_down_pose, render
 from .metrics import rectangle_corners
 
 TONG_WIDTH_M = 0.22          # crane/description.py GrappleGeometry.tong_width
+JAW_OPENING_M = 1.0          # the tongs open this far for a grasp ([trajectory] grasp_opening_cm)
+JAW_FIT_M = JAW_OPENING_M - 2 * 0.05   # what fits between the open tips, 5 cm each side to come down
+JAW_STANDS_UP_M = 0.05       # a neighbour whose top is this much above the group's blocks the tongs
+JAW_SPAN_M = 0.76            # the interleaved fingers along the hinge axis (GrappleGeometry)
+JAW_STEP_M = 0.02            # grasp centres tried along the axis
 SCENE_KINDS = ("single", "parallel", "crossed", "stacked", "pile")
 SCENE_WEIGHTS = (0.15, 0.2, 0.2, 0.2, 0.25)
 MAX_RECTS = 16               # per image, padded with NaN in the stored arrays
@@ -184,7 +197,8 @@ class WorldGrasp:
     logs: tuple[int, ...]
 
 
-def _parallel_touching(scene: Scene, i: int, j: int) -> bool:
+def _parallel_in_jaw(scene: Scene, i: int, j: int) -> bool:
+    """Parallel, at the same height, overlapping along their axes, and both inside the open jaw."""
     if abs((scene.yaws[i] - scene.yaws[j] + math.pi / 2) % math.pi - math.pi / 2) > math.radians(8):
         return False
     ci, cj = scene.centres[i], scene.centres[j]
@@ -195,11 +209,12 @@ def _parallel_touching(scene: Scene, i: int, j: int) -> bool:
     rel = (cj - ci)[:2]
     lateral = abs(a[0] * rel[1] - a[1] * rel[0])
     along = abs(a @ rel)
-    return lateral <= ri + rj + 0.03 and along < (scene.lengths[i] + scene.lengths[j]) / 2 - 0.5
+    return lateral + ri + rj <= JAW_FIT_M and along < (scene.lengths[i] + scene.lengths[j]) / 2 - 0.5
 
 
 def graspable_groups(scene: Scene) -> list[list[int]]:
-    """Top logs (no log lies on or over them), grouped when parallel and touching at the same height."""
+    """Top logs (no log lies on or over them), grouped when parallel, at the same height and
+    inside the open jaw together."""
     covered = set().union(*scene.supports) if len(scene) else set()
     top = [i for i in range(len(scene)) if i not in covered]
     parent = {i: i for i in top}
@@ -211,7 +226,7 @@ def graspable_groups(scene: Scene) -> list[list[int]]:
 
     for a_idx, i in enumerate(top):
         for j in top[a_idx + 1:]:
-            if _parallel_touching(scene, i, j):
+            if _parallel_in_jaw(scene, i, j):
                 parent[root(j)] = root(i)
     groups: dict[int, list[int]] = {}
     for i in top:
@@ -222,35 +237,80 @@ def graspable_groups(scene: Scene) -> list[list[int]]:
 def world_grasps(scene: Scene) -> list[WorldGrasp]:
     grasps = []
     for group in graspable_groups(scene):
-        ref = group[0]
-        yaw = scene.yaws[ref]
-        a = np.array([math.cos(yaw), math.sin(yaw)])
-        n = np.array([-a[1], a[0]])
-        lo, hi, lat_lo, lat_hi = -math.inf, math.inf, math.inf, -math.inf
-        for i in group:
-            c = scene.centres[i][:2] - scene.centres[ref][:2]
-            half = (0.9 * scene.lengths[i] * math.cos(scene.pitches[i]) - TONG_WIDTH_M) / 2
-            mid = float(a @ c)
-            lo, hi = max(lo, mid - half), min(hi, mid + half)
-            lat = float(n @ c)
-            lat_lo = min(lat_lo, lat - scene.diameters[i] / 2)
-            lat_hi = max(lat_hi, lat + scene.diameters[i] / 2)
-        if hi - lo < TONG_WIDTH_M:     # the logs barely overlap: not one grasp
-            if len(group) > 1:
-                grasps.extend(g for i in group for g in world_grasps(_only(scene, i)))
-            continue
-        s_mid, lat_mid = (lo + hi) / 2, (lat_lo + lat_hi) / 2
-        xy = scene.centres[ref][:2] + s_mid * a + lat_mid * n
-        top_z = max(_axis_height(scene, i, xy) + scene.diameters[i] / 2 for i in group)
-        grasps.append(WorldGrasp(np.array([xy[0], xy[1], top_z]), (yaw + math.pi / 2) % math.pi - math.pi / 2,
-                                 hi - lo, lat_hi - lat_lo, tuple(group)))
+        grasp = _group_grasp(scene, group)
+        if grasp is None and len(group) > 1:   # not together: each log alone, its partners neighbours
+            grasps.extend(g for g in (_group_grasp(scene, [i]) for i in group) if g is not None)
+        elif grasp is not None:
+            grasps.append(grasp)
     return grasps
 
 
-def _only(scene: Scene, i: int) -> Scene:
-    """A one-log view of a scene (for splitting a group that cannot be taken together)."""
-    return Scene([scene.centres[i]], [scene.yaws[i]], [scene.pitches[i]], [scene.lengths[i]],
-                 [scene.diameters[i]], [set()])
+def _group_grasp(scene: Scene, group: list[int]) -> WorldGrasp | None:
+    """The group's grasp rectangle, or None where the logs barely overlap, do not fit in the jaw
+    together, or the jaw fits nowhere between the neighbours."""
+    ref = group[0]
+    yaw = scene.yaws[ref]
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    n = np.array([-a[1], a[0]])
+    lo, hi, lat_lo, lat_hi = -math.inf, math.inf, math.inf, -math.inf
+    for i in group:
+        c = scene.centres[i][:2] - scene.centres[ref][:2]
+        half = (0.9 * scene.lengths[i] * math.cos(scene.pitches[i]) - TONG_WIDTH_M) / 2
+        mid = float(a @ c)
+        lo, hi = max(lo, mid - half), min(hi, mid + half)
+        lat = float(n @ c)
+        lat_lo = min(lat_lo, lat - scene.diameters[i] / 2)
+        lat_hi = max(lat_hi, lat + scene.diameters[i] / 2)
+    if (len(group) > 1 and hi - lo < TONG_WIDTH_M) or lat_hi - lat_lo > JAW_FIT_M:
+        return None
+    lat_mid = (lat_lo + lat_hi) / 2
+    free = _jaw_free_stretch(scene, group, scene.centres[ref][:2], a, n, lat_mid, lo, hi)
+    if free is None:
+        return None
+    lo, hi = free
+    s_mid = (lo + hi) / 2
+    xy = scene.centres[ref][:2] + s_mid * a + lat_mid * n
+    top_z = max(_axis_height(scene, i, xy) + scene.diameters[i] / 2 for i in group)
+    return WorldGrasp(np.array([xy[0], xy[1], top_z]), (yaw + math.pi / 2) % math.pi - math.pi / 2,
+                      hi - lo, lat_hi - lat_lo, tuple(group))
+
+
+def _jaw_free_stretch(scene: Scene, group: list[int], origin, a, n, lat_mid: float, lo: float, hi: float,
+                      ) -> tuple[float, float] | None:
+    """The longest stretch [lo', hi'] of grasp centres along the axis (metres from `origin`) where
+    no log outside the group stands up above the group's top inside the open jaw (the tongs would
+    land on it; a neighbour as high as the group lets the tips slide down the groove beside it);
+    None if there is none (or it is shorter than one step)."""
+    floor = max(float(scene.centres[i][2]) + scene.diameters[i] / 2 for i in group) + JAW_STANDS_UP_M
+    blocked_at = []
+    for j in range(len(scene)):
+        if j in group:
+            continue
+        c, axis, rj = np.asarray(scene.centres[j]), scene.axis(j), scene.diameters[j] / 2
+        t = np.linspace(-scene.lengths[j] / 2, scene.lengths[j] / 2, 41)
+        points = c + t[:, None] * axis
+        up = points[:, 2] + rj > floor
+        rel = points[:, :2] - origin
+        along, across = rel @ a, rel @ n
+        inside = up & (np.abs(across - lat_mid) <= JAW_OPENING_M / 2 + rj)
+        blocked_at.extend(along[inside].tolist())
+    centres = np.arange(lo, hi + 1e-9, JAW_STEP_M)
+    if not len(centres):
+        return None
+    blocked = np.zeros(len(centres), bool)
+    for b in blocked_at:
+        blocked |= np.abs(centres - b) <= JAW_SPAN_M / 2 + JAW_STEP_M / 2
+    best, start = None, None
+    for k, bad in enumerate(list(blocked) + [True]):
+        if not bad and start is None:
+            start = k
+        elif bad and start is not None:
+            if best is None or k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    if best is None or best[1] - best[0] < 2:
+        return None
+    return float(centres[best[0]]), float(centres[best[1] - 1])
 
 
 def _axis_height(scene: Scene, i: int, xy) -> float:
