@@ -264,3 +264,18 @@ def test_pile_rule_parallel_logs_that_fit_in_the_jaw_are_one_grasp():
     wide.drop(0.0, 0.0, 0.0, 3.0, 0.3)
     wide.drop(0.0, 0.7, 0.0, 3.0, 0.3)                    # 1.0 m across: more than the jaw takes
     assert sorted(g.logs for g in world_grasps(wide)) == [(0,), (1,)]
+
+
+def test_the_training_cli_refuses_a_dataset_of_another_image_size(tmp_path, capsys):
+    from models.grasp import train
+    folder = tmp_path / "odd"
+    folder.mkdir()
+    np.save(folder / "depth.npy", np.zeros((4, 200, 300), np.float16))
+    np.save(folder / "rects.npy", np.full((4, 16, 5), np.nan, np.float32))
+    with pytest.raises(SystemExit, match=r"refusing .*odd: .*depth.npy: images of 200x300 pixels .* take 300x300"):
+        train.main(["--data", str(folder), "--out", str(tmp_path / "run"), "--epochs", "1"])
+    np.save(folder / "depth.npy", np.zeros((4, 300, 300), np.float16))
+    np.save(folder / "rects.npy", np.full((3, 16, 5), np.nan, np.float32))
+    with pytest.raises(SystemExit, match=r"rects.npy: shape \(3, 16, 5\) does not match 4 images"):
+        train.main(["--data", str(folder), "--out", str(tmp_path / "run"), "--epochs", "1"])
+    assert not (tmp_path / "run").exists()

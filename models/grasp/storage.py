@@ -23,13 +23,26 @@ class GraspData:
         return len(self.depth)
 
 
+class DatasetError(ValueError):
+    """A dataset folder that cannot be trained on as it is; the message says what and where."""
+
+
 def load_data(path: Path, cornell: bool = False, size: int = 300) -> GraspData:
+    """A dataset folder; its images must all be size x size (the networks' input) and every image
+    must have its rectangles, else DatasetError."""
     path = Path(path)
     if cornell:
         return load_cornell(path, size)
     if not (path / "depth.npy").exists():
         raise FileNotFoundError(f"{path} has no depth.npy: generate it with `python -m models.grasp.generate --out {path}`")
-    return GraspData(np.load(path / "depth.npy", mmap_mode="r"), np.load(path / "rects.npy"))
+    depth, rects = np.load(path / "depth.npy", mmap_mode="r"), np.load(path / "rects.npy")
+    if depth.ndim != 3 or depth.shape[1:] != (size, size):
+        raise DatasetError(f"{path / 'depth.npy'}: images of {'x'.join(map(str, depth.shape[1:]))} pixels "
+                           f"(array {depth.shape}); the networks take {size}x{size}: regenerate with --size {size}")
+    if rects.ndim != 3 or rects.shape[0] != depth.shape[0] or rects.shape[2] != 5:
+        raise DatasetError(f"{path / 'rects.npy'}: shape {rects.shape} does not match {depth.shape[0]} images "
+                           f"of (up to {MAX_RECTS}) 5-value rectangles")
+    return GraspData(depth, rects)
 
 
 def split_indices(n: int, seed: int = 0, test_fraction: float = 0.1, fold: int | None = None,

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from .dataset import augment, draw_maps, normalise_depth
 from .inference import NETWORKS, build_network, evaluate_predictions
-from .storage import GraspData, load_data, split_indices
+from .storage import DatasetError, GraspData, load_data, split_indices
 
 
 def make_batch(data: GraspData, indices, rng: np.random.Generator | None):
@@ -144,7 +144,10 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    data = load_data(args.data, cornell=args.cornell)
+    try:
+        data = load_data(args.data, cornell=args.cornell)
+    except (DatasetError, FileNotFoundError) as exc:
+        raise SystemExit(f"train: refusing {args.data}: {exc}") from None
     n = len(data)
     if args.folds:
         results = []
