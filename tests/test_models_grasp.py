@@ -201,7 +201,26 @@ def test_a_few_training_steps_reduce_the_loss_on_a_batch():
 
 
 def test_all_networks_registered():
-    assert set(NETWORKS) == {"ours", "ggcnn", "ggcnn2"}
+    assert set(NETWORKS) == {"ours", "ggcnn", "ggcnn2", "grconvnet"}
+
+
+# GR-ConvNet at 300x300, by hand: conv1, conv2, conv3, 10 residual 3x3, three transposed (input
+# pixels x in x out x k^2), four 2x2 heads, plus one per batch-norm element
+GRCONVNET_MACS = (300**2 * 32 * 81 + 150**2 * 64 * 32 * 16 + 75**2 * 128 * 64 * 16 + 10 * 75**2 * 128 * 128 * 9
+                  + 75**2 * 128 * 64 * 16 + 151**2 * 64 * 32 * 16 + 301**2 * 32 * 32 * 81 + 4 * 300**2 * 32 * 4
+                  + 300**2 * 32 + 150**2 * 64 + 75**2 * 128 * 11 + 151**2 * 64 + 301**2 * 32)
+
+
+def test_grconvnet_has_the_papers_parameter_count():
+    from models.grasp.grconvnet import GRConvNet
+    # Kumra et al. (arXiv 1909.04810): 1.9 M parameters for the RGB-D (4-channel) network
+    assert parameter_count(GRConvNet(with_width=True, input_channels=4)) == 1_900_900
+    assert round(parameter_count(GRConvNet(with_width=True, input_channels=4)) / 1e5) / 10 == 1.9
+    model = build_network("grconvnet", with_width=True)          # ours: depth only
+    assert parameter_count(model) == 1_900_900 - 3 * 32 * 81
+    out = model(torch.zeros(1, 1, 300, 300))
+    assert len(out) == 4 and all(o.shape == (1, 1, 300, 300) for o in out)
+    assert sum(count_macs(model).values()) / 1e9 == pytest.approx(GRCONVNET_MACS / 1e9, abs=0.001)
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.6, -1.2])

@@ -11,10 +11,11 @@ import torch
 
 from .ggcnn import GGCNN
 from .ggcnn2 import GGCNN2
+from .grconvnet import GRConvNet
 from .metrics import grasp_success
 from .ours import GraspNet
 
-NETWORKS = {"ours": GraspNet, "ggcnn": GGCNN, "ggcnn2": GGCNN2}
+NETWORKS = {"ours": GraspNet, "ggcnn": GGCNN, "ggcnn2": GGCNN2, "grconvnet": GRConvNet}
 WEIGHTS_DIR = Path(__file__).parent / "weights"
 
 
