@@ -415,6 +415,9 @@ def test_fused_count_keeps_a_sure_count_and_reads_the_top_class_as_or_more():
     assert fused_count([0.02, 0.95, 0.03, 0.0, 0.0], 0, 0.75) == 1
     assert fused_count([0.0, 0.0, 0.05, 0.15, 0.80], 6, 0.75) == 4   # "4 or more" fits 6 gone
     assert fused_count([0.0, 0.0, 0.05, 0.45, 0.50], 3, 0.75) == 3
+    # a tallied load is never recounted to nothing (yard seed 204: counted 3 of 2, map saw 0 leave)
+    assert fused_count([0.20, 0.22, 0.21, 0.33, 0.04], 0, 0.75) == 1
+    assert fused_count([0.20, 0.22, 0.21, 0.33, 0.04], 0, 0.75, least=0) == 0
 
 
 def test_the_fusion_and_request_id_settings_refuse_bad_values():

@@ -15,7 +15,10 @@ is judged on its own terms, with geometry and definitions the service does not s
   unload with the grasp centre at the drop point (forward kinematics);
 - coordinator: its requests count up by one from the case's first id, the grasp it asks for is
   the grasp service's answer, the unload's drop point lies over the bunk's bed, and the
-  inventory after the tally is the load its verify event counted.
+  inventory after the tally is the load its verify event counted;
+- can_bridge: after each setpoint the crane (devices that jump to their target) stands at it,
+  clamped to Table 4.2 (a clamp fault said so), except while the e-stop holds it; the e-stop's
+  fault comes and goes with it; every input heard the encoders and the bridge on the bus.
 """
 from __future__ import annotations
 
@@ -257,12 +260,50 @@ def test_coordinator_reference_asks_in_order_for_what_its_inputs_said():
     assert held is not None and loaded == held
 
 
-@pytest.mark.parametrize("case", ["clustering", "perception", "rendering", "echo", "grasp", "counting",
-                                  "trajectory", "coordinator"])
+def test_can_bridge_reference_follows_its_setpoints_within_table_42_and_holds_on_the_estop():
+    inputs, windows = [], []
+    for name, msg in messages("can_bridge"):
+        if name in ("joint_setpoints", "grapple_command", "estop"):
+            inputs.append((name, msg))
+            windows.append({"joint_states": None, "faults": []})
+        elif name == "joint_states":
+            windows[-1]["joint_states"] = msg
+        elif name == "crane_faults":
+            windows[-1]["faults"].append(msg)
+    assert len(inputs) == 15
+    held, standing, clamped_seen, estop_seen = False, None, False, False
+    for (name, msg), window in zip(inputs, windows):
+        if name == "estop":
+            held = msg.engaged
+            assert any(f.code == "estop" and f.active == msg.engaged for f in window["faults"]), window["faults"]
+            estop_seen = True
+        state = window["joint_states"]
+        assert state is not None
+        at = dict(zip(state.name, state.position))
+        if name == "joint_setpoints" and not held:
+            want = {j: desc.clamp_to_limits(j, float(v)) for j, v in zip(msg.name, msg.position)}
+            for j, v in want.items():
+                assert at[j] == pytest.approx(v, abs=2e-3), (j, at[j], v)
+            if any(abs(want[j] - float(v)) > 1e-6 for j, v in zip(msg.name, msg.position)):
+                assert any(f.code == "setpoint_clamped" and f.active for f in window["faults"])
+                clamped_seen = True
+            standing = at
+        elif standing is not None:   # the tongs, the e-stop, or a setpoint while held: it stays
+            for j, v in standing.items():
+                assert at[j] == pytest.approx(v, abs=2e-3), (name, j)
+    assert clamped_seen and estop_seen
+    frames = json.loads((CASES / "can_bridge" / "can_frames.json").read_text())
+    assert len(frames) == len(inputs) and all(len(w) >= 6 for w in frames)   # 5 encoders and the bridge
+
+
+JUDGED = ["clustering", "perception", "rendering", "echo", "grasp", "counting", "trajectory", "coordinator",
+          "can_bridge"]
+
+
+@pytest.mark.parametrize("case", JUDGED)
 def test_every_reference_case_is_judged_here(case):
     assert (CASES / case / "case.toml").exists()
-    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= {"clustering", "perception", "rendering", "echo", "grasp", "counting",
-                                                              "trajectory", "coordinator"}, \
+    assert {p.parent.name for p in CASES.glob("*/case.toml")} <= set(JUDGED), \
         "a new replay case needs its reference judged in this file"
 
 

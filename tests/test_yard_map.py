@@ -182,3 +182,17 @@ def test_the_logs_loaded_fill_the_bunk_by_their_own_diameter():
     assert bunk.next_drop(6, 3, 0.45, 2, 0.85) is None   # as if the six were that thick
     drop = bunk.next_drop(6, 3, 0.45, 2, 0.85, fill_diameter=0.2)
     assert drop is not None and drop.fill_height == pytest.approx(bunk.fill_height(6, 0.2))
+
+
+def test_a_loaded_logs_end_past_the_bunk_is_not_mapped_but_a_log_on_the_ground_there_is():
+    from services.coordinator.yard_map import in_bunk
+    b = desc.BUNK
+    T = codec.msgtype
+
+    def log_at(x, y, z):
+        return T("loader_msgs/msg/Log")(id=0, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0,
+                                        yaw=0.0, length=1.0, diameter=0.25, confidence=0.9, visible_fraction=0.4)
+    end = b.centre[0] + 0.5 * b.length + 0.25            # 0.25 m past the bed's end (yard seed 204)
+    assert in_bunk(log_at(end, b.centre[1] + 0.55, b.bed_height + 0.1))
+    assert not in_bunk(log_at(end, b.centre[1] + 0.55, 0.12))          # on the ground there: mapped
+    assert not in_bunk(log_at(b.centre[0], b.centre[1] + 0.5 * b.width + 0.5, b.bed_height + 0.1))   # beside it

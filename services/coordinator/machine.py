@@ -137,10 +137,12 @@ def _segment_gap(xy, entry) -> float:
     return float(np.linalg.norm(d - t * u))
 
 
-def fused_count(probabilities, gone: int, map_right: float) -> int:
+def fused_count(probabilities, gone: int, map_right: float, least: int = 1) -> int:
     """The likelier load given the counting network's class probabilities (classes 0..top, the
     top one "top or more") and the map's count of logs gone from the pile, the map being right
-    with probability `map_right`, one off (either way) with most of the rest."""
+    with probability `map_right`, one off (either way) with most of the rest. At least `least`:
+    a load that went to the bunk held a log at the verify (a yard run recounted a 2-log load as
+    0 when the map had not seen the pile change and the network was unsure)."""
     p = np.asarray(probabilities, float)
     top = len(p) - 1
     off = (1.0 - map_right) * 0.45
@@ -149,7 +151,8 @@ def fused_count(probabilities, gone: int, map_right: float) -> int:
     def likelihood(k: int) -> float:
         gap = 0 if k == top and gone >= top else abs(gone - k)
         return map_right if gap == 0 else off if gap == 1 else far
-    return int(np.argmax([p[k] * likelihood(k) for k in range(top + 1)]))
+    least = min(max(least, 0), top)
+    return least + int(np.argmax([p[k] * likelihood(k) for k in range(least, top + 1)]))
 
 
 def median_count(counts: list[int]) -> int:

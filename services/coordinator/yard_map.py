@@ -59,11 +59,22 @@ def under_bunk(log) -> bool:
     return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.0)[0]) and p.z < b.bed_height - 0.3
 
 
+# A loaded log overhangs the bunk's ends (a 2.8 m log placed 0.3 m from an end of the 2.4 m bed
+# reaches 1.3 m past it): seen there at bed height, its end is in the bunk, not a log beside it
+# (a yard run mapped one such end as a log fallen off the load, took it off the inventory and
+# tried to grasp it).
+BUNK_OVERHANG_M = 1.3
+
+
 def in_bunk(log) -> bool:
-    """A log loaded in the bunk: over its footprint (with a margin for the estimate) and no lower
-    than its bed; below that it lies on the ground, beside the bunk or under it."""
+    """A log loaded in the bunk: over its footprint (with a margin for the estimate, and the
+    overhang past its ends) and no lower than its bed; below that it lies on the ground, beside
+    the bunk or under it."""
     p = log.pose.position
-    return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.2)[0]) and p.z >= desc.BUNK.bed_height - 0.3
+    b = desc.BUNK
+    over = (abs(p.x - b.centre[0]) <= 0.5 * b.length + BUNK_OVERHANG_M
+            and abs(p.y - b.centre[1]) <= 0.5 * b.width + 0.2)
+    return over and p.z >= b.bed_height - 0.3
 
 
 def reach_problem(point, yaw: float) -> str:
