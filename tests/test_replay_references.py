@@ -17,8 +17,9 @@ is judged on its own terms, with geometry and definitions the service does not s
   the grasp service's answer, the unload's drop point lies over the bunk's bed, and the
   inventory after the tally is the load its verify event counted;
 - can_bridge: after each setpoint the crane (devices that jump to their target) stands at it,
-  clamped to Table 4.2 (a clamp fault said so), except while the e-stop holds it; the e-stop's
-  fault comes and goes with it; every input heard the encoders and the bridge on the bus.
+  clamped to Table 4.2 (a clamp fault said so), except while the e-stop holds it or when the
+  setpoint jumps too far from the last (a jump fault says so); the e-stop's fault comes and goes
+  with it; every input heard the encoders and the bridge on the bus.
 """
 from __future__ import annotations
 
@@ -270,28 +271,36 @@ def test_can_bridge_reference_follows_its_setpoints_within_table_42_and_holds_on
             windows[-1]["joint_states"] = msg
         elif name == "crane_faults":
             windows[-1]["faults"].append(msg)
-    assert len(inputs) == 15
-    held, standing, clamped_seen, estop_seen = False, None, False, False
+    from services.can_bridge.settings import Settings as BridgeSettings
+    jump_limit = BridgeSettings().max_setpoint_jump
+    assert len(inputs) == 14
+    held, standing, commanded, seen = False, None, None, set()
     for (name, msg), window in zip(inputs, windows):
+        codes = {f.code for f in window["faults"] if f.active}
         if name == "estop":
             held = msg.engaged
             assert any(f.code == "estop" and f.active == msg.engaged for f in window["faults"]), window["faults"]
-            estop_seen = True
+            seen.add("estop")
         state = window["joint_states"]
         assert state is not None
         at = dict(zip(state.name, state.position))
-        if name == "joint_setpoints" and not held:
-            want = {j: desc.clamp_to_limits(j, float(v)) for j, v in zip(msg.name, msg.position)}
+        want = ({j: desc.clamp_to_limits(j, float(v)) for j, v in zip(msg.name, msg.position)}
+                if name == "joint_setpoints" else None)
+        jumps = want is not None and commanded is not None and max(abs(want[j] - commanded[j]) for j in want) > jump_limit
+        if want is not None and not held and not jumps:
             for j, v in want.items():
                 assert at[j] == pytest.approx(v, abs=2e-3), (j, at[j], v)
             if any(abs(want[j] - float(v)) > 1e-6 for j, v in zip(msg.name, msg.position)):
-                assert any(f.code == "setpoint_clamped" and f.active for f in window["faults"])
-                clamped_seen = True
-            standing = at
-        elif standing is not None:   # the tongs, the e-stop, or a setpoint while held: it stays
-            for j, v in standing.items():
+                assert "setpoint_clamped" in codes
+                seen.add("clamped")
+            standing, commanded = at, want
+        else:   # the tongs, the e-stop, a setpoint while it holds or one that jumps: the crane stays
+            if jumps:
+                assert "setpoint_jump" in codes
+                seen.add("jump")
+            for j, v in (standing or {}).items():
                 assert at[j] == pytest.approx(v, abs=2e-3), (name, j)
-    assert clamped_seen and estop_seen
+    assert seen == {"estop", "clamped", "jump"}
     frames = json.loads((CASES / "can_bridge" / "can_frames.json").read_text())
     assert len(frames) == len(inputs) and all(len(w) >= 6 for w in frames)   # 5 encoders and the bridge
 

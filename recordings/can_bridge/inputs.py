@@ -3,8 +3,9 @@
     python recordings/can_bridge/inputs.py recordings/can_bridge/can_bridge.mcap
     python -m runtime.recording make-case recordings/can_bridge     # the outputs, with case.toml
 
-Home, a move of every joint in steps, a setpoint past Table 4.2 (clamped), the tongs closed and
-opened, the e-stop engaged (a setpoint while it holds is not followed) and reset, and the way back.
+Home, a setpoint past Table 4.2 (clamped), a move of every joint in steps, the tongs closed and
+opened, the e-stop engaged (a setpoint while it holds is not followed) and reset, the way back,
+and a last setpoint that jumps too far to be followed.
 """
 from __future__ import annotations
 
@@ -26,18 +27,21 @@ def setpoint(t: float, position) -> object:
 
 
 def main(path: str) -> None:
-    sequence = [("joint_setpoints", setpoint(0, HOME)), ("joint_setpoints", setpoint(0, HOME))]
-    for k in range(1, 5):
-        sequence.append(("joint_setpoints", setpoint(0, (0.1 * k, 1.2 - 0.05 * k, -0.6 + 0.04 * k,
-                                                         0.13 + 0.1 * k, 0.2 * k))))
-    sequence.append(("joint_setpoints", setpoint(0, (0.4, 1.0, -0.44, 5.0, 0.8))))   # telescope past its range
-    sequence.append(("grapple_command", codec.msgtype("loader_msgs/msg/GrappleCommand")(header=codec.header(0), command=1)))
-    sequence.append(("grapple_command", codec.msgtype("loader_msgs/msg/GrappleCommand")(header=codec.header(0), command=0)))
+    # the devices start at HOME (case.toml's companion), and no setpoint jumps more than the
+    # bridge's max_setpoint_jump (0.3) from the one before it
+    sp = lambda *q: ("joint_setpoints", setpoint(0, q))
+    grapple = codec.msgtype("loader_msgs/msg/GrappleCommand")
     estop = codec.msgtype("loader_msgs/msg/EStop")
-    sequence.append(("estop", estop(header=codec.header(0), engaged=True, reason="replay")))
-    sequence.append(("joint_setpoints", setpoint(0, (0.2, 1.1, -0.5, 0.3, 0.4))))     # held: not followed
-    sequence.append(("estop", estop(header=codec.header(0), engaged=False, reason="replay")))
-    sequence += [("joint_setpoints", setpoint(0, (0.2, 1.1, -0.5, 0.3, 0.4))), ("joint_setpoints", setpoint(0, HOME))]
+    sequence = [sp(*HOME), sp(*HOME),
+                sp(0.0, 1.45, -0.6, 0.13, 0.0),                 # main_boom past Table 4.2: clamped to 1.309
+                sp(0.1, 1.25, -0.55, 0.23, 0.2), sp(0.2, 1.15, -0.5, 0.33, 0.4), sp(0.3, 1.05, -0.45, 0.43, 0.6),
+                ("grapple_command", grapple(header=codec.header(0), command=1)),
+                ("grapple_command", grapple(header=codec.header(0), command=0)),
+                ("estop", estop(header=codec.header(0), engaged=True, reason="replay")),
+                sp(0.35, 1.0, -0.42, 0.5, 0.7),                 # while the e-stop holds: not followed
+                ("estop", estop(header=codec.header(0), engaged=False, reason="replay")),
+                sp(0.35, 1.0, -0.42, 0.5, 0.7), sp(0.15, 1.1, -0.5, 0.3, 0.4),
+                sp(*HOME)]                                      # rotator 0.4 back: more than 0.3, refused
     writer = McapWriter(path)
     for i, (name, msg) in enumerate(sequence):
         key = keys.lookup(name)

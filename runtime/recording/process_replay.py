@@ -19,6 +19,7 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
                                        # each input gets quiet_s (no waiting on counts)
     can_frames = "can_frames.json"     # the CAN bus is heard too: per input, the last data of each
                                        # CAN id, compared with this file (make-case writes it)
+    can_masks = {"320" = "ffffffff00"} # bytes of a CAN id compared (hex mask): not a cycle counter
 
 The service runs as a real process in a Zenoh namespace of its own, with config/sim.toml on the wall
 clock (or the case's `config` file, relative to the case directory).
@@ -75,6 +76,7 @@ class Case:
     companions: list[str] = field(default_factory=list)
     last: list[str] = field(default_factory=list)
     can_frames: str = ""
+    can_masks: dict[str, str] = field(default_factory=dict)
     directory: Path = Path(".")
 
     @property
@@ -189,14 +191,23 @@ def compare(case: Case, expected: list[Recorded], produced: list[Recorded]) -> l
     return out
 
 
-def compare_frames(expected: list[dict[str, str]], actual: list[dict[str, str]]) -> list[str]:
-    """Per input, each CAN id's last data on the bus against the recorded."""
+def compare_frames(expected: list[dict[str, str]], actual: list[dict[str, str]],
+                   masks: dict[str, str] | None = None) -> list[str]:
+    """Per input, each CAN id's last data on the bus against the recorded (only the bytes its
+    mask keeps, where it has one)."""
     if len(expected) != len(actual):
         return [f"can_frames: {len(expected)} input windows recorded, {len(actual)} heard"]
+    masks = masks or {}
+
+    def masked(can_id: str, data: str | None) -> str | None:
+        if data is None or can_id not in masks:
+            return data
+        mask = bytes.fromhex(masks[can_id])
+        return bytes(b & m for b, m in zip(bytes.fromhex(data), mask + b"\xff" * len(data))).hex()
     out = []
     for i, (e, a) in enumerate(zip(expected, actual)):
         for can_id in sorted(e.keys() | a.keys()):
-            if e.get(can_id) != a.get(can_id):
+            if masked(can_id, e.get(can_id)) != masked(can_id, a.get(can_id)):
                 out.append(f"can_frames[{i}].{can_id}: {e.get(can_id)} != {a.get(can_id)}")
     return out
 
@@ -409,7 +420,8 @@ def run_case(case: Case, config: Path | None = None) -> Result:
     run = run_service(case, inputs, expected_counts(case, inputs, expected), config)
     diffs = compare(case, _lasts(case, inputs, expected), run.produced)
     if case.can_frames:
-        diffs += compare_frames(json.loads((case.directory / case.can_frames).read_text()), run.can_frames)
+        diffs += compare_frames(json.loads((case.directory / case.can_frames).read_text()), run.can_frames,
+                                case.can_masks)
     if run.returncode not in (0, None):
         diffs.append(f"{case.service} exited with {run.returncode}")
     return Result(case, diffs, run)
@@ -459,6 +471,8 @@ def _case_toml(case: Case) -> str:
             return f'"{v}"'
         if isinstance(v, list):
             return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{value(k)} = {value(x)}" for k, x in v.items()) + "}"
         return repr(v)
     lines = ["# Process-replay case (runtime/recording/process_replay.py; how-to in recordings/README.md)."]
     defaults = Case(service="", recording="", inputs=[], outputs=[])
