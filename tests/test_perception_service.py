@@ -42,6 +42,7 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
             bad.info.width = 640
             send_frame(bad)                                   # CameraInfo does not fit the image
             malformed_reaches(2)
+            time.sleep(1.1)   # malformed input is logged at most once a second per key
             send_frame(rgbd_message(np.full_like(depth, np.nan), t=10.0))   # stereo found nothing
             malformed_reaches(3)
             send_frame(rgbd_message(depth, t=10.0))

@@ -360,6 +360,31 @@ def case_foxglove_bridge(z, tmp_path, config):
         fuzz_every_key(z, proc, "foxglove_bridge", expect)
 
 
+def case_ros2_bridge(z, tmp_path, config):
+    from services.ros2_bridge import rmw
+
+    def expect(key, n):   # ours: republished unread where the key is recorded, else not bridged
+        bridged = key is not None and key.recorded
+        return {"in": n, "forwarded": n if bridged else 0, "other": 0 if bridged else n}
+
+    with running("services.ros2_bridge", "--config", str(config), service="ros2_bridge", zsession=z) as proc:
+        fuzz_every_key(z, proc, "ros2_bridge", expect)
+        # ROS 2's side: garbage on the topics it takes in, without an attachment and then with one
+        for name in ("cycle_control", "estop"):
+            key = keys.lookup(name)
+            ros_key = rmw.data_key(0, rmw.topic_name(key), key.msgtype)
+            before = counts(z, "ros2_bridge")
+            pub, sent = put_garbage(z, ros_key, key.msgtype, RAW_PER_KIND, every_kind=False)
+            attachment = rmw.Attachment(1, 0, bytes(16)).encode()
+            for payload in sent:
+                pub.put(payload, attachment=attachment)
+            want = {"malformed": 2 * len(sent), "refused": 2 * len(sent), "received": 0}
+            rise = settled(z, "ros2_bridge", before, lambda r: r["malformed"] >= want["malformed"])
+            pub.undeclare()
+            assert {k: rise.get(k, 0) for k in want} == want, rise
+            assert rise["errors"] == 0 and proc.poll() is None
+
+
 def case_viz(z, tmp_path, config):
     from crane.description import ACTUATED_JOINTS
     _sub, tfs = procs.typed_sub(z, "tf")
@@ -371,7 +396,7 @@ def case_viz(z, tmp_path, config):
 
 CASES = [case_perception, case_clustering_yard_map, case_clustering_logs_sim_clock, case_rendering,
          case_grasp, case_counting, case_trajectory, case_can_bridge, case_coordinator, case_recorder,
-         case_foxglove_bridge, case_plant, case_viz]
+         case_foxglove_bridge, case_ros2_bridge, case_plant, case_viz]
 
 
 @pytest.mark.slow
