@@ -19,7 +19,8 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
                                        # each input gets quiet_s (no waiting on counts)
     can_frames = "can_frames.json"     # the CAN bus is heard too: per input, the last data of each
                                        # CAN id, compared with this file (make-case writes it)
-    can_masks = {"320" = "ffffffff00"} # bytes of a CAN id compared (hex mask): not a cycle counter
+    can_masks = {"320" = "ffffffff00"} # bytes of a CAN id compared (hex mask): not a cycle counter,
+                                       # nor the order in which the master starts the nodes (000)
 
 The service runs as a real process in a Zenoh namespace of its own, with config/sim.toml on the wall
 clock (or the case's `config` file, relative to the case directory).
