@@ -2,9 +2,9 @@
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_ros2_bridge.py [--small 400] [--frames 60]
 
-The bridge runs as its process (services.ros2_bridge). This process has two Zenoh sessions: one puts
-on our key, the other, a separate session like any other process's, hears each sample twice: on our
-key (one hop) and as the ROS 2 topic the bridge puts (two hops and the bridge). The first 8 bytes
+The bridge runs as its process (services.ros2_bridge). This process puts on our key from one Zenoh
+session and hears each sample twice, in two more sessions like any other process's: on our key
+(one hop) and as the ROS 2 topic the bridge puts (two hops and the bridge). The first 8 bytes
 of each payload number it; perf_counter times both arrivals in this process. "Added" is, per
 sample, the ROS 2 arrival minus the direct arrival: the bridge's hop and its work. Floors (issue
 18): p50 <= 1 ms for 100 B, <= 5 ms for 6.4 MB (a 1280x720 RGB-D frame).
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SEQ = struct.Struct("<Q")
 
 
-def measure(put_session, listen_session, key: keys.Key, size: int, count: int, rate_hz: float) -> dict:
+def measure(put_session, listeners, key: keys.Key, size: int, count: int, rate_hz: float) -> dict:
     direct: dict[int, float] = {}
     bridged: dict[int, float] = {}
     lock = threading.Lock()
@@ -45,8 +45,10 @@ def measure(put_session, listen_session, key: keys.Key, size: int, count: int, r
         return on_sample
 
     ros_key = rmw.data_key(0, rmw.topic_name(key), key.msgtype)
-    subs = [listen_session.declare_subscriber(key.expr, arrival(direct)),
-            listen_session.declare_subscriber(ros_key, arrival(bridged))]
+    # one session each: a session's callbacks run one after another, and a 6.4 MB copy in one
+    # would delay the other's time stamp
+    subs = [listeners[0].declare_subscriber(key.expr, arrival(direct)),
+            listeners[1].declare_subscriber(ros_key, arrival(bridged))]
     pub = declare_key_publisher(put_session, key)
     deadline = time.monotonic() + 10
     while not pub.matching_status.matching and time.monotonic() < deadline:
@@ -76,13 +78,15 @@ def main(argv=None) -> None:
     env = namespace_env(f"benchros2-{uuid.uuid4().hex[:6]}")
     with Stack(config=str(config), env=env, profiles=["ros2"], only=["ros2_bridge"], log_dir=out / "logs",
                echo=lambda *_: None) as stack:
-        listener = open_session(cfg.zenoh_settings(cfg.load_file(str(config)), "bench", env))
+        settings = cfg.zenoh_settings(cfg.load_file(str(config)), "bench", env)
+        listeners = [open_session(settings), open_session(settings)]
         try:
             time.sleep(1.0)
-            rows = [measure(stack.session, listener, keys.lookup("grasp"), 100, args.small, 100.0),
-                    measure(stack.session, listener, keys.lookup("crane_camera"), 1280 * 720 * 7, args.frames, 5.0)]
+            rows = [measure(stack.session, listeners, keys.lookup("grasp"), 100, args.small, 100.0),
+                    measure(stack.session, listeners, keys.lookup("crane_camera"), 1280 * 720 * 7, args.frames, 5.0)]
         finally:
-            listener.close()
+            for listener in listeners:
+                listener.close()
     floors = {100: 1.0, 1280 * 720 * 7: 5.0}
     print(f"{'key':<14} {'bytes':>9} {'sent':>5} {'direct':>6} {'bridged':>7} {'added p50':>10} {'p90':>8}  floor")
     for r in rows:
