@@ -19,8 +19,9 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
                                        # each input gets quiet_s (no waiting on counts)
     can_frames = "can_frames.json"     # the CAN bus is heard too: per input, the last data of each
                                        # CAN id, compared with this file (make-case writes it)
-    can_masks = {"320" = "ffffffff00"} # bytes of a CAN id compared (hex mask): not a cycle counter,
-                                       # nor the order in which the master starts the nodes (000)
+    can_masks = {"320" = "ffffffff00", "000" = ""}   # bytes of a CAN id compared (hex mask; "": not
+                                       # at all): not a cycle counter, nor start-up traffic whose
+                                       # timing varies (NMT, the SDO configuration)
 
 The service runs as a real process in a Zenoh namespace of its own, with config/sim.toml on the wall
 clock (or the case's `config` file, relative to the case directory).
@@ -208,6 +209,8 @@ def compare_frames(expected: list[dict[str, str]], actual: list[dict[str, str]],
     out = []
     for i, (e, a) in enumerate(zip(expected, actual)):
         for can_id in sorted(e.keys() | a.keys()):
+            if masks.get(can_id) == "":   # an empty mask: the id is not compared at all
+                continue
             if masked(can_id, e.get(can_id)) != masked(can_id, a.get(can_id)):
                 out.append(f"can_frames[{i}].{can_id}: {e.get(can_id)} != {a.get(can_id)}")
     return out
