@@ -18,7 +18,7 @@ Values and sources: cameras/README.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -70,9 +70,6 @@ class StereoModel:
     @property
     def ideal(self) -> bool:
         return self.scale == 0.0
-
-    def scaled(self, scale: float) -> "StereoModel":
-        return replace(self, scale=scale)
 
     # --- depth
     def depth_sigma(self, z, fx: float):

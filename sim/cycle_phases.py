@@ -31,7 +31,7 @@ MOTION_PHASE = {"look": "perceive", "above_target": "approach", "descend": "desc
 def _marks(events: Iterable, statuses: Iterable) -> list[tuple[float, int, object, str | None]]:
     """(time, order, event or None, phase or None) sorted; None phase: nothing is timed from here."""
     marks = []
-    for i, e in enumerate(events):
+    for e in events:
         marks.append((codec.seconds(e.header.stamp), 0, e, STATE_PHASE.get(e.to_state)))
     for s in statuses:
         if s.state == "running" and s.phase in MOTION_PHASE:

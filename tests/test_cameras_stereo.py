@@ -112,3 +112,15 @@ def test_plant_frames_under_zed2i_are_noisy_textured_and_repeatable():
     both = np.isfinite(ideal.depth) & np.isfinite(noisy.depth)
     assert 0.03 < np.isnan(noisy.depth[np.isfinite(ideal.depth)]).mean() < 0.6
     assert 0.01 < np.median(np.abs(noisy.depth[both] - ideal.depth[both])) < 0.5
+
+
+def test_bad_camera_model_settings_are_refused_by_name():
+    from sim.plant.settings import CameraSettings
+    with pytest.raises(ValueError, match="preset must be one of"):
+        CameraSettings(preset="kinect")
+    with pytest.raises(ValueError, match="noise_scale must not be negative"):
+        CameraSettings(preset="zed2i", noise_scale=-1.0)
+    with pytest.raises(ValueError, match="hole_fraction"):
+        StereoModel(hole_fraction=1.0)
+    with pytest.raises(ValueError, match="baseline_m must be positive"):
+        StereoModel(baseline_m=0.0)

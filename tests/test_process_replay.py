@@ -46,3 +46,20 @@ def test_differences_tolerance_ignore_and_arrays():
     assert differences({"d": x}, {"d": x + [0, 0, 1e-3]}) == ["d: 1 of 3 elements differ, first [2]: 3.0 != 3.001"]
     assert differences({"l": [1, 2]}, {"l": [1]}) == ["l: 2 items != 1 items"]
     assert differences({"l": [{"v": 1}]}, {"l": [{"v": 2}]}, ignore=["l.*.v"]) == []
+
+
+def test_a_case_whose_last_names_no_output_is_refused(tmp_path):
+    import pytest
+    from runtime.config import ConfigError
+    from runtime.recording.process_replay import compare_frames
+    (tmp_path / "case.toml").write_text('service = "services.can_bridge"\nrecording = "x.mcap"\n'
+                                        'inputs = ["joint_setpoints"]\noutputs = ["crane_faults"]\n'
+                                        'last = ["joint_states"]\n')
+    with pytest.raises(ConfigError, match=r"last \['joint_states'\] are not outputs"):
+        load_case(tmp_path)
+    # CAN frames: a masked counter byte and an unmasked change
+    frames = [{"320": "0000020141", "191": "0102"}]
+    assert compare_frames(frames, [{"320": "00000201ff", "191": "0102"}], {"320": "ffffffff00"}) == []
+    assert compare_frames(frames, [{"320": "0000020141", "191": "0103"}], {"320": "ffffffff00"}) == \
+        ["can_frames[0].191: 0102 != 0103"]
+    assert compare_frames(frames, [{"191": "0102"}], {"320": ""}) == []

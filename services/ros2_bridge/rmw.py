@@ -21,10 +21,8 @@ GID_LENGTH = 16
 _ATTACHMENT = struct.Struct("<qqB")
 ATTACHMENT_SIZE = _ATTACHMENT.size + GID_LENGTH   # 33
 ENTITY_KINDS = ("NN", "MP", "MS", "SS", "SC")
-# rmw/types.h
-RELIABLE, BEST_EFFORT = 1, 2
-TRANSIENT_LOCAL, VOLATILE = 1, 2
-KEEP_LAST, KEEP_ALL = 1, 2
+# rmw/types.h: what the bridge's endpoints announce
+RELIABLE, VOLATILE, KEEP_LAST = 1, 2, 1
 
 
 class WireError(ValueError):
