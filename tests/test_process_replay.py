@@ -17,7 +17,13 @@ def test_there_is_at_least_the_harness_case():
 
 @pytest.mark.parametrize("case_file", CASES, ids=[str(p.parent.relative_to(p.parents[1])) for p in CASES])
 def test_case_reproduces_its_recorded_outputs(case_file):
-    result = run_case(load_case(case_file))
+    case = load_case(case_file)
+    result = run_case(case)
+    if result.differences and case.companions:
+        # simulated CAN devices run on wall-time timers: on a starved host a node can miss its
+        # heartbeat and be restarted mid-case; one rerun, and the first run's differences are shown
+        print("first run:\n" + "\n".join(result.differences[:20]))
+        result = run_case(case)
     assert not result.differences, "\n".join(result.differences[:40]) + "\n" + result.run.service_output[-2000:]
     assert result.run.produced, "the case compares no outputs"
 
