@@ -12,6 +12,7 @@ grapple camera and the count; `carry` the transfer and the lowering over the bun
 """
 from __future__ import annotations
 
+import math
 from typing import Iterable
 
 import numpy as np
@@ -103,6 +104,30 @@ def swing_statistics(amplitudes: dict[str, list[float]]) -> dict[str, dict]:
     return {where: ({"median_deg": round(float(np.degrees(np.median(v))), 2),
                      "max_deg": round(float(np.degrees(np.max(v))), 2), "n": len(v)} if v else {"n": 0})
             for where, v in amplitudes.items()}
+
+
+def load_losses(statuses: list, grapples: list, joints: list = (),
+                passive=("grapple_pitch", "grapple_roll")) -> list[dict]:
+    """Where held logs leave the tongs before they open: every fall of the plant's true held
+    count (sim_truth_grapple) while the tongs are shut, with the motion phase running then
+    (motion_status) and the grapple's swing at that moment (rad). The count falls by design only
+    in an `open` phase, so drops there are not losses."""
+    phases = sorted((codec.seconds(s.header.stamp), s.action, s.phase) for s in statuses
+                    if s.state == "running")
+    tilts = sorted((codec.seconds(m.header.stamp),
+                    float(np.hypot(*(m.position[list(m.name).index(p)] for p in passive))))
+                   for m in joints if all(p in list(m.name) for p in passive))
+    losses, held = [], None
+    for g in sorted(grapples, key=lambda m: codec.seconds(m.header.stamp)):
+        t, count = codec.seconds(g.header.stamp), int(g.log_count)
+        if held is not None and count < held:
+            action, phase = next(((a, ph) for ts, a, ph in reversed(phases) if ts <= t), ("", ""))
+            if phase != "open":
+                swing = max((v for ts, v in tilts if t - SWING_WINDOW_S < ts <= t), default=float("nan"))
+                losses.append({"t": round(t, 2), "action": action, "phase": phase, "held_before": held,
+                               "held_after": count, "swing_deg": round(math.degrees(swing), 1)})
+        held = count
+    return losses
 
 
 def log_volume_m3(length: float, diameter: float) -> float:

@@ -33,8 +33,8 @@ import numpy as np
 from crane import description as desc
 from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
-from schemas import keys
-from sim.cycle_phases import (cycle_phases, log_volume_m3, phase_statistics, swing_amplitudes,
+from schemas import codec, keys
+from sim.cycle_phases import (cycle_phases, load_losses, log_volume_m3, phase_statistics, swing_amplitudes,
                               swing_statistics)
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
@@ -156,6 +156,25 @@ def aimed_truth(reason: str, truth) -> dict:
     return {"diameter": round(log.diameter, 3), "lateral_m": round(lateral, 3), "along_m": round(along, 2),
             "yaw_gap_deg": round(math.degrees(gap), 1), "pitch_deg": round(math.degrees(log.pitch), 1),
             "centroid_z": round(log.pose.position.z, 3), "grasp_z": z, "logs_over": over}
+
+
+def bunk_losses(truths: list, statuses: list) -> list[dict]:
+    """Logs that were in the bunk and left it (truth frames in order): when, in which motion
+    phase, and from where to where (base frame, m)."""
+    phases = sorted((codec.seconds(s.header.stamp), s.action, s.phase) for s in statuses if s.state == "running")
+    was: dict[int, tuple] = {}
+    out = []
+    for truth in sorted(truths, key=lambda m: codec.seconds(m.header.stamp)):
+        t = codec.seconds(truth.header.stamp)
+        for log in truth.logs:
+            p = (log.pose.position.x, log.pose.position.y, log.pose.position.z)
+            if in_bunk(p):
+                was[log.id] = p
+            elif log.id in was:
+                action, phase = next(((a, ph) for ts, a, ph in reversed(phases) if ts <= t), ("", ""))
+                out.append({"t": round(t, 2), "log": int(log.id), "action": action, "phase": phase,
+                            "from": [round(v, 2) for v in was.pop(log.id)], "to": [round(v, 2) for v in p]})
+    return out
 
 
 def bunk_count(truth) -> int:
@@ -287,7 +306,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                log_dir=out / "logs", echo=lambda *_: None) as stack:
         listener = Listener(stack.session, latest=("inventory", "yard_map", "sim_truth_logs",
                                                    "sim_truth_grapple", "sim_clock"),
-                            queued=("cycle_events", "crane_faults", "motion_status", "sim_truth_joints"))
+                            queued=("cycle_events", "crane_faults", "motion_status", "sim_truth_joints",
+                                    "sim_truth_grapple", "sim_truth_logs"))
         initial = None   # the logs as they lie before the first grasp (settled)
         stop = threading.Event()
         if chaos_period_s > 0:
@@ -333,11 +353,14 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         record = score(scene, dict(listener.latest), sim_time(listener), events, finish, wall,
                        timed_out=finish is None, initial=initial)
         statuses, joints = drained(listener, "motion_status"), drained(listener, "sim_truth_joints")
+        grapples, truths = drained(listener, "sim_truth_grapple"), drained(listener, "sim_truth_logs")
         listener.close()
     phases = cycle_phases(events, statuses)
     swing = swing_amplitudes(statuses, joints)
     record.update({"phases": phase_statistics(phases), "cycle_phases": phases,
-                   "swing": swing_statistics(swing), "swing_rad": swing})
+                   "swing": swing_statistics(swing), "swing_rad": swing,
+                   "load_losses": load_losses(statuses, grapples, joints),
+                   "bunk_losses": bunk_losses(truths, statuses)})
     record.update({"seed": seed, "chaos_kills": kills, "verify": verify_summary(verdicts), "verdicts": verdicts,
                    "bridge_faults": hold_total})
     (out / "record.json").write_text(json.dumps(record, indent=2))
