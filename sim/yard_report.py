@@ -79,12 +79,25 @@ def totals_of(records: list[dict], chaos: bool = False) -> dict:
         "phases": phase_statistics([row for r in records for row in r.get("cycle_phases", [])]),
         "swing": swing_statistics({where: [a for r in records for a in r.get("swing_rad", {}).get(where, [])]
                                    for where in SWING_AT.values()}),
+        "losses": losses_by_phase(records),
     })
     totals["m3_per_sim_hour"] = (round(3600.0 * totals["m3_in_bunk_truth"] / totals["sim_time_s"], 2)
                                  if totals["sim_time_s"] else None)
     totals["floors"] = floors_of(records, totals, chaos)
     totals["all_floors_pass"] = all(f["pass"] for f in totals["floors"].values())
     return totals
+
+
+def losses_by_phase(records: list[dict]) -> dict[str, dict[str, int]]:
+    """Where loads were lost (plant truth): logs out of the shut tongs after the lift began, by
+    action/phase (a log rolling off the pile while the tongs close on it is no loss), and logs
+    that left the bunk, by the phase running then."""
+    held = Counter(f"{x['action']}/{x['phase']}" for r in records for x in r.get("load_losses", [])
+                   if x["action"] != "grasp" or x["phase"] == "lift"
+                   for _ in range(x["held_before"] - x["held_after"]))
+    bunk = Counter(f"{x['action']}/{x['phase']}" for r in records for x in r.get("bunk_losses", [])
+                   if x["action"] != "release" or x["phase"] == "open" or x["from"][2] < 2.0)
+    return {"out_of_the_tongs": dict(held.most_common()), "off_the_bunk": dict(bunk.most_common())}
 
 
 def floors_of(records: list[dict], totals: dict, chaos: bool) -> dict:
@@ -205,6 +218,12 @@ def summary_markdown(records: list[dict], totals: dict, meta: dict) -> str:
               "before): " + "; ".join(f"{where} median {_fmt(v.get('median_deg'), 2)} deg, max "
                                       f"{_fmt(v.get('max_deg'), 2)} deg (n = {v['n']})"
                                       for where, v in t["swing"].items()) + "."]
+    losses = t["losses"]
+    lines += ["", "## Where loads were lost (plant truth)", "",
+              "Out of the shut tongs after the lift began, by motion phase: "
+              + (", ".join(f"{k} {v}" for k, v in losses["out_of_the_tongs"].items()) or "none")
+              + ". Off the bunk (a log that lay in it and left it), by the phase running then: "
+              + (", ".join(f"{k} {v}" for k, v in losses["off_the_bunk"].items()) or "none") + "."]
     lines += ["", "## Logs left in the yard", ""]
     lines += [f"- seed {r['seed']}: " + "; ".join(
         f"({log['x']:.2f}, {log['y']:.2f}) {log['distance_m']:.1f} m: {log['reason']}"

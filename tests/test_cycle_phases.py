@@ -67,3 +67,21 @@ def test_swing_is_read_before_the_descent_and_the_opening():
     assert swing["release"] == [pytest.approx(0.05, abs=1e-4)]
     stats = swing_statistics(swing)
     assert stats["release"]["n"] == 1 and stats["release"]["max_deg"] == pytest.approx(2.86, abs=0.01)
+
+
+def grapple(t, count):
+    import numpy as np
+    return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=-70.0, opening_confidence=1.0,
+                                             log_count=count, count_confidence=1.0,
+                                             count_probabilities=np.zeros(0))
+
+
+def test_a_load_lost_with_the_tongs_shut_is_found_with_its_phase_and_swing():
+    from sim.cycle_phases import load_losses
+    statuses = [status(1.0, "lift"), status(5.0, "transfer"), status(9.0, "open"), status(12.0, "return")]
+    counts = [(0.5, 0), (2.0, 2), (6.0, 2), (6.2, 1), (9.5, 0), (12.5, 0)]
+    truth = [joints(5.5, 0.2, 0.0), joints(6.1, 0.1, 0.0)]
+    losses = load_losses(statuses, [grapple(t, c) for t, c in counts], truth)
+    # one log out in the transfer; the opening lets go of the rest, which is no loss
+    assert losses == [{"t": 6.2, "action": "grasp", "phase": "transfer", "held_before": 2, "held_after": 1,
+                       "swing_deg": pytest.approx(11.5, abs=0.05)}]

@@ -135,3 +135,25 @@ def test_a_grasp_is_matched_to_the_true_log_it_aimed_at():
     assert aimed["along_m"] == pytest.approx(0.1, abs=0.01) and aimed["yaw_gap_deg"] == pytest.approx(11.5, abs=0.1)
     assert aimed["logs_over"] == 1
     assert aimed_truth("grasp missed", truth) == {}
+
+
+def test_a_log_that_leaves_the_bunk_is_reported_with_the_phase_and_where_it_went():
+    from schemas import codec
+    from sim.eval_yard import bunk_losses
+    T = codec.msgtype
+    b = desc.BUNK
+
+    def truth(t, x, z):
+        log = T("loader_msgs/msg/Log")(id=7, pose=codec.pose((x, b.centre[1], z), (0.0, 0.0, 0.0, 1.0)), roll=0.0,
+                                       pitch=0.0, yaw=0.0, length=2.5, diameter=0.2, confidence=1.0,
+                                       visible_fraction=1.0)
+        return T("loader_msgs/msg/LogArray")(header=codec.header(t, "base_link"), logs=[log])
+
+    statuses = [T("loader_msgs/msg/MotionStatus")(header=codec.header(t), request_id=1, action=a, phase=ph,
+                                                  state="running", reason="")
+                for t, a, ph in ((1.0, "unload", "lower"), (3.0, "release", "open"))]
+    frames = [truth(2.0, b.centre[0], b.bed_height + 0.1), truth(3.2, b.centre[0] + 1.5, b.bed_height + 0.05),
+              truth(3.4, b.centre[0] + 1.9, 0.1), truth(4.0, b.centre[0] + 1.9, 0.1)]
+    (lost,) = bunk_losses(frames, statuses)
+    assert lost["log"] == 7 and lost["t"] == 3.4 and (lost["action"], lost["phase"]) == ("release", "open")
+    assert lost["to"][2] == 0.1 and lost["from"][0] == round(b.centre[0] + 1.5, 2)
