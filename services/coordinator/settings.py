@@ -99,10 +99,12 @@ class Settings:
     # place_check_s the tongs open as planned. A log slides in the tongs on the way: in the
     # 20-yard run at 63ae095 logs let go with their centre 1.2-1.4 m off the grasp centre, past a
     # bolster, tipped off the bunk's end. (One move, in yard seed 216, left a log 0.58 m short of
-    # its place, on one bolster: hence a second look.)
+    # its place, on one bolster: hence a second look.) The wait ends with perception's first view
+    # of the lowered load; place_check_s only bounds it (at 4 s, half the loads in two yards went
+    # unseen on a slow machine, where perception lagged the sim clock by 3-10 s).
     place_corrections: int = 2
     place_tolerance_m: float = 0.25
-    place_check_s: float = 4.0
+    place_check_s: float = 10.0
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
