@@ -3,10 +3,13 @@ as the yard's cycle takes them (grasp, face the camera, unload at the coordinato
 release), and count what stays in the bunk.
 
     python -m sim.probe_bunk_fill [--loads 8] [--seed 1] [--pairs] [--clearance 0.35] [--holds 0]
+                                  [--off-centre 0]
 
 --pairs: each load is two parallel logs side by side, grasped between them. --holds S: short
 CAN-bridge holds about every S s of sim time (sim.probe_grasp_holds). --clearance: how far the
 lowest held log is above the load when the tongs open (the coordinator's bunk_drop_clearance_m).
+--off-centre M: each log is grasped up to M m (uniform, either way) off its middle and dropped
+by the grasp centre, as a log that slid in the tongs on the way (M 0.9, seed 1: 8 of 10 stayed).
 Single logs stayed 40 of 40 at 0.85 m (4 seeds); pairs lost one log in 16 at 0.85 m (4 seeds) and
 none of 47 at 0.35 m (3 seeds); with holds every ~8 s, single loads stayed 1 of 10, and 10 of 10
 with the plant's grapple keeping its clamp through a hold (cb819b7, reverted until the counting
@@ -60,6 +63,7 @@ def main(argv=None) -> None:
     ap.add_argument("--pairs", action="store_true")
     ap.add_argument("--clearance", type=float, default=0.35)
     ap.add_argument("--holds", type=float, default=0.0, help="mean s of sim time between bridge holds (0: none)")
+    ap.add_argument("--off-centre", type=float, default=0.0, help="grasp up to this far off each log's middle, m")
     args = ap.parse_args(argv)
     rng = random.Random(args.seed)
     loads = ground_loads(args.loads, rng, args.pairs)
@@ -77,6 +81,8 @@ def main(argv=None) -> None:
             now = {log.id: log for log in plant.logs()}
             lying = [now[s.id] for s in load]
             xy = np.mean([log.position[:2] for log in lying], axis=0)
+            shift = rng.uniform(-args.off_centre, args.off_centre)
+            xy = xy + shift * np.array([math.cos(lying[0].rpy[2]), math.sin(lying[0].rpy[2])])
             # a single log at its top; a pair between the two, at the higher one's axis
             top = lying[0].position[2] + lying[0].diameter / 2 if len(lying) == 1 else max(log.position[2] for log in lying)
             try:
@@ -98,11 +104,12 @@ def main(argv=None) -> None:
             plant.step(int(2.0 / plant.dt))
             counted += held
             in_the_bunk = sum(in_bunk(log.position) for log in plant.logs())
-            print(f"load {k}: held {held}, over the bunk {arrived}, counted {counted}, in the bunk {in_the_bunk}",
-                  flush=True)
+            print(f"load {k}: grasped {shift:+.2f} m off its middle, held {held}, over the bunk {arrived}, "
+                  f"counted {counted}, in the bunk {in_the_bunk}", flush=True)
     finally:
         plant.close()
-    print(f"{'pairs' if args.pairs else 'single logs'}, clearance {args.clearance} m, holds {args.holds or 'none'}: "
+    print(f"{'pairs' if args.pairs else 'single logs'}, clearance {args.clearance} m, holds {args.holds or 'none'}, "
+          f"off centre up to {args.off_centre} m: "
           f"{in_the_bunk} of {counted} logs held are in the bunk")
 
 

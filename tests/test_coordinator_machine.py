@@ -94,21 +94,8 @@ class Script:
         motion = self.last_motion()
         if motion.action == "look" and state == "done":
             self.m.on_slew(motion.yaw)
-        out = self.feed(self.m.on_motion_status(status_msg(self.t, motion.request_id,
-                                                           state, reason=reason), self.t))
-        if motion.action == "unload" and state == "done" and self.m.state == "unload":
-            out += self.see_held([(self.m.drop_request[2], 2.5)])   # lowered: the camera sees it in place
-        return out
-
-    def see_held(self, pieces, y=None, z=None):
-        """The crane camera's view of the lowered load: held log pieces (centre x, length) lying
-        along the bunk under the grasp centre."""
-        (_, py, pz), *_ = self.m.drop_request
-        self.t += 1.0
-        msg = T("loader_msgs/msg/LogArray")(header=codec.header(self.t, "base_link"), logs=[
-            dataclasses.replace(log(x, py if y is None else y, pz - 0.2 if z is None else z, i=90 + k), length=length)
-            for k, (x, length) in enumerate(pieces)])
-        return self.feed(self.m.on_logs(msg, self.t))
+        return self.feed(self.m.on_motion_status(status_msg(self.t, motion.request_id,
+                                                            state, reason=reason), self.t))
 
     def in_view(self):
         pts = np.array([[x, y, 0.0] for x, y, *_ in self.yard]).reshape(-1, 3)
@@ -783,84 +770,3 @@ def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
 def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
     s = counted_nothing((-60.0, 10.0, -70.0))   # one stray frame does not decide
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
-
-
-def lowered_over_the_bunk(**settings):
-    """A one-log load lowered over the bunk, waiting to be looked at before the tongs open."""
-    target = at_bearing(0.0)
-    s = Script(yard=[target], **settings)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(target)
-    s.count(1)
-    assert s.m.state == "unload"
-    s.t += 5.0
-    s.feed(s.m.on_motion_status(status_msg(s.t, s.last_motion().request_id, "done"), s.t))
-    assert s.m.state == "unload"
-    return s
-
-
-def test_a_held_log_seen_in_its_place_is_let_go():
-    s = lowered_over_the_bunk()
-    s.see_held([(desc.BUNK.centre[0] + 0.1, 2.6)])
-    assert s.m.state == "release" and s.last_motion().action == "release"
-    assert "centre seen +0.10 m" in s.events()[-1].reason
-
-
-def test_a_held_log_seen_off_its_place_is_moved_there_once_before_the_tongs_open():
-    s = lowered_over_the_bunk()
-    first = s.last_motion()
-    # the tongs hide the middle: two pieces, 0.3 m and 1.5 m long, either side of the grasp centre
-    x = first.point[0]
-    s.see_held([(x - 0.55, 0.3), (x + 1.15, 1.5)])
-    moved = s.last_motion()
-    assert s.m.state == "unload" and moved.action == "unload" and moved.request_id != first.request_id
-    planned = s.m.drop_request[2]
-    assert moved.point[0] == pytest.approx(x - (x + 0.6 - planned))   # they span x-0.7 .. x+1.9
-    assert moved.point[1:] == first.point[1:] and moved.yaw == first.yaw
-    assert "off its place" in s.events("check")[-1].reason
-    s.t += 5.0
-    s.feed(s.m.on_motion_status(status_msg(s.t, moved.request_id, "done"), s.t))
-    assert s.m.state == "unload"                             # moved: looked at again
-    s.see_held([(planned + 0.3, 2.6)])                      # still 0.3 m off: the second and last move
-    again = s.last_motion()
-    assert again.action == "unload" and again.point[0] == pytest.approx(moved.point[0] - 0.3)
-    s.finish_motion()                                        # no third look: the tongs open
-    assert s.m.state == "release" and s.last_motion().action == "release"
-
-
-def test_a_placement_is_kept_inside_the_bed():
-    s = lowered_over_the_bunk()
-    x = s.last_motion().point[0]
-    s.see_held([(x + 2.0, 3.0)])                              # a log held near its end
-    b = desc.BUNK
-    assert s.last_motion().point[0] == pytest.approx(b.centre[0] - (0.5 * b.length - s.m.settings.drop_end_margin_m))
-
-
-def test_no_view_of_the_held_log_opens_the_tongs_as_planned():
-    s = lowered_over_the_bunk()
-    s.see_held([(desc.BUNK.centre[0] + 1.0, 2.5)], y=desc.BUNK.centre[1] + 0.9)   # another log, beside
-    assert s.m.state == "unload"
-    s.advance(s.m.settings.place_check_s + 1.0)
-    assert s.m.state == "release" and s.last_motion().action == "release"
-
-
-def test_a_refused_move_of_the_held_log_opens_the_tongs_where_it_is():
-    s = lowered_over_the_bunk()
-    s.see_held([(desc.BUNK.centre[0] + 0.9, 2.5)])
-    assert s.last_motion().action == "unload"
-    s.finish_motion("refused", "bunk drop point unreachable")
-    assert s.m.state == "release" and s.last_motion().action == "release"
-    assert s.m.inventory.held_pending == 1
-
-
-def test_placement_checks_can_be_turned_off():
-    target = at_bearing(0.0)
-    s = Script(yard=[target], place_corrections=0)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(target)
-    s.count(1)
-    s.t += 5.0
-    s.feed(s.m.on_motion_status(status_msg(s.t, s.last_motion().request_id, "done"), s.t))
-    assert s.m.state == "release"

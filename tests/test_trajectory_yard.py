@@ -111,19 +111,6 @@ def test_unload_lowers_to_the_requested_point_and_a_release_opens_there(planner,
     np.testing.assert_allclose(release[-1].end, planner.home_joints)
 
 
-def test_unload_asked_again_while_lowered_moves_the_load_straight_along_the_bunk(planner):
-    """The coordinator saw the held log off its place: the load goes straight to the new point,
-    still held, without rising over the stakes again."""
-    lowered = planner.plan("unload", lifted(planner), (1.2, -3.8, 1.6), 0.0)[-1].end
-    steps = planner.plan("unload", lowered, (0.4, -3.8, 1.6), 0.0)
-    assert [s.phase for s in steps] == ["lower"] and steps[0].grapple is None
-    np.testing.assert_allclose(planner.centre(steps[0].end), (0.4, -3.8, 1.6), atol=1e-6)
-    assert abs(math.remainder(grapple_yaw(dict(zip(JOINTS, steps[0].end))), math.pi)) < 1e-6
-    tol = planner.settings.straight_line_tolerance_m
-    centres = np.array([planner.centre(q) for q in dense(steps[0].path)])
-    assert np.max(np.abs(centres[:, 1:] - (-3.8, 1.6))) < 2.5 * tol   # along the bunk, level
-
-
 @pytest.mark.parametrize("point, reason", [
     ((2.0, -3.6, 1.5), "outside the bunk's bed"),                  # past its end
     ((0.6, -2.65, 1.5), "outside the bunk's bed"),                 # over a stake

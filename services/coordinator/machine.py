@@ -36,10 +36,6 @@ from .yard_map import REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
 IDLE_STATES = ("idle", "done", "stopped")
-# The held log seen over the bunk: pieces whose axis passes this near the grasp centre, and
-# that reach this near it along the tongs (which hide the log's middle: a 0.76 m jaw), m.
-HELD_LATERAL_M = 0.4
-HELD_REACH_M = 0.6
 MOTION_STATES = ("home", "look", "execute", "verify", "unload", "release")
 
 
@@ -188,9 +184,6 @@ class CycleMachine:
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
-        self.drop_request = None    # (point, yaw, planned centre x of the held log, fill height) of that unload
-        self.placing_from = math.inf        # lowered: perception stamped from then on shows the held log
-        self.placed_again = 0       # placement corrections of this load
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
         self.looks_refused = 0      # look motions refused in a row
@@ -250,11 +243,8 @@ class CycleMachine:
                 self._out.append(self.inventory)
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            drop = self._drop()
-            point, yaw = self._placed(drop)
+            point, yaw = self._placed(self._drop())
             self.dropped_at = (point[0], point[1])
-            self.drop_request = (point, yaw, drop.point[0], drop.fill_height)
-            self.placing_from, self.placed_again = math.inf, 0
             self._out.append(MotionCommand(self._next_id(), "unload", point=point, yaw=yaw))
         elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
@@ -629,60 +619,10 @@ class CycleMachine:
                 self._observe(msg, now)
                 self._emit("transition", "decide", f"{len(msg.logs)} logs seen at slew {self.slew:.2f} rad")
                 self._decide(now)
-        elif self.state == "unload" and stamp_of(msg) >= self.placing_from:
-            self._check_placement(msg, now)
         elif self.state == "verify" and fresh and self.settings.verify_source == "perception":
             remaining = self._logs_left_in_pile(msg)
             self._verified(now, len(self.target.logs) - remaining, "perception")
         return self._flush()
-
-    def _held_log_centre(self, log_array) -> float | None:
-        """Where perception sees the held log's centre along the bunk (x, m), lowered over it: the
-        pieces lying along the tongs with their axis under the grasp centre, above the load (the
-        tongs hide the log's middle, so it is often two pieces), their joint extent's middle;
-        None when none is seen or they do not reach the tongs."""
-        (x, y, z), yaw, _, fill_height = self.drop_request
-        s = self.settings
-        floor = desc.BUNK.bed_height + fill_height + 0.5 * s.bunk_drop_clearance_m
-        u = np.array([math.cos(yaw), math.sin(yaw)])
-        ends = []
-        for log in log_array.logs:
-            p = log.pose.position
-            if not floor < p.z < z + 0.3 or yaw_gap(log.yaw, yaw) > s.load_axis_tolerance_rad:
-                continue
-            d = np.array([p.x - x, p.y - y])
-            if abs(d[0] * u[1] - d[1] * u[0]) > HELD_LATERAL_M:
-                continue
-            along, half = float(d @ u), 0.5 * log.length * math.cos(yaw_gap(log.yaw, yaw))
-            ends += [along - half, along + half]
-        if not ends or min(ends) > HELD_REACH_M or max(ends) < -HELD_REACH_M:
-            return None
-        return x + 0.5 * (min(ends) + max(ends)) * u[0]
-
-    def _check_placement(self, msg, now: float) -> None:
-        """Lowered over the bunk: open the tongs, or first move a log seen off its planned place
-        (its centre farther than place_tolerance_m along the bunk) to where it belongs."""
-        s = self.settings
-        centre = self._held_log_centre(msg)
-        if centre is None:
-            if now - self.placing_from > s.place_check_s:
-                self._go("release", now, "load lowered over the bunk (no view of the held log)")
-            return
-        (x, y, z), yaw, planned, fill_height = self.drop_request
-        off = centre - planned
-        if abs(off) <= s.place_tolerance_m:
-            self._go("release", now, f"load lowered over the bunk (held log's centre seen {off:+.2f} m along it)")
-            return
-        b = desc.BUNK
-        limit = 0.5 * b.length - s.drop_end_margin_m
-        moved = float(np.clip(x - off, b.centre[0] - limit, b.centre[0] + limit))
-        self.placed_again += 1
-        self.placing_from = math.inf
-        self.drop_request = ((moved, y, z), yaw, planned, fill_height)
-        self.dropped_at = (moved, y)
-        self._emit("check", self.state, f"held log's centre seen at x {centre:.2f}, {off:+.2f} m off its place: "
-                                        f"moved from x {x:.2f} to {moved:.2f}")
-        self._out.append(MotionCommand(self._next_id(), "unload", point=(moved, y, z), yaw=yaw))
 
     def _empty_view(self, now: float) -> None:
         self.empty_perceptions += 1
@@ -768,10 +708,7 @@ class CycleMachine:
                     self.load_offset = self._held_offset()
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
-                if self.placed_again < self.settings.place_corrections and self.drop_request is not None:
-                    self.placing_from = now + self.settings.perceive_settle_s   # look at it first
-                else:
-                    self._go("release", now, "load lowered over the bunk")
+                self._go("release", now, "load lowered over the bunk")
             else:
                 self._tally(now)
         return self._flush()
@@ -786,8 +723,6 @@ class CycleMachine:
                 return
             self._emit("skip", "decide", f"look refused: {reason}")
             self._decide(now)
-        elif self.state == "unload" and self.placed_again:
-            self._go("release", now, f"load lowered over the bunk (moving it along refused: {reason})")
         elif self.state == "execute" and self.settings.mode == "load":
             entry = self._target_entry()
             if entry is not None:
@@ -839,8 +774,6 @@ class CycleMachine:
         return self._flush()
 
     def tick(self, now: float) -> list:
-        if self.state == "unload" and now - self.placing_from > self.settings.place_check_s:
-            self._go("release", now, "load lowered over the bunk (no view of the held log)")
         if self.state in WAITING_STATES:
             limit = self.settings.timeouts_s[self.state]
             if now - self.entered > limit:

@@ -92,19 +92,6 @@ class Settings:
     # the bed's ends, m.
     load_axis_tolerance_rad: float = 0.35
     drop_end_margin_m: float = 0.3
-    # Lowered over the bunk, the held log is looked at before the tongs open (perception's logs
-    # over the load, under the grasp centre): a centre seen farther than place_tolerance_m along
-    # the bunk from where the load was planned is moved there first and looked at again, at most
-    # place_corrections times (after the last move the tongs open); with no view of it within
-    # place_check_s the tongs open as planned. A log slides in the tongs on the way: in the
-    # 20-yard run at 63ae095 logs let go with their centre 1.2-1.4 m off the grasp centre, past a
-    # bolster, tipped off the bunk's end. (One move, in yard seed 216, left a log 0.58 m short of
-    # its place, on one bolster: hence a second look.) The wait ends with perception's first view
-    # of the lowered load; place_check_s only bounds it (at 4 s, half the loads in two yards went
-    # unseen on a slow machine, where perception lagged the sim clock by 3-10 s).
-    place_corrections: int = 2
-    place_tolerance_m: float = 0.25
-    place_check_s: float = 10.0
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
@@ -146,9 +133,6 @@ class Settings:
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
-        if self.place_corrections < 0 or self.place_tolerance_m <= 0 or self.place_check_s <= 0:
-            raise ValueError(f"place_corrections must be >= 0, place_tolerance_m and place_check_s > 0, got "
-                             f"{self.place_corrections}, {self.place_tolerance_m}, {self.place_check_s}")
         if self.balance_slide_min_m <= 0 or self.balance_clearance_m < 0:
             raise ValueError(f"balance_slide_min_m must be > 0 and balance_clearance_m >= 0, got "
                              f"{self.balance_slide_min_m}, {self.balance_clearance_m}")

@@ -225,8 +225,7 @@ class MotionPlanner:
         centre stops for the tongs to open (base frame, m) with the tong hinge axis pointing along
         `yaw` (directed, not modulo pi); None or all
         zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
-        load hangs there until a release. Asked again while it hangs inside the bunk, the load
-        moves straight to the new point (a placement corrected from what the camera sees)."""
+        load hangs there until a release."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
@@ -242,12 +241,6 @@ class MotionPlanner:
             # high enough for the load to pass above the stakes and the logs already loaded
             over_z = max(over_z, z + s.drop_approach_m)
         # the hinge axis points along yaw itself: the coordinator places a load held off its centre
-        here = self.centre(current)
-        if not bed_problem(here) and here[2] < over_z:
-            # already lowered into the bunk (the coordinator saw the held log off its place): move
-            # it along the straight line to the new drop point, the load still held
-            drop = self.ik((x, y, z), yaw, current[4], "bunk drop point", directed=True)
-            return [Step("lower", self.timed([current] + self.vertical(current, drop), loaded=True))]
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk", directed=True)
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point", directed=True)
         return [
