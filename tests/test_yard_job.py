@@ -4,6 +4,7 @@ the inventory is checked against the plant's truth, and a log out of reach is re
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -34,10 +35,13 @@ def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
     else:
         assert record["finish_reason"].startswith("yard done, not clear") and "within reach left" in \
             record["finish_reason"], record["finish_reason"]
-    # counted in the loop: the inventory is the sum of the counting service's verdicts, each
-    # verdict is what the grapple truly held at the lift, and the inventory is the bunk's truth
+    # counted in the loop: the inventory is the sum of the counting service's verdicts and the
+    # coordinator's recounts (a log seen fallen off the bunk comes off it), each verdict is what
+    # the grapple truly held at the lift, and the inventory is the bunk's truth
     loads = [v for v in record["verdicts"] if "bunk_truth_after" in v]
-    assert record["inventory_count"] == sum(v["counted"] for v in loads) >= 1, record["verdicts"]
+    events = (tmp_path / "yard" / "events.txt").read_text()
+    recounts = sum(int(n) for n in re.findall(r"recounted ([+-]\d+)", events))
+    assert record["inventory_count"] == sum(v["counted"] for v in loads) + recounts >= 1, (record["verdicts"], events)
     assert all(v["counted"] == v["held_truth"] for v in loads), record["verdicts"]
     assert record["inventory_count"] == record["logs_in_bunk_truth"], record["verdicts"]
     assert record["reachable_logs_truth"] == 2 and record["reachable_in_bunk_truth"] >= 1
