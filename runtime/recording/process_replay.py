@@ -71,7 +71,10 @@ class Case:
     ignore: list[str] = field(default_factory=lambda: ["header.stamp"])
     rtol: float = 1e-6
     atol: float = 1e-9
-    timeout_s: float = 10.0     # the longest wait for one input's outputs (or, paced, for all)
+    # the longest wait for one input's outputs (or, paced, for all): a first frame that loads
+    # networks took over 10 s on a slow host under the full suite, and the next input then
+    # replaced it in the service's latest-only queue (every output one off)
+    timeout_s: float = 40.0
     quiet_s: float = 0.3        # how long to listen for outputs nobody expected
     config: str = ""
     args: list[str] = field(default_factory=list)
