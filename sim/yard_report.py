@@ -223,7 +223,9 @@ def summary_markdown(records: list[dict], totals: dict, meta: dict) -> str:
               "Out of the shut tongs after the lift began, by motion phase: "
               + (", ".join(f"{k} {v}" for k, v in losses["out_of_the_tongs"].items()) or "none")
               + ". Off the bunk (a log that lay in it and left it), by the phase running then: "
-              + (", ".join(f"{k} {v}" for k, v in losses["off_the_bunk"].items()) or "none") + "."]
+              + (", ".join(f"{k} {v}" for k, v in losses["off_the_bunk"].items()) or "none")
+              + ". (A held log set down on the load while the tongs still lower counts under "
+                "unload/lower though it stays in the bunk: the tongs no longer touch it.)"]
     lines += ["", "## Logs left in the yard", ""]
     lines += [f"- seed {r['seed']}: " + "; ".join(
         f"({log['x']:.2f}, {log['y']:.2f}) {log['distance_m']:.1f} m: {log['reason']}"
