@@ -12,6 +12,7 @@ grapple camera and the count; `carry` the transfer and the lowering over the bun
 """
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Iterable
 
@@ -74,18 +75,24 @@ SWING_AT = {"descend": "approach", "open": "release"}   # a motion phase startin
 SWING_WINDOW_S = 1.0
 
 
+def tilt_samples(joints: list, passive=("grapple_pitch", "grapple_roll")) -> list[tuple[float, float]]:
+    """(stamp, tilt from plumb) of the grapple's passive joints, sqrt(pitch^2 + roll^2), in time
+    order (plant truth, sim_truth_joints; rad)."""
+    samples = []
+    for m in joints:
+        names = list(m.name)
+        if all(p in names for p in passive):
+            samples.append((codec.seconds(m.header.stamp),
+                            float(np.hypot(*(m.position[names.index(p)] for p in passive)))))
+    return sorted(samples)
+
+
 def swing_amplitudes(statuses: list, joints: list, passive=("grapple_pitch", "grapple_roll")) -> dict[str, list[float]]:
     """The grapple's swing where it matters: as the descent onto a pile begins (the end of the
     approach) and as the tongs open over the bunk. Swing = the largest tilt of the passive
     grapple joints from plumb, sqrt(pitch^2 + roll^2), over the SWING_WINDOW_S before (plant
     truth, sim_truth_joints; rad)."""
-    samples = []
-    for m in joints:
-        names = list(m.name)
-        if all(p in names for p in passive):
-            tilt = float(np.hypot(*(m.position[names.index(p)] for p in passive)))
-            samples.append((codec.seconds(m.header.stamp), tilt))
-    samples.sort()
+    samples = tilt_samples(joints, passive)
     times = np.array([t for t, _ in samples])
     tilts = np.array([v for _, v in samples])
     out: dict[str, list[float]] = {name: [] for name in SWING_AT.values()}
@@ -106,26 +113,38 @@ def swing_statistics(amplitudes: dict[str, list[float]]) -> dict[str, dict]:
             for where, v in amplitudes.items()}
 
 
+def running_phases(statuses: list) -> list[tuple[float, str, str]]:
+    """(stamp, action, phase) of each motion phase as it began, in time order."""
+    return sorted((codec.seconds(s.header.stamp), s.action, s.phase) for s in statuses if s.state == "running")
+
+
+def phase_at(phases: list[tuple[float, str, str]], t: float) -> tuple[str, str]:
+    """The (action, phase) running at `t` (running_phases); ("", "") before the first."""
+    i = bisect.bisect_right([ts for ts, _, _ in phases], t)
+    return phases[i - 1][1:] if i else ("", "")
+
+
+# Phases of a grasp in which the tongs still close on the pile: a log rolling off is no loss.
+CLOSING_PHASES = ("above_target", "descend", "close", "press", "creep")
+
+
 def load_losses(statuses: list, grapples: list, joints: list = (),
                 passive=("grapple_pitch", "grapple_roll")) -> list[dict]:
-    """Where held logs leave the tongs before they open: every fall of the plant's true held
-    count (sim_truth_grapple) while the tongs are shut, with the motion phase running then
-    (motion_status) and the grapple's swing at that moment (rad). The count falls by design only
-    in an `open` phase, so drops there are not losses."""
-    phases = sorted((codec.seconds(s.header.stamp), s.action, s.phase) for s in statuses
-                    if s.state == "running")
-    tilts = sorted((codec.seconds(m.header.stamp),
-                    float(np.hypot(*(m.position[list(m.name).index(p)] for p in passive))))
-                   for m in joints if all(p in list(m.name) for p in passive))
+    """Where held logs leave the shut tongs: every fall of the plant's true held count
+    (sim_truth_grapple) from the lift on, with the motion action and phase running then
+    (motion_status) and the grapple's swing at that moment (deg). Falls while the tongs still
+    close on the pile, and in an `open` phase, where the count falls by design, are left out."""
+    phases = running_phases(statuses)
+    tilts = tilt_samples(joints, passive)
     losses, held = [], None
     for g in sorted(grapples, key=lambda m: codec.seconds(m.header.stamp)):
         t, count = codec.seconds(g.header.stamp), int(g.log_count)
-        if held is not None and count < held:
-            action, phase = next(((a, ph) for ts, a, ph in reversed(phases) if ts <= t), ("", ""))
-            if phase != "open":
-                swing = max((v for ts, v in tilts if t - SWING_WINDOW_S < ts <= t), default=float("nan"))
-                losses.append({"t": round(t, 2), "action": action, "phase": phase, "held_before": held,
-                               "held_after": count, "swing_deg": round(math.degrees(swing), 1)})
+        action, phase = phase_at(phases, t)
+        if held is not None and count < held and phase != "open" and not (
+                action == "grasp" and phase in CLOSING_PHASES):
+            swing = max((v for ts, v in tilts if t - SWING_WINDOW_S < ts <= t), default=float("nan"))
+            losses.append({"t": round(t, 2), "action": action, "phase": phase, "held_before": held,
+                           "held_after": count, "swing_deg": round(math.degrees(swing), 1)})
         held = count
     return losses
 

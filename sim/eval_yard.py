@@ -34,8 +34,8 @@ from crane import description as desc
 from runtime.client import Listener, sim_time
 from runtime.launcher import Stack
 from schemas import codec, keys
-from sim.cycle_phases import (cycle_phases, load_losses, log_volume_m3, phase_statistics, swing_amplitudes,
-                              swing_statistics)
+from sim.cycle_phases import (cycle_phases, load_losses, log_volume_m3, phase_at, phase_statistics,
+                              running_phases, swing_amplitudes, swing_statistics)
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
 from sim.scenes import Scene, scene_to_json
@@ -159,19 +159,22 @@ def aimed_truth(reason: str, truth) -> dict:
 
 
 def bunk_losses(truths: list, statuses: list) -> list[dict]:
-    """Logs that were in the bunk and left it (truth frames in order): when, in which motion
-    phase, and from where to where (base frame, m)."""
-    phases = sorted((codec.seconds(s.header.stamp), s.action, s.phase) for s in statuses if s.state == "running")
+    """Logs that lay in the bunk and left it (truth frames in order): when, in which motion
+    phase, and from where to where (base frame, m). A log lies in the bunk when its centroid is
+    in it no higher than the stakes' tops: a load carried over them, or lifted out stuck in the
+    tongs, has left it."""
+    top = desc.BUNK.bed_height + desc.BUNK.stake_height
+    phases = running_phases(statuses)
     was: dict[int, tuple] = {}
     out = []
     for truth in sorted(truths, key=lambda m: codec.seconds(m.header.stamp)):
         t = codec.seconds(truth.header.stamp)
         for log in truth.logs:
             p = (log.pose.position.x, log.pose.position.y, log.pose.position.z)
-            if in_bunk(p):
+            if in_bunk(p) and p[2] <= top:
                 was[log.id] = p
             elif log.id in was:
-                action, phase = next(((a, ph) for ts, a, ph in reversed(phases) if ts <= t), ("", ""))
+                action, phase = phase_at(phases, t)
                 out.append({"t": round(t, 2), "log": int(log.id), "action": action, "phase": phase,
                             "from": [round(v, 2) for v in was.pop(log.id)], "to": [round(v, 2) for v in p]})
     return out

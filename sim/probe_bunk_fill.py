@@ -65,6 +65,8 @@ def main(argv=None) -> None:
     ap.add_argument("--holds", type=float, default=0.0, help="mean s of sim time between bridge holds (0: none)")
     ap.add_argument("--off-centre", type=float, default=0.0, help="grasp up to this far off each log's middle, m")
     args = ap.parse_args(argv)
+    if args.off_centre < 0:
+        ap.error(f"--off-centre must not be negative, got {args.off_centre}")
     rng = random.Random(args.seed)
     loads = ground_loads(args.loads, rng, args.pairs)
     holding = hold_schedule(args.holds, random.Random(args.seed + 100))

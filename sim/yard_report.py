@@ -89,14 +89,12 @@ def totals_of(records: list[dict], chaos: bool = False) -> dict:
 
 
 def losses_by_phase(records: list[dict]) -> dict[str, dict[str, int]]:
-    """Where loads were lost (plant truth): logs out of the shut tongs after the lift began, by
-    action/phase (a log rolling off the pile while the tongs close on it is no loss), and logs
-    that left the bunk, by the phase running then."""
+    """Where loads were lost (plant truth, sim.cycle_phases.load_losses and
+    sim.eval_yard.bunk_losses): logs out of the shut tongs, and logs that left the bunk, by the
+    motion action/phase running then."""
     held = Counter(f"{x['action']}/{x['phase']}" for r in records for x in r.get("load_losses", [])
-                   if x["action"] != "grasp" or x["phase"] == "lift"
                    for _ in range(x["held_before"] - x["held_after"]))
-    bunk = Counter(f"{x['action']}/{x['phase']}" for r in records for x in r.get("bunk_losses", [])
-                   if x["action"] != "release" or x["phase"] == "open" or x["from"][2] < 2.0)
+    bunk = Counter(f"{x['action']}/{x['phase']}" for r in records for x in r.get("bunk_losses", []))
     return {"out_of_the_tongs": dict(held.most_common()), "off_the_bunk": dict(bunk.most_common())}
 
 

@@ -78,8 +78,10 @@ def grapple(t, count):
 
 def test_a_load_lost_with_the_tongs_shut_is_found_with_its_phase_and_swing():
     from sim.cycle_phases import load_losses
-    statuses = [status(1.0, "lift"), status(5.0, "transfer"), status(9.0, "open"), status(12.0, "return")]
-    counts = [(0.5, 0), (2.0, 2), (6.0, 2), (6.2, 1), (9.5, 0), (12.5, 0)]
+    statuses = [status(0.2, "close"), status(1.0, "lift"), status(5.0, "transfer"), status(9.0, "open"),
+                status(12.0, "return")]
+    # a pile log rolls off as the tongs close (0.6 s): no loss
+    counts = [(0.4, 1), (0.6, 0), (2.0, 2), (6.0, 2), (6.2, 1), (9.5, 0), (12.5, 0)]
     truth = [joints(5.5, 0.2, 0.0), joints(6.1, 0.1, 0.0)]
     losses = load_losses(statuses, [grapple(t, c) for t, c in counts], truth)
     # one log out in the transfer; the opening lets go of the rest, which is no loss

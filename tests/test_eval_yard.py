@@ -152,7 +152,9 @@ def test_a_log_that_leaves_the_bunk_is_reported_with_the_phase_and_where_it_went
     statuses = [T("loader_msgs/msg/MotionStatus")(header=codec.header(t), request_id=1, action=a, phase=ph,
                                                   state="running", reason="")
                 for t, a, ph in ((1.0, "unload", "lower"), (3.0, "release", "open"))]
-    frames = [truth(2.0, b.centre[0], b.bed_height + 0.1), truth(3.2, b.centre[0] + 1.5, b.bed_height + 0.05),
+    above = b.bed_height + b.stake_height + 0.3     # carried over the stakes: not lying in the bunk
+    frames = [truth(0.5, b.centre[0], above), truth(0.8, b.centre[0] + 1.9, above),
+              truth(2.0, b.centre[0], b.bed_height + 0.1), truth(3.2, b.centre[0] + 1.5, b.bed_height + 0.05),
               truth(3.4, b.centre[0] + 1.9, 0.1), truth(4.0, b.centre[0] + 1.9, 0.1)]
     (lost,) = bunk_losses(frames, statuses)
     assert lost["log"] == 7 and lost["t"] == 3.4 and (lost["action"], lost["phase"]) == ("release", "open")

@@ -111,12 +111,10 @@ def test_progress_is_one_line_per_yard(capsys):
     assert "yard 2/20 seed 101" in out and "9/10" in out and "grasp_missed 2" in out
 
 
-def test_losses_are_summed_by_phase_and_pile_rolls_are_left_out():
-    grasp = {"action": "grasp", "held_before": 2, "held_after": 1}
-    r1 = record(1, load_losses=[{**grasp, "phase": "close"}, {**grasp, "phase": "lift"},
+def test_losses_are_summed_by_phase():
+    r1 = record(1, load_losses=[{"action": "grasp", "phase": "lift", "held_before": 2, "held_after": 1},
                                 {"action": "unload", "phase": "transfer", "held_before": 3, "held_after": 1}],
-                bunk_losses=[{"action": "release", "phase": "open", "from": [1.8, -3.6, 1.1]},
-                             {"action": "release", "phase": "return", "from": [1.8, -3.6, 3.4]}])
+                bunk_losses=[{"action": "release", "phase": "open", "from": [1.8, -3.6, 1.1]}])
     r2 = record(2, bunk_losses=[{"action": "grasp", "phase": "descend", "from": [1.2, -3.0, 1.3]}])
     losses = totals_of([r1, r2, record(3)])["losses"]
     assert losses == {"out_of_the_tongs": {"unload/transfer": 2, "grasp/lift": 1},
