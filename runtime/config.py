@@ -7,6 +7,7 @@ the file it came from.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import tomllib
 import types
@@ -199,3 +200,31 @@ def zenoh_settings(doc: dict[str, Any], source: str, environ: dict[str, str] | N
             else:
                 values[name] = raw
     return build(ZenohSettings, values, f"{source}: [zenoh]")
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dump_toml(doc: dict) -> str:
+    """TOML text of nested tables of scalars and lists (every table becomes a [section])."""
+    lines: list[str] = []
+
+    def table(prefix: str, node: dict) -> None:
+        if prefix:
+            lines.append(f"\n[{prefix}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in node.items() if not isinstance(v, dict))
+        for k, v in node.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{k}" if prefix else k, v)
+
+    table("", doc)
+    return "\n".join(lines).lstrip() + "\n"

@@ -2,43 +2,15 @@
 Zenoh namespace and CAN bus, the verifier its weights allow, and the bunk's truth."""
 from __future__ import annotations
 
-import json
 import signal
 import tomllib
 from pathlib import Path
 
 from canbus.bus import isolated_env
+from runtime.config import dump_toml
 from crane import description as desc
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def dump_toml(doc: dict) -> str:
-    """TOML text of nested tables of scalars and lists (every table becomes a [section])."""
-    lines: list[str] = []
-
-    def table(prefix: str, node: dict) -> None:
-        if prefix:
-            lines.append(f"\n[{prefix}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in node.items() if not isinstance(v, dict))
-        for k, v in node.items():
-            if isinstance(v, dict):
-                table(f"{prefix}.{k}" if prefix else k, v)
-
-    table("", doc)
-    return "\n".join(lines).lstrip() + "\n"
 
 
 def run_config(path: Path, overrides: dict[str, dict], base: Path = ROOT / "config" / "sim.toml") -> Path:

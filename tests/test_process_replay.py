@@ -69,3 +69,25 @@ def test_a_case_whose_last_names_no_output_is_refused(tmp_path):
     assert compare_frames(frames, [{"320": "0000020141", "191": "0103"}], {"320": "ffffffff00"}) == \
         ["can_frames[0].191: 0102 != 0103"]
     assert compare_frames(frames, [{"191": "0102"}], {"320": ""}) == []
+
+
+def test_a_case_changes_settings_of_the_wall_clock_config_and_refuses_a_config_beside_them(tmp_path):
+    import shutil
+    import tomllib
+
+    from runtime.config import ConfigError
+    from runtime.recording.process_replay import _config_file
+    base = 'service = "services.can_bridge"\nrecording = "x.mcap"\ninputs = ["joint_setpoints"]\noutputs = ["crane_faults"]\n'
+    (tmp_path / "case.toml").write_text(base + 'settings = {can_bridge = {heartbeat_timeout_s = 1.0}}\n')
+    path = _config_file(load_case(tmp_path), None)
+    doc = tomllib.loads(path.read_text())
+    shutil.rmtree(path.parent)
+    sim = tomllib.loads((ROOT / "config" / "sim.toml").read_text())
+    assert doc["clock"]["source"] == "wall" and doc["can_bridge"]["heartbeat_timeout_s"] == 1.0
+    assert doc["can_bridge"]["feedback_timeout_s"] == sim["can_bridge"]["feedback_timeout_s"]   # the rest kept
+    (tmp_path / "case.toml").write_text(base + 'config = "c.toml"\nsettings = {can_bridge = {heartbeat_timeout_s = 1.0}}\n')
+    with pytest.raises(ConfigError, match="name a config or change settings, not both"):
+        load_case(tmp_path)
+    (tmp_path / "case.toml").write_text(base + 'settings = {can_bridge = 1.0}\n')
+    with pytest.raises(ConfigError, match="settings"):
+        load_case(tmp_path)

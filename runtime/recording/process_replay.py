@@ -39,6 +39,7 @@ import sys
 import tempfile
 import threading
 import time
+import tomllib
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +78,9 @@ class Case:
     timeout_s: float = 40.0
     quiet_s: float = 0.3        # how long to listen for outputs nobody expected
     config: str = ""
+    # settings changed in the generated wall-clock config (section -> {key: value}), when no
+    # `config` is named: the rest stays config/sim.toml's
+    settings: dict[str, dict[str, Any]] = field(default_factory=dict)
     args: list[str] = field(default_factory=list)
     companions: list[str] = field(default_factory=list)
     last: list[str] = field(default_factory=list)
@@ -107,6 +111,8 @@ def load_case(path: str | os.PathLike) -> Case:
     case = cfg.build(Case, values, str(path))
     for name in case.inputs + case.outputs:
         keys.lookup(name)
+    if case.config and case.settings:
+        raise cfg.ConfigError(f"{path}: name a config or change settings, not both")
     if not set(case.last) <= set(case.outputs):
         raise cfg.ConfigError(f"{path}: last {sorted(set(case.last) - set(case.outputs))} are not outputs")
     return dataclasses.replace(case, directory=path.parent)
@@ -288,9 +294,15 @@ def _config_file(case: Case, override: Path | None) -> Path:
         return override
     if case.config:
         return case.directory / case.config
-    text = (ROOT / "config" / "sim.toml").read_text().replace('source = "sim"', 'source = "wall"')
+    doc = tomllib.loads((ROOT / "config" / "sim.toml").read_text())
+    doc.setdefault("clock", {})["source"] = "wall"
+    for section, values in case.settings.items():
+        node = doc
+        for part in section.split("."):
+            node = node.setdefault(part, {})
+        node.update(values)
     path = Path(tempfile.mkdtemp(prefix="process-replay-")) / WALL_CONFIG
-    path.write_text(text)
+    path.write_text(cfg.dump_toml(doc))
     return path
 
 
