@@ -159,3 +159,10 @@ def test_a_log_that_leaves_the_bunk_is_reported_with_the_phase_and_where_it_went
     (lost,) = bunk_losses(frames, statuses)
     assert lost["log"] == 7 and lost["t"] == 3.4 and (lost["action"], lost["phase"]) == ("release", "open")
     assert lost["to"][2] == 0.1 and lost["from"][0] == round(b.centre[0] + 1.5, 2)
+
+
+def test_the_bunk_fill_probe_refuses_a_negative_off_centre(capsys):
+    from sim.probe_bunk_fill import main
+    with pytest.raises(SystemExit):
+        main(["--off-centre", "-0.5"])
+    assert "--off-centre must not be negative, got -0.5" in capsys.readouterr().err
