@@ -18,6 +18,7 @@ from typing import Iterable
 
 import numpy as np
 
+from crane.kinematics import dh_forward
 from schemas import codec
 
 PHASES = ("perceive", "plan", "approach", "descend", "close", "creep", "lift", "verify", "carry",
@@ -75,23 +76,31 @@ SWING_AT = {"descend": "approach", "open": "release"}   # a motion phase startin
 SWING_WINDOW_S = 1.0
 
 
+def grapple_tilt(joints: dict[str, float]) -> float:
+    """The grapple's tilt from plumb (rad): the angle between frame 7's z axis and the
+    vertical, by forward kinematics of every joint (missing ones 0). Not the passive joints'
+    angles themselves, which are zero with frame 7 square to the telescope: with the boom
+    raised 0.6 rad at home, the grapple hangs plumb at a pitch of 0.6 rad."""
+    z7 = dh_forward(joints)[-1][:3, 2]
+    return float(math.acos(float(np.clip(-z7[2], -1.0, 1.0))))
+
+
 def tilt_samples(joints: list, passive=("grapple_pitch", "grapple_roll")) -> list[tuple[float, float]]:
-    """(stamp, tilt from plumb) of the grapple's passive joints, sqrt(pitch^2 + roll^2), in time
-    order (plant truth, sim_truth_joints; rad)."""
+    """(stamp, grapple_tilt) of the grapple in time order (plant truth,
+    sim_truth_joints with the passive joints; rad)."""
     samples = []
     for m in joints:
         names = list(m.name)
         if all(p in names for p in passive):
             samples.append((codec.seconds(m.header.stamp),
-                            float(np.hypot(*(m.position[names.index(p)] for p in passive)))))
+                            grapple_tilt(dict(zip(names, map(float, m.position))))))
     return sorted(samples)
 
 
 def swing_amplitudes(statuses: list, joints: list, passive=("grapple_pitch", "grapple_roll")) -> dict[str, list[float]]:
     """The grapple's swing where it matters: as the descent onto a pile begins (the end of the
-    approach) and as the tongs open over the bunk. Swing = the largest tilt of the passive
-    grapple joints from plumb, sqrt(pitch^2 + roll^2), over the SWING_WINDOW_S before (plant
-    truth, sim_truth_joints; rad)."""
+    approach) and as the tongs open over the bunk. Swing = the grapple's largest tilt from
+    plumb (grapple_tilt) over the SWING_WINDOW_S before (plant truth, sim_truth_joints; rad)."""
     samples = tilt_samples(joints, passive)
     times = np.array([t for t, _ in samples])
     tilts = np.array([v for _, v in samples])

@@ -68,10 +68,11 @@ def with_flung(plant: Plant, counts: dict[str, int]) -> dict[str, int]:
     return {**counts, "flung": flung} if flung else counts
 
 
-def execute(plant: Plant, planner: MotionPlanner, steps, start, holding=None) -> np.ndarray:
+def execute(plant: Plant, planner: MotionPlanner, steps, start, holding=None, observe=None) -> np.ndarray:
     """Run motion steps on the plant at the control rate, as the trajectory service does; the
     last setpoint. `holding(t)`: whether the CAN bridge holds the crane at plant time t (the
-    valves latch where the crane is, the tongs hold, the executor is told), None: never."""
+    valves latch where the crane is, the tongs hold, the executor is told), None: never.
+    `observe(plant)`: called at every control tick (a probe's recorder), None: nothing."""
     s = planner.settings
     executor = Executor(steps, plant.time, start, s.tracking_tolerance, s.tracking_timeout_s,
                         s.max_advance_s, s.lag_slow, s.lag_stop)
@@ -95,6 +96,8 @@ def execute(plant: Plant, planner: MotionPlanner, steps, start, holding=None) ->
         position = tick.position
         if not held:
             plant.set_joint_targets(dict(zip(JOINTS, map(float, position))))
+        if observe is not None:
+            observe(plant)
         if tick.done or tick.failure:
             break
         plant.step(per_tick)

@@ -212,7 +212,7 @@ def summary_markdown(records: list[dict], totals: dict, meta: dict) -> str:
     for stat in ("mean", "median"):
         lines.append(f"| {stat} | " + " | ".join(_fmt(t["phases"][p][stat]) for p in (*PHASES, "total")) + " |")
     lines += ["", "![phases per cycle](phases.png)", "",
-              "Grapple swing (plant truth: the passive joints' tilt from plumb, largest over the second "
+              "Grapple swing (plant truth: the grapple's tilt from plumb, largest over the second "
               "before): " + "; ".join(f"{where} median {_fmt(v.get('median_deg'), 2)} deg, max "
                                       f"{_fmt(v.get('max_deg'), 2)} deg (n = {v['n']})"
                                       for where, v in t["swing"].items()) + "."]

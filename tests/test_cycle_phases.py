@@ -69,6 +69,15 @@ def test_swing_is_read_before_the_descent_and_the_opening():
     assert stats["release"]["n"] == 1 and stats["release"]["max_deg"] == pytest.approx(2.86, abs=0.01)
 
 
+def test_the_tilt_is_from_plumb_not_from_the_passive_joints_zero():
+    from crane.kinematics import plumb_passive
+    from sim.cycle_phases import grapple_tilt
+    boom = {"slew": 0.3, "main_boom": 1.2, "outer_boom": -0.6, "telescope": 0.5}
+    assert grapple_tilt({**boom, **plumb_passive(boom)}) == pytest.approx(0.0, abs=1e-9)
+    assert grapple_tilt({**boom, "grapple_pitch": 0.6 + 0.1, "grapple_roll": 0.0}) == pytest.approx(0.1, abs=1e-9)
+    assert grapple_tilt({**boom, "grapple_pitch": 0.6, "grapple_roll": -0.2}) == pytest.approx(0.2, abs=1e-9)
+
+
 def grapple(t, count):
     import numpy as np
     return T("loader_msgs/msg/GrappleState")(header=codec.header(t), opening_cm=-70.0, opening_confidence=1.0,

@@ -309,7 +309,7 @@ def test_executor_fails_when_the_crane_does_not_follow(planner):
 def test_executor_neither_runs_ahead_of_a_held_crane_nor_jumps_after_a_stall(planner):
     steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
     ex = Executor(steps, 0.0, planner.home_joints, 0.05, 5.0, max_advance_s=0.06)
-    t, last, path = 0.0, planner.home_joints, steps[0].path
+    t, last = 0.0, planner.home_joints
     for _ in range(100):                   # following: 2 s of the path
         last = ex.tick(t, last).position
         t += 0.02
@@ -320,7 +320,7 @@ def test_executor_neither_runs_ahead_of_a_held_crane_nor_jumps_after_a_stall(pla
         t += 0.02
     t += 1.0                               # a 1 s stall of this process: one small step on
     after = ex.tick(t, before).position
-    step_limit = 0.06 * np.max(path.segments[0].delta) * 10   # far below 1 s of motion
+    step_limit = 2 * 0.06 * np.max(planner.limits.velocity)   # one tick's advance, far below 1 s of motion
     assert 0 < np.max(np.abs(after - before)) < step_limit
     assert not ex.tick(t + 0.02, after).failure
 

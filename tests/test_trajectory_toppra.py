@@ -9,7 +9,7 @@ import pytest
 
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
-from services.trajectory.timing import OptimalPath, TimedPath, time_path, time_path_optimal
+from services.trajectory.timing import OptimalPath, ShapedPath, TimedPath, time_path, time_path_optimal
 
 PLANNER = MotionPlanner(Settings())
 LIMITS = PLANNER.limits
@@ -63,12 +63,17 @@ def _distance_to_segment(q, a, b):
     return float(np.linalg.norm(q - (a + t * (b - a))))
 
 
+def _timing(path):
+    """The parameterisation under a path's anti-sway shaping."""
+    return type(path.path if isinstance(path, ShapedPath) else path)
+
+
 def test_the_planner_uses_it_only_when_told_and_keeps_the_gentle_moves():
     fast = MotionPlanner(Settings(parameterisation="toppra"))
     steps = fast.grasp(fast.home_joints, (4.0, 1.0, 0.3), 0.4)
-    kinds = {s.phase: type(s.path) for s in steps if s.path is not None}
+    kinds = {s.phase: _timing(s.path) for s in steps if s.path is not None}
     assert kinds["creep"] is TimedPath and kinds["lift"] is TimedPath
     assert OptimalPath in kinds.values()
-    assert all(type(s.path) in (TimedPath, type(None)) for s in PLANNER.grasp(PLANNER.home_joints, (4.0, 1.0, 0.3), 0.4))
+    assert all(_timing(s.path) in (TimedPath, type(None)) for s in PLANNER.grasp(PLANNER.home_joints, (4.0, 1.0, 0.3), 0.4))
     with pytest.raises(ValueError, match="parameterisation"):
         Settings(parameterisation="fast")

@@ -20,7 +20,7 @@ from schemas.grapple import CLOSE, HOLD, OPEN
 from .collision import CollisionModel
 from .planner import PlanningError, plan_path
 from .settings import Settings
-from .timing import Limits, TimedPath, TimingError, time_path, time_path_optimal
+from .timing import Limits, Shaper, TimedPath, TimingError, shaped, time_path, time_path_optimal
 
 JOINTS = desc.ACTUATED_JOINTS
 ACTIONS = ("grasp", "unload", "release", "look", "face", "home", "stop")
@@ -86,6 +86,8 @@ class MotionPlanner:
         self.lift_limits = self.scaled_limits(s.lift_limit_scale)
         self.creep_limits = self.scaled_limits(s.lift_limit_scale * s.creep_limit_scale)
         self.home_joints = as_vector(s.home)
+        self.shaper = Shaper.for_pendulum(s.swing_shaper, s.swing_period_s, s.swing_damping)
+        self.loaded_shaper = Shaper.for_pendulum(s.swing_shaper, s.swing_period_loaded_s, s.swing_damping_loaded)
 
     def scaled_limits(self, k: float) -> Limits:
         s = self.settings
@@ -171,7 +173,9 @@ class MotionPlanner:
                              resolution=s.edge_resolution)
         except PlanningError as exc:
             raise RefusedError(f"{what}: {exc}") from None
-        return self.timed(lead + list(rest[1:]), loaded=model is self.loaded)
+        loaded = model is self.loaded
+        path = self.timed(lead + list(rest[1:]), loaded=loaded)
+        return shaped(path, self.loaded_shaper if loaded else self.shaper, model.is_valid)
 
     # --- requests
     def grasp(self, current, point, yaw: float) -> list[Step]:

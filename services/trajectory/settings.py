@@ -102,6 +102,15 @@ class Settings:
     press_wait_s: float = 0.5
     creep_limit_scale: float = 0.15
     open_time_s: float = 2.0
+    # Anti-sway: free-space moves (the approach above a target, the carry to the bunk, returns and
+    # looks) are input-shaped for the grapple's pendulum (timing.Shaper: "zv", "zvd" or "none"),
+    # with its period (s) and damping ratio, empty and holding a log. Measured in the plant with
+    # `python -m sim.probe_swing` (ring-down after each move; see services/trajectory/README.md).
+    swing_shaper: str = "zvd"
+    swing_period_s: float = 1.7
+    swing_damping: float = 0.3
+    swing_period_loaded_s: float = 2.4
+    swing_damping_loaded: float = 0.15
     # Wait at the above-target pose for the grapple's swing to settle, s.
     settle_s: float = 1.0
     # Wait after the lift and again over the bunk, before lowering, for the load to settle in the
@@ -182,6 +191,13 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
+        if self.swing_shaper not in ("none", "zv", "zvd"):
+            raise ValueError(f"swing_shaper must be 'none', 'zv' or 'zvd', got {self.swing_shaper!r}")
+        for period, damping in (("swing_period_s", "swing_damping"),
+                                ("swing_period_loaded_s", "swing_damping_loaded")):
+            if not getattr(self, period) > 0 or not 0 <= getattr(self, damping) < 1:
+                raise ValueError(f"{period} must be positive and {damping} in [0, 1), got "
+                                 f"{getattr(self, period)}, {getattr(self, damping)}")
         if self.drop_approach_m < 0:
             raise ValueError(f"drop_approach_m must not be negative, got {self.drop_approach_m}")
         if not 0 <= self.creep_m <= 0.5:

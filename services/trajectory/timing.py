@@ -11,6 +11,7 @@ by centimetres.) The community ruckig ignores position limits: they are checked 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -185,6 +186,68 @@ def time_path_optimal(waypoints, limits: Limits, is_valid=None, check_dt: float 
         if np.any(q < limits.lower - 1e-6) or np.any(q > limits.upper + 1e-6) or (
                 is_valid is not None and not is_valid(q)):
             return time_path(points, limits)
+    return out
+
+
+@dataclass(frozen=True)
+class Shaper:
+    """An input shaper: the move is replayed as the sum of copies delayed by `delays` (s) and
+    weighted by `weights` (summing to 1). Tuned to the grapple's pendulum, the copies' swings
+    cancel: what the move leaves of it is gone as the last copy ends (Singer and Seering 1990)."""
+    delays: tuple[float, ...]
+    weights: tuple[float, ...]
+
+    @classmethod
+    def for_pendulum(cls, kind: str, period_s: float, damping: float) -> "Shaper | None":
+        """"zv" (two impulses half a damped period apart: at most 10 % of the unshaped residual
+        swing for a period off by up to 6 %) or "zvd" (three over a whole period: up to 20 %),
+        for a pendulum of undamped `period_s` and damping ratio `damping`; None for "none"."""
+        if kind == "none":
+            return None
+        if kind not in ("zv", "zvd"):
+            raise ValueError(f"shaper must be 'none', 'zv' or 'zvd', got {kind!r}")
+        if not (period_s > 0 and 0 <= damping < 1):
+            raise ValueError(f"need period_s > 0 and 0 <= damping < 1, got {period_s}, {damping}")
+        k = math.exp(-damping * math.pi / math.sqrt(1.0 - damping ** 2))
+        half = 0.5 * period_s / math.sqrt(1.0 - damping ** 2)
+        if kind == "zv":
+            return cls((0.0, half), (1.0 / (1.0 + k), k / (1.0 + k)))
+        d = (1.0 + k) ** 2
+        return cls((0.0, half, 2.0 * half), (1.0 / d, 2.0 * k / d, k * k / d))
+
+
+class ShapedPath:
+    """`path` convolved with a Shaper: each sample is the weighted sum of the path's samples at
+    t minus each delay (the start before it begins, the end after it ends). The weights are
+    positive and sum to 1, so every sample is a convex combination of the path's: velocity,
+    acceleration and jerk stay within the path's limits and the position within Table 4.2; only
+    the collision check of the blend is left to the caller (corners are cut)."""
+
+    def __init__(self, path, shaper: Shaper):
+        self.path = path
+        self.shaper = shaper
+        self.waypoints = path.waypoints
+        self.duration = float(path.duration + shaper.delays[-1])
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        parts = [self.path.sample(t - d) for d in self.shaper.delays]
+        return tuple(sum(w * part[i] for w, part in zip(self.shaper.weights, parts)) for i in range(3))
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.path.end
+
+
+def shaped(path, shaper: Shaper | None, is_valid=None, check_dt: float = 0.05):
+    """`path` shaped by `shaper`, when every check_dt of the blend passes `is_valid` (the
+    collision model); else, or without a shaper, the path itself."""
+    if shaper is None or path.duration <= 0:
+        return path
+    out = ShapedPath(path, shaper)
+    if is_valid is not None:
+        for t in np.arange(0.0, out.duration, check_dt):
+            if not is_valid(out.sample(float(t))[0]):
+                return path
     return out
 
 
