@@ -2,7 +2,7 @@
 planner, executor, no stack). It measures the pendulum the trajectory's input shaper is tuned to
 and what the shaper leaves of the swing.
 
-    python -m sim.probe_swing [--loads 4] [--seed 1] [--set trajectory.swing_shaper=\"none\"]
+    python -m sim.probe_swing [--loads 4] [--seed 1] [--set 'trajectory.swing_shaper="zvd"']
 
 Each load is a log on the ground in front of the crane: grasped, turned to face the camera,
 carried over the bunk and lowered (one move each), then released. Before it the empty grapple

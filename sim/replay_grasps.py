@@ -107,18 +107,20 @@ def execute(plant: Plant, planner: MotionPlanner, steps, start, holding=None, ob
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("table44", type=Path, help="a table44.json of sim.eval_loading")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a trajectory setting")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a trajectory, coordinator or plant setting")
     ap.add_argument("--shift-mm", type=float, default=0.0, help="move every grasp this far in base x")
     ap.add_argument("--unload", action="store_true",
                     help="carry each load on into the bunk and count what each phase lost")
     ap.add_argument("--limit", type=int, default=0, help="replay only the first N attempts")
     args = ap.parse_args(argv)
     overrides = parse_overrides(args.set)
-    known = {"trajectory": Settings.__dataclass_fields__, "coordinator": CoordinatorSettings.__dataclass_fields__}
+    known = {"trajectory": Settings.__dataclass_fields__, "coordinator": CoordinatorSettings.__dataclass_fields__,
+             "plant": PlantSettings.__dataclass_fields__}
     unknown = [f"{section}.{key}" for section, values in overrides.items() for key in values
                if key not in known.get(section, ())]
     if unknown:
-        raise SystemExit(f"--set: not trajectory or coordinator settings: {unknown}")
+        raise SystemExit(f"--set: not trajectory, coordinator or plant settings: {unknown}")
     planner = MotionPlanner(Settings(**overrides.get("trajectory", {})))
     coordinator = CoordinatorSettings(**overrides.get("coordinator", {}))
     try:
@@ -127,7 +129,8 @@ def main(argv=None) -> None:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise SystemExit(f"{args.table44}: not a table44.json of sim.eval_loading "
                          f"(attempts with config, attempt, grasp): {exc!r}") from None
-    plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    plant = Plant(PlantSettings(**{"seed": 0, **overrides.get("plant", {})}),
+                  CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
     if args.limit > 0:
         attempts = attempts[:args.limit]
     try:

@@ -10,6 +10,7 @@ from sim.plant.plant import (BUNK_ID, CRANE_ID, GRAPPLE_CLASS, GRAPPLE_CLOSE, GR
                              HELD_LOG_CLASS, Plant)
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import Scene, table43_scene
+from sim.scenes.model import LogSpec
 
 CAMERAS = CameraSettings(width=320, height=180)
 
@@ -48,6 +49,36 @@ def test_friction_grasp_lifts_the_log(single_log_plant):
     view = plant.render_grapple_camera()
     assert (view.segmentation == GRAPPLE_CLASS).sum() > 50
     assert (view.segmentation == HELD_LOG_CLASS).sum() > 50
+
+
+def test_each_log_contact_has_the_pair_friction_of_the_settings():
+    from sim.plant.plant import body_frictions
+    s = PlantSettings(log_friction=0.6, ground_friction=0.7, tong_friction=1.0, bunk_friction=0.5,
+                      rolling_friction=0.024)
+    f = body_frictions(s)
+    assert f["log"] ** 2 == pytest.approx(0.6)                      # wood on wood
+    assert f["log"] * f["ground"] == pytest.approx(0.7)
+    assert f["log"] * f["tong"] == pytest.approx(1.0)
+    assert f["log"] * f["bunk"] == pytest.approx(0.5)
+    assert 2 * f["log_rolling"] * f["log"] == pytest.approx(0.024)  # Bullet: r_a f_b + f_a r_b
+    with pytest.raises(ValueError, match="log_friction"):
+        PlantSettings(log_friction=0.0)
+
+
+@pytest.mark.parametrize("slope, slides", [(0.6, False), (0.8, True)])
+def test_a_log_slides_on_the_ground_past_the_pair_friction(slope, slides):
+    """Gravity tilted along a ground log's axis by `slope` (tan of the angle): with wood on gravel
+    0.7 the log stays at 0.6 and slides at 0.8 (read as body values the pair was 0.42)."""
+    scene = Scene("one", (LogSpec(0, 2.6, 0.2, (4.0, 1.0, 0.1), (0.0, 0.0, 0.0)),))
+    with Plant(PlantSettings(), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0), scene) as plant:
+        start = plant.logs()[0].position
+        p.setGravity(9.81 * slope / math.hypot(1, slope), 0, -9.81 / math.hypot(1, slope),
+                     physicsClientId=plant.client)
+        p.changeDynamics(plant.log_body(0), -1, activationState=p.ACTIVATION_STATE_WAKE_UP,
+                         physicsClientId=plant.client)
+        plant.step(int(2.0 * plant.settings.physics_hz))
+        moved = float(np.linalg.norm(plant.logs()[0].position - start))
+    assert (moved > 0.2) is slides, moved
 
 
 def test_missed_grasp_leaves_the_log_on_the_ground(single_log_plant):

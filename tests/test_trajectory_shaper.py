@@ -70,11 +70,12 @@ def test_a_blend_in_collision_falls_back_to_the_path():
     assert shaped(move, None) is move
 
 
-def test_free_moves_are_shaped_by_default_and_not_with_none():
+def test_free_moves_are_shaped_when_asked_and_not_by_default():
+    shaping = MotionPlanner(Settings(swing_shaper="zvd"))
+    goal = shaping.look_pose(1.0)
+    assert isinstance(shaping.free_path(shaping.home_joints, goal, shaping.free, "look"), ShapedPath)
     default = MotionPlanner(Settings())
-    goal = default.look_pose(1.0)
-    assert isinstance(default.free_path(default.home_joints, goal, default.free, "look"), ShapedPath)
-    assert not isinstance(PLANNER.free_path(PLANNER.home_joints, goal, PLANNER.free, "look"), ShapedPath)
+    assert not isinstance(default.free_path(default.home_joints, goal, default.free, "look"), ShapedPath)
 
 
 @pytest.mark.parametrize("bad", [{"swing_shaper": "smooth"}, {"swing_period_s": 0.0},

@@ -103,10 +103,11 @@ class Settings:
     creep_limit_scale: float = 0.15
     open_time_s: float = 2.0
     # Anti-sway: free-space moves (the approach above a target, the carry to the bunk, returns and
-    # looks) are input-shaped for the grapple's pendulum (timing.Shaper: "zv", "zvd" or "none"),
-    # with its period (s) and damping ratio, empty and holding a log. Measured in the plant with
-    # `python -m sim.probe_swing` (ring-down after each move; see services/trajectory/README.md).
-    swing_shaper: str = "zvd"
+    # looks) input-shaped for the grapple's pendulum (timing.Shaper: "zv", "zvd" or "none"), with
+    # its period (s) and damping ratio, empty and holding a log, measured in the plant with
+    # `python -m sim.probe_swing`. Off: it halves the carry's swing but kept no more logs in the
+    # tongs, for a period more per move (services/trajectory/README.md).
+    swing_shaper: str = "none"
     swing_period_s: float = 1.7
     swing_damping: float = 0.3
     swing_period_loaded_s: float = 2.4

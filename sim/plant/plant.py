@@ -88,6 +88,16 @@ class GrappleTruth:
 _LOG_TO_BODY = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 
+def body_frictions(s: PlantSettings) -> dict[str, float]:
+    """Each body's Bullet friction coefficients from the settings' pair values. Bullet takes a
+    contact's friction as the product of its bodies' (rolling: rolling_a * friction_b +
+    friction_a * rolling_b), so a log gets sqrt(wood on wood) and the others their pair divided
+    by that: every log-body product is the pair's value."""
+    log = math.sqrt(s.log_friction)
+    return {"log": log, "ground": s.ground_friction / log, "tong": s.tong_friction / log,
+            "bunk": s.bunk_friction / log, "log_rolling": s.rolling_friction / (2.0 * log)}
+
+
 class Plant:
     def __init__(self, settings: PlantSettings | None = None,
                  cameras: CameraSettings | None = None, scene: Scene | None = None,
@@ -137,7 +147,8 @@ class Plant:
         self.ground = self._call(p.createMultiBody, 0, ground_shape, ground_visual, [0, 0, -0.05])
         if not self.stereo.ideal:
             self._call(p.changeVisualShape, self.ground, -1, textureUniqueId=gravel)
-        self._call(p.changeDynamics, self.ground, -1, lateralFriction=s.ground_friction)
+        self.frictions = body_frictions(s)
+        self._call(p.changeDynamics, self.ground, -1, lateralFriction=self.frictions["ground"])
         self.crane = self._call(p.loadURDF, str(URDF_PATH), useFixedBase=True,
                                 flags=p.URDF_USE_INERTIA_FROM_FILE)
         self.joint_index: dict[str, int] = {}
@@ -154,7 +165,9 @@ class Plant:
                        jointDamping=desc.PASSIVE_DAMPING)
         for name in ("tong_left_link", "tong_right_link", "rotator_link"):
             self._call(p.changeDynamics, self.crane, self.link_index[name],
-                       lateralFriction=s.tong_friction)
+                       lateralFriction=self.frictions["tong"])
+        self._call(p.changeDynamics, self.crane, self.link_index["bunk_link"],
+                   lateralFriction=self.frictions["bunk"])
         # The tongs are synchronised (one cylinder and a link rod on the C4): equal angles.
         sync = self._call(p.createConstraint, self.crane, self.joint_index["tong_left"],
                           self.crane, self.joint_index["tong_right"], p.JOINT_GEAR, [1, 0, 0],
@@ -179,8 +192,8 @@ class Plant:
         if self._bark is not None:
             self._call(p.changeVisualShape, body, -1, textureUniqueId=self._bark,
                        rgbaColor=[min(1.0, 1.25 * shade)] * 3 + [1.0])
-        self._call(p.changeDynamics, body, -1, lateralFriction=s.log_friction,
-                   rollingFriction=s.rolling_friction, spinningFriction=s.rolling_friction,
+        self._call(p.changeDynamics, body, -1, lateralFriction=self.frictions["log"],
+                   rollingFriction=self.frictions["log_rolling"], spinningFriction=self.frictions["log_rolling"],
                    restitution=0.0, linearDamping=0.04, angularDamping=0.04,
                    # Resting logs sleep (14x faster with 10 logs); a touch wakes them.
                    activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING)

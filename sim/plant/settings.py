@@ -21,13 +21,21 @@ class PlantSettings:
     can_update_hz: float = 240.0      # how often the encoders get the measured joints
     # Logs: dry red pine, 420-500 kg/m^3 (thesis 4.1.3).
     log_density: float = 450.0
-    # Coulomb friction: wood on wood/asphalt about 0.5-0.7; the tong jaws are serrated steel.
-    log_friction: float = 0.6
+    # Coulomb friction of each pair in contact: wood on wood (handbooks give 0.25-0.5 for clean
+    # dry wood), on the gravel, on the tongs' serrated steel jaws (and the head), and on the
+    # bunk's steel. Bullet multiplies the two bodies' coefficients of a contact, so the plant sets
+    # each body's from these pairs (body_frictions); read as the bodies' own values, as until
+    # December 2026, they gave wood on the gravel 0.42, in the tongs 0.6 and on the bunk 0.3.
+    # Wood on wood stays at what it was then: at 0.45 and 0.6 the tongs squeezed Table 4.3's
+    # parallel pair apart (5 and 3 of 15 in-process replays held a log, 14 of 15 at 0.36).
+    log_friction: float = 0.36
     ground_friction: float = 0.7
     tong_friction: float = 1.0
-    # Rolling resistance (m, pybullet rollingFriction): bark and uneven ground stop a log rolling
-    # away; below 0.02 the bottom logs of 3-log piles roll apart under the top log.
-    rolling_friction: float = 0.02
+    bunk_friction: float = 0.5
+    # Rolling resistance (m, Bullet's rollingFriction) of wood on wood; on the gravel it is this
+    # times ground_friction / (2 log_friction): 0.023 (0.014 until the pair rule). (Below 0.024
+    # here the bottom logs of 3-log piles rolled apart under the top log.)
+    rolling_friction: float = 0.024
     solver_iterations: int = 60
     # PD gains of pybullet's position motors (normalised), for the actuated joints.
     position_gain: float = 0.3
@@ -37,7 +45,9 @@ class PlantSettings:
         _positive(self, "physics_hz", "clock_hz", "can_update_hz", "log_density", "position_gain",
                   "velocity_gain")
         _not_negative(self, "speed", "settle_s", "truth_hz", "joints_truth_hz", "log_friction",
-                      "ground_friction", "tong_friction", "rolling_friction")
+                      "ground_friction", "tong_friction", "bunk_friction", "rolling_friction")
+        if not self.log_friction > 0:
+            raise ValueError(f"log_friction must be positive (the other pairs are divided by it), got {self.log_friction}")
         if self.solver_iterations < 1:
             raise ValueError(f"solver_iterations must be at least 1, got {self.solver_iterations}")
 
