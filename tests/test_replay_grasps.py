@@ -34,10 +34,12 @@ def test_an_unloaded_single_log_ends_in_the_bunk():
     assert counts == {"lift": 1, "face": 1, "transfer": 1, "bunk": 1}
 
 
-def test_only_trajectory_settings_can_be_set(tmp_path):
+def test_only_trajectory_coordinator_and_plant_settings_can_be_set(tmp_path):
     (tmp_path / "t.json").write_text('{"attempts": []}')
-    with pytest.raises(SystemExit, match="not trajectory or coordinator settings"):
-        main([str(tmp_path / "t.json"), "--set", "plant.speed=2"])
+    with pytest.raises(SystemExit, match="not trajectory, coordinator or plant settings"):
+        main([str(tmp_path / "t.json"), "--set", "plant.no_such_setting=2"])
+    with pytest.raises(SystemExit, match="not trajectory, coordinator or plant settings"):
+        main([str(tmp_path / "t.json"), "--set", "perception.min_height=0.1"])
 
 
 @pytest.mark.parametrize("text", ['{"rows": []}', '{"attempts": [{"config": 1}]}', "not json"])
