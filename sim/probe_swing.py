@@ -24,6 +24,7 @@ from crane.kinematics import plumb_passive
 from services.coordinator.bunk import next_drop
 from services.trajectory.motions import MotionPlanner, RefusedError
 from services.trajectory.settings import Settings
+from sim.cycle_phases import grapple_tilt
 from sim.deployment import parse_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
@@ -34,12 +35,13 @@ from sim.scenes.model import Scene
 JOINTS = desc.ACTUATED_JOINTS
 
 
-def swing_figures(times, pitch, roll, ended: float) -> dict[str, float]:
-    """Peak tilt during the move (t < ended), tilt at its end, peak tilt after it (deg); the
-    period (s) from the zero crossings after the end of the axis that swings more there, and the
-    damping ratio from the logarithmic decrement of its successive peaks (nan when too few)."""
+def swing_figures(times, tilts, pitch, roll, ended: float) -> dict[str, float]:
+    """Peak tilt (rad, grapple_tilt) during the move (t < ended), at its end and after it (deg);
+    the period (s) from the zero crossings after the end of the axis (pitch from plumb, or roll)
+    that swings more there, and the damping ratio from the logarithmic decrement of its
+    successive peaks (nan when too few)."""
     t, a, b = (np.asarray(v, float) for v in (times, pitch, roll))
-    tilt = np.degrees(np.hypot(a, b))   # small angles: grapple_tilt within 0.1 deg below 15 deg
+    tilt = np.degrees(np.asarray(tilts, float))
     during, after = t < ended, t >= ended
     out = {"peak": float(tilt[during].max()) if during.any() else math.nan,
            "at_end": float(tilt[after][0]) if after.any() else math.nan,
@@ -67,11 +69,12 @@ class Recorder:
     value, roll) at every control tick, and while the crane holds still."""
 
     def __init__(self):
-        self.times, self.pitch, self.roll = [], [], []
+        self.times, self.tilts, self.pitch, self.roll = [], [], [], []
 
     def __call__(self, plant: Plant) -> None:
         q = plant.joint_positions()
         self.times.append(plant.time)
+        self.tilts.append(grapple_tilt(q))
         self.pitch.append(q["grapple_pitch"] - plumb_passive(q)["grapple_pitch"])
         self.roll.append(q["grapple_roll"])
 
@@ -86,7 +89,7 @@ def measured_move(plant: Plant, planner: MotionPlanner, action: str, current, ho
     for _ in range(int(round(hold_s / 0.02))):
         plant.step(max(1, int(round(0.02 / plant.dt))))
         rec(plant)
-    return last, swing_figures(rec.times, rec.pitch, rec.roll, ended)
+    return last, swing_figures(rec.times, rec.tilts, rec.pitch, rec.roll, ended)
 
 
 def main(argv=None) -> None:
