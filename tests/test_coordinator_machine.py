@@ -15,15 +15,16 @@ from services.coordinator.settings import Settings
 T = codec.msgtype
 
 
-def log(x, y, z=0.15, i=0):
+def log(x, y, z=0.15, i=0, pitch=0.0):
     return T("loader_msgs/msg/Log")(
-        id=i, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=0.0, yaw=0.0,
+        id=i, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0, pitch=pitch, yaw=0.0,
         length=2.5, diameter=0.25, confidence=0.9, visible_fraction=1.0)
 
 
 def logs_msg(t, positions):
     return T("loader_msgs/msg/LogArray")(header=codec.header(t, "base_link"),
-                                         logs=[log(*p, i=k) for k, p in enumerate(positions)])
+                                         logs=[log(*p[:3], i=k, pitch=p[3] if len(p) > 3 else 0.0)
+                                               for k, p in enumerate(positions)])
 
 
 def depth_msg(t, request_id):
@@ -717,6 +718,25 @@ def test_a_log_fallen_under_the_bunk_is_reported_left_and_comes_off_the_inventor
     assert left.startswith("under the bunk") and s.m.inventory.logs_loaded == 0
     assert s.m.finish_reason.startswith("yard done, not clear")
     assert [e for e in s.events("check") if "fell from the load of cycle 1 (under the bunk)" in e.reason]
+
+
+def test_a_log_tipped_off_a_load_leaning_on_the_bunk_is_reported_left_and_comes_off_the_inventory():
+    # as the plant leaves a log whose centre of mass went past a bolster: 35 deg, centroid at 0.88 m
+    a = at_bearing(10.0)
+    b = desc.BUNK
+    leaning = (b.bolster_x[0] - 0.3, b.centre[1] - 0.5, 0.88, -0.6)
+    s = Script(yard=[a])
+    s.scan()
+    s.load(a)
+    s.yard = [leaning]
+    s.m.looks = [-1.6]                                 # a view of the bunk
+    while s.m.state == "look":
+        s.look()
+    assert s.m.state == "done"
+    (left,) = s.last_map().left_reasons
+    assert left.startswith("leaning on the bunk") and s.m.inventory.logs_loaded == 0
+    assert s.m.finish_reason.startswith("yard done, not clear")
+    assert [e for e in s.events("check") if "fell from the load of cycle 1 (leaning on the bunk)" in e.reason]
 
 
 def test_looks_refused_again_and_again_end_the_job_instead_of_looping():

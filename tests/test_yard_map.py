@@ -196,3 +196,21 @@ def test_a_loaded_logs_end_past_the_bunk_is_not_mapped_but_a_log_on_the_ground_t
     assert in_bunk(log_at(end, b.centre[1] + 0.55, b.bed_height + 0.1))
     assert not in_bunk(log_at(end, b.centre[1] + 0.55, 0.12))          # on the ground there: mapped
     assert not in_bunk(log_at(b.centre[0], b.centre[1] + 0.5 * b.width + 0.5, b.bed_height + 0.1))   # beside it
+
+
+def test_a_log_leaning_off_the_bunk_is_not_loaded_but_one_tilted_on_top_of_the_load_is():
+    from services.coordinator.yard_map import LEANING_ON_BUNK, fallen_at_bunk, in_bunk
+    b = desc.BUNK
+    T = codec.msgtype
+
+    def log_at(x, y, z, pitch):
+        return T("loader_msgs/msg/Log")(id=0, pose=codec.pose((x, y, z), (0.0, 0.0, 0.0, 1.0)), roll=0.0,
+                                        pitch=pitch, yaw=0.0, length=2.6, diameter=0.25, confidence=0.9,
+                                        visible_fraction=0.8)
+    # what perception reported of logs the plant tipped over a bolster (probe, seed 3)
+    for x, y, z, pitch in ((0.03, -3.08, 0.92, 0.68), (1.0, -3.82, 0.87, -0.59), (-0.69, -4.19, 0.87, -0.65)):
+        leaning = log_at(x, y, z, pitch)
+        assert not in_bunk(leaning) and fallen_at_bunk(leaning) == LEANING_ON_BUNK
+    on_top = log_at(b.centre[0], b.centre[1], b.bed_height + 0.5, 0.5)     # tilted across a high layer
+    level = log_at(b.centre[0] + 1.5, b.centre[1], b.bed_height + 0.1, 0.05)
+    assert in_bunk(on_top) and in_bunk(level) and fallen_at_bunk(on_top) == ""

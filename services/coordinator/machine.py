@@ -31,7 +31,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
+from .yard_map import FALLEN_AT_BUNK, REACH_REASONS, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -395,11 +395,12 @@ class CycleMachine:
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
         mapped elsewhere) that the next view does not find."""
         for e in new_entries:
-            carry = self._fallen_from(e.xy, seen_before, e.left_reason == UNDER_BUNK)
+            at_bunk = e.left_reason in FALLEN_AT_BUNK
+            carry = self._fallen_from(e.xy, seen_before, at_bunk)
             if carry is not None:
                 self.fallen_pending[e.id] = carry
-                if e.left_reason == UNDER_BUNK:    # no log lies there but one that fell from a load
-                    self._fell(e.id, "under the bunk")
+                if at_bunk:    # no log lies there but one that fell from a load
+                    self._fell(e.id, "under the bunk" if "under" in e.left_reason else "leaning on the bunk")
         for eid, carry in list(self.fallen_pending.items()):
             entry = self.map.entries.get(eid)
             if entry is None:
@@ -415,11 +416,11 @@ class CycleMachine:
         self._correct(-1, f"log {eid}{where} fell from the load of cycle {carry.cycle} ({confirmed})")
         self.carries = [c for c in self.carries if c.counted > 0]
 
-    def _fallen_from(self, xy, seen_before, under_bunk: bool = False) -> Carry | None:
+    def _fallen_from(self, xy, seen_before, at_bunk: bool = False) -> Carry | None:
         """The latest load that a new log at `xy` fell from: ground seen empty before that load
         went over it and not since (`seen_before`: YardMap.seen_times before this view), on its
         way from the pile (clear of the pile, whose own logs roll when grasped) to the bunk, or
-        beside the bunk, or under it (`under_bunk`: nothing else puts a log there); None: a log
+        beside the bunk, or under it or leaning on it (`at_bunk`: nothing else puts a log there); None: a log
         found, not lost (ground never seen may hold logs that lay there from the start)."""
         s = self.settings
         xy = np.asarray(xy, float)
@@ -432,7 +433,7 @@ class CycleMachine:
             if (carry.counted - pending <= 0
                     or float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m):
                 continue
-            seen_empty = under_bunk or (math.isfinite(last_seen) and last_seen < carry.tallied_at)
+            seen_empty = at_bunk or (math.isfinite(last_seen) and last_seen < carry.tallied_at)
             if seen_empty and beside_bunk:
                 return carry          # off the bunk
             if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:

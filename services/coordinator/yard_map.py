@@ -50,6 +50,30 @@ REACH_REASONS = ("beyond reach", "out of reach")
 
 
 UNDER_BUNK = "under the bunk, fallen between its bolsters: the tongs cannot get in there"
+LEANING_ON_BUNK = ("leaning on the bunk, fallen off a load with one end on the ground: the tongs cannot "
+                   "close around it beside the bolsters and stakes")
+# Logs there that only a load can have left: each is taken off the inventory when found.
+FALLEN_AT_BUNK = (UNDER_BUNK, LEANING_ON_BUNK)
+
+# A loaded log overhangs the bunk's ends (a 2.8 m log placed 0.3 m from an end of the 2.4 m bed
+# reaches 1.3 m past it): seen there at bed height, its end is in the bunk, not a log beside it
+# (a yard run mapped one such end as a log fallen off the load, took it off the inventory and
+# tried to grasp it).
+BUNK_OVERHANG_M = 1.3
+# Loaded logs lie near level on the layer under them. One whose centre of mass went past a
+# bolster tips over it, one end on the ground: the plant leaves such logs at 33-39 deg with their
+# centroid at 0.84-0.92 m, over the bunk's footprint (yard seeds 204, 205, 213, 216 counted five
+# of them as loaded and ended "area clear").
+LOADED_MAX_PITCH_RAD = 0.35
+
+
+def _over_bunk(log) -> bool:
+    """Over the bunk's footprint (with a margin for the estimate, and the overhang past its ends)
+    and no lower than its bed; below that it lies on the ground, beside the bunk or under it."""
+    p = log.pose.position
+    b = desc.BUNK
+    return (abs(p.x - b.centre[0]) <= 0.5 * b.length + BUNK_OVERHANG_M
+            and abs(p.y - b.centre[1]) <= 0.5 * b.width + 0.2 and p.z >= b.bed_height - 0.3)
 
 
 def under_bunk(log) -> bool:
@@ -59,22 +83,21 @@ def under_bunk(log) -> bool:
     return bool(in_bunk_area(np.array([[p.x, p.y, 0.0]]), 0.0)[0]) and p.z < b.bed_height - 0.3
 
 
-# A loaded log overhangs the bunk's ends (a 2.8 m log placed 0.3 m from an end of the 2.4 m bed
-# reaches 1.3 m past it): seen there at bed height, its end is in the bunk, not a log beside it
-# (a yard run mapped one such end as a log fallen off the load, took it off the inventory and
-# tried to grasp it).
-BUNK_OVERHANG_M = 1.3
+def leaning_on_bunk(log) -> bool:
+    """A log over the bunk tipped steeply with its centroid below the top of the layer it would lie
+    in: fallen off a load, leaning on a bolster (one tilted on top of the load is still loaded)."""
+    return (_over_bunk(log) and abs(log.pitch) > LOADED_MAX_PITCH_RAD
+            and log.pose.position.z < desc.BUNK.bed_height + 0.15)
 
 
 def in_bunk(log) -> bool:
-    """A log loaded in the bunk: over its footprint (with a margin for the estimate, and the
-    overhang past its ends) and no lower than its bed; below that it lies on the ground, beside
-    the bunk or under it."""
-    p = log.pose.position
-    b = desc.BUNK
-    over = (abs(p.x - b.centre[0]) <= 0.5 * b.length + BUNK_OVERHANG_M
-            and abs(p.y - b.centre[1]) <= 0.5 * b.width + 0.2)
-    return over and p.z >= b.bed_height - 0.3
+    """A log loaded in the bunk: over it and not leaning off it (nor under it)."""
+    return _over_bunk(log) and not leaning_on_bunk(log)
+
+
+def fallen_at_bunk(log) -> str:
+    """Why a mapped log at the bunk cannot be loaded from where it lies ("" when it can)."""
+    return UNDER_BUNK if under_bunk(log) else LEANING_ON_BUNK if leaning_on_bunk(log) else ""
 
 
 def reach_problem(point, yaw: float) -> str:
@@ -259,14 +282,14 @@ class YardMap:
                 self._changed(observed[i], before)
             e.log = self._with_id(observed[i], eid)
             e.seen, e.misses = e.seen + 1, 0
-            if under_bunk(e.log):
-                e.left_reason = UNDER_BUNK
+            if fallen_at_bunk(e.log):
+                e.left_reason = fallen_at_bunk(e.log)
             elif not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
                 e.left_reason = reach_problem(e.point, e.log.yaw)
         for i in sorted(unmatched):
             e = self._add(observed[i], before)
-            if under_bunk(e.log):
-                e.left_reason = UNDER_BUNK
+            if fallen_at_bunk(e.log):
+                e.left_reason = fallen_at_bunk(e.log)
             notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
                          + (f", {e.left_reason}" if e.left_reason else ""))
         if live:
