@@ -176,6 +176,11 @@ class Script:
         self.finish_motion()                       # released
 
 
+def counting_checks(script):
+    """The check events about the count (not about where the load was placed)."""
+    return [e for e in script.events("check") if "off its centre" not in e.reason]
+
+
 def at_bearing(deg, r=4.5):
     b = np.radians(deg)
     return (-0.06 + r * np.cos(b), r * np.sin(b))
@@ -391,7 +396,7 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, 
     s.load(pile[0], held=3, classes=classes)
     s.yard = pile[4:]
     s.looks_until("cluster")
-    (check,) = s.events("check")
+    (check,) = counting_checks(s)
     assert ("recounted" in check.reason) == corrected
     assert s.m.inventory.logs_loaded == (4 if corrected else 3)
 
@@ -404,7 +409,7 @@ def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
     s.load(pile[0], held=3, probabilities=[0.0, 0.02, 0.40, 0.55, 0.03])
     s.yard = pile[2:]
     s.looks_until("cluster")
-    (check,) = s.events("check")
+    (check,) = counting_checks(s)
     assert "recounted -1" in check.reason and "2 is the likelier load" in check.reason
     assert s.m.inventory.logs_loaded == 2
 
@@ -635,6 +640,28 @@ def test_a_log_held_off_its_centre_is_placed_by_its_centre():
         assert s.m.load_offset == pytest.approx(-0.6, abs=1e-6)
         assert centre == pytest.approx(desc.BUNK.centre, abs=1e-6)
         assert [e for e in s.events("check") if "off its centre" in e.reason]
+
+
+def test_a_load_of_two_logs_side_by_side_half_a_length_apart_is_centred_between_them():
+    target = at_bearing(0.0)                         # both axes along base x (yaw 0)
+    partner = (target[0] + 1.2, target[1] + 0.25)    # beside it, shifted half its 2.5 m length
+    far = (target[0] - 0.4, target[1] - 1.2)         # another log of the pile, not in the tongs
+    for held, offset in ((1, 0.0), (2, 0.6)):
+        s = Script(yard=[target, partner, far], balance_grasps=False)
+        s.scan()
+        s.aim(target)
+        s.m.on_slew(0.0, np.pi / 2)                  # the tongs' hinge axis along the logs
+        s.finish_motion()
+        s.finish_motion()
+        s.count(held)
+        unload = s.last_motion()
+        assert unload.action == "unload"
+        assert abs(s.m.load_offset) == pytest.approx(offset, abs=1e-6), held
+        # each held log's centre as far inside the bolsters as the other's
+        ends = [np.array(unload.point[:2]) + o * np.array([np.cos(unload.yaw), np.sin(unload.yaw)])
+                for o in s.m.held_offsets[:held]]
+        gaps = [abs(e[0] - desc.BUNK.centre[0]) for e in ends]
+        assert max(gaps) == pytest.approx(offset, abs=1e-6)
 
 
 def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_first():

@@ -180,7 +180,10 @@ class CycleMachine:
         self.paused_state = ""
         self.slew = 0.0             # measured slew (joint_states), for the view a frame was taken from
         self.rotator = 0.0          # measured rotator: which way the tongs' hinge axis points
-        self.load_offset = 0.0      # the held log's centre from the grasp centre along the hinge axis, m
+        # the mapped logs in the tongs: their centres from the grasp centre along the hinge axis, m
+        # (the one aimed at first); the load's, for its place in the bunk, from those held
+        self.held_offsets: list[float] = []
+        self.load_offset = 0.0
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
@@ -510,18 +513,41 @@ class CycleMachine:
         x, y, z = entry.point
         return _moved(grasp, (x, y, z + 0.5 * log.diameter), log.yaw)
 
-    def _held_offset(self) -> float:
-        """How far along the tongs' hinge axis the centre of the log aimed at lies from the grasp
-        centre (its mapped centroid; 0 when the tongs did not close across it)."""
+    def _held_offsets(self) -> list[float]:
+        """Where the centres of the mapped logs that the tongs closed across lie from the grasp
+        centre along the hinge axis, m: the log aimed at first, then the others across the tongs,
+        nearest first. Empty when the tongs did not close across the log aimed at. The second log
+        of a load is often held far off its middle: loads of two lost it over a bolster in the
+        yard (seeds 204, 213, 219: the log aimed at was held within 0.2 m of its middle)."""
         entry = self._target_entry()
         if entry is None:
-            return 0.0
+            return []
+        s = self.settings
         hinge = grapple_yaw({"slew": self.slew, "rotator": self.rotator})
-        if yaw_gap(entry.log.yaw, hinge) > self.settings.load_axis_tolerance_rad:
-            return 0.0
-        along = entry.xy - np.array([self.grasp.position.x, self.grasp.position.y])
-        half = 0.5 * entry.log.length
-        return float(np.clip(along @ np.array([math.cos(hinge), math.sin(hinge)]), -half, half))
+        if yaw_gap(entry.log.yaw, hinge) > s.load_axis_tolerance_rad:
+            return []
+        centre = np.array([self.grasp.position.x, self.grasp.position.y])
+        axis = np.array([math.cos(hinge), math.sin(hinge)])
+        ids = {log.id for log in self.target.logs}
+        rows = []
+        for e in self.map.targets():
+            if e.id not in ids or yaw_gap(e.log.yaw, hinge) > s.load_axis_tolerance_rad:
+                continue
+            d = e.xy - centre
+            along = float(d @ axis)
+            lateral = float(np.linalg.norm(d - along * axis))
+            half = 0.5 * e.log.length
+            if e is entry or (lateral <= s.held_lateral_m and abs(along) <= half
+                              and abs(e.point[2] - entry.point[2]) <= s.held_lateral_m):
+                rows.append((e is not entry, lateral, float(np.clip(along, -half, half))))
+        return [along for *_, along in sorted(rows)]
+
+    def _load_offset(self) -> float:
+        """The load's centre from the grasp centre along the hinge axis: halfway between the
+        extreme centres of the `held` mapped logs nearest the tongs, so that each lies as far
+        inside the bolsters as it can (0 when none is known)."""
+        offsets = self.held_offsets[:max(self.held, 1)]
+        return 0.5 * (min(offsets) + max(offsets)) if offsets else 0.0
 
     def _placed(self, drop) -> tuple[tuple[float, float, float], float]:
         """The drop point and directed hinge yaw that put the held log's centre, not the grasp
@@ -532,11 +558,14 @@ class CycleMachine:
         ways = (wrap_angle(drop.yaw), wrap_angle(drop.yaw + math.pi))
         yaw = min(ways, key=lambda w: abs(rotator_for(bearing, w) - self.rotator))
         limit = 0.5 * b.length - self.settings.drop_end_margin_m
+        self.load_offset = self._load_offset()
         x = drop.point[0] - self.load_offset * math.cos(yaw)
         y = drop.point[1] - self.load_offset * math.sin(yaw)
         x = float(np.clip(x, b.centre[0] - limit, b.centre[0] + limit))
         if abs(self.load_offset) >= 0.05:
-            self._emit("check", self.state, f"log held {self.load_offset:+.2f} m off its centre: dropped at "
+            held = len(self.held_offsets[:max(self.held, 1)])
+            what = "log held" if held <= 1 else f"load of {held} mapped logs held"
+            self._emit("check", self.state, f"{what} {self.load_offset:+.2f} m off its centre: dropped at "
                                             f"x {x:.2f} instead of {drop.point[0]:.2f}")
         return (x, y, drop.point[2]), yaw
 
@@ -706,7 +735,7 @@ class CycleMachine:
                 if self.settings.mode == "pick":
                     self._finish(now, "picked: grasp executed and load lifted")
                 else:
-                    self.load_offset = self._held_offset()
+                    self.held_offsets = self._held_offsets()
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
                 self._go("release", now, "load lowered over the bunk")

@@ -92,6 +92,10 @@ class Settings:
     # the bed's ends, m.
     load_axis_tolerance_rad: float = 0.35
     drop_end_margin_m: float = 0.3
+    # The other mapped logs counted in a load are the ones along the tongs' axis nearest the grasp
+    # centre, within this distance of it across the axis and in height, m; the load is centred
+    # between the extreme ones.
+    held_lateral_m: float = 0.45
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
@@ -130,6 +134,8 @@ class Settings:
         if not 0 < lo < hi or self.sector_deg <= 0 or self.look_step_deg <= 0 or self.camera_range_m <= 0:
             raise ValueError(f"yard_radius_m must be 0 < inner < outer (got {self.yard_radius_m}); "
                              "sector_deg, look_step_deg and camera_range_m positive")
+        if not 0 < self.held_lateral_m <= 1.5:
+            raise ValueError(f"held_lateral_m must be in (0, 1.5] m, got {self.held_lateral_m}")
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
