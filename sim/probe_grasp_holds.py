@@ -2,7 +2,7 @@
 short crane holds like the CAN bridge's (valves latch the measured positions, tongs hold, the
 executor told `holding`), at a random interval. Prints the logs held after the lift.
 
-    python -m sim.probe_grasp_holds [--every 0 10 3]
+    python -m sim.probe_grasp_holds [--every 0 10 3] [--diameters 0.1 0.12] [--set plant.KEY=VALUE]
 
 It showed why yard grasps missed far more often than in-process replays: with a hold every ~10 s
 of sim time (what the stack's bridge did at feedback_timeout_s 0.1), 8 of 12 held; without, 12 of 12.
@@ -18,6 +18,7 @@ import numpy as np
 from crane import description as desc
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
+from sim.deployment import parse_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.replay_grasps import execute
@@ -47,8 +48,15 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--every", type=float, nargs="+", default=[0.0, 10.0], help="mean s of sim time between holds (0: none)")
     ap.add_argument("--diameters", type=float, nargs="+", default=[0.12, 0.17, 0.25])
+    ap.add_argument("--set", action="append", default=[], metavar="plant.KEY=VALUE", help="a plant setting")
     args = ap.parse_args(argv)
-    plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    overrides = parse_overrides(args.set)
+    unknown = [f"{section}.{key}" for section, values in overrides.items() for key in values
+               if section != "plant" or key not in PlantSettings.__dataclass_fields__]
+    if unknown:
+        ap.error(f"--set: not plant settings: {unknown}")
+    plant = Plant(PlantSettings(**{"seed": 0, **overrides.get("plant", {})}),
+                  CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
     planner = MotionPlanner(Settings())
     try:
         for every in args.every:

@@ -61,8 +61,38 @@ def test_each_log_contact_has_the_pair_friction_of_the_settings():
     assert f["log"] * f["tong"] == pytest.approx(1.0)
     assert f["log"] * f["bunk"] == pytest.approx(0.5)
     assert 2 * f["log_rolling"] * f["log"] == pytest.approx(0.024)  # Bullet: r_a f_b + f_a r_b
+    assert f["tong"] * f["ground_for_tongs"] == pytest.approx(1.0 * 0.7 / 0.6)   # by the product rule
+    steel_on_gravel = body_frictions(PlantSettings(tong_ground_friction=0.7))
+    assert steel_on_gravel["tong"] * steel_on_gravel["ground_for_tongs"] == pytest.approx(0.7)
+    with pytest.raises(ValueError, match="tong_ground_friction"):
+        PlantSettings(tong_ground_friction=0.0)
     with pytest.raises(ValueError, match="log_friction"):
         PlantSettings(log_friction=0.0)
+
+
+def test_the_tongs_touch_the_ground_twin_and_the_logs_the_ground(single_log_plant):
+    """Tongs pressed down beside a ground log: their contacts with the ground are with its twin
+    (steel on gravel), the log's with the ground itself, and neither with the other."""
+    plant = single_log_plant
+    plant.reset(table43_scene(1, 0, 0))
+    log = plant.logs()[0]
+    side = np.array([-math.sin(log.rpy[2]), math.cos(log.rpy[2]), 0.0])
+    point = log.position + 0.6 * side
+    point[2] = 0.0                                 # the open tongs' tips below the ground
+    above = solve_grasp_ik(np.add(point, (0, 0, 1.2)), log.rpy[2])
+    plant.set_grapple(GRAPPLE_OPEN)
+    plant.move_joints(above.actuated(), 4.0, 1.0)
+    plant.move_joints(solve_grasp_ik(point, log.rpy[2], plant.joint_positions()["rotator"]).actuated(), 2.5, 0.5)
+
+    def contacts(a, b):
+        return len(p.getContactPoints(a, b, physicsClientId=plant.client))
+    body = plant.log_body(log.id)
+    assert contacts(plant.crane, plant.ground_for_crane) > 0
+    assert contacts(plant.crane, plant.ground) == 0
+    assert contacts(body, plant.ground) > 0 and contacts(body, plant.ground_for_crane) == 0
+    # the twin is not seen: the cameras see the ground (and its texture)
+    _, _, objects, _ = plant._render(plant.true_camera_pose(), plant.crane_intrinsics())
+    assert (objects == plant.ground).any() and not (objects == plant.ground_for_crane).any()
 
 
 @pytest.mark.parametrize("slope, slides", [(0.6, False), (0.8, True)])

@@ -92,10 +92,15 @@ def body_frictions(s: PlantSettings) -> dict[str, float]:
     """Each body's Bullet friction coefficients from the settings' pair values. Bullet takes a
     contact's friction as the product of its bodies' (rolling: rolling_a * friction_b +
     friction_a * rolling_b), so a log gets sqrt(wood on wood) and the others their pair divided
-    by that: every log-body product is the pair's value."""
+    by that: every log-body product is the pair's value. The tongs' steel on the gravel is a
+    pair of its own ("ground_for_tongs": the ground twin the crane touches)."""
     log = math.sqrt(s.log_friction)
-    return {"log": log, "ground": s.ground_friction / log, "tong": s.tong_friction / log,
-            "bunk": s.bunk_friction / log, "log_rolling": s.rolling_friction / (2.0 * log)}
+    tong = s.tong_friction / log
+    tong_ground = (s.tong_friction * s.ground_friction / s.log_friction if s.tong_ground_friction is None
+                   else s.tong_ground_friction)
+    return {"log": log, "ground": s.ground_friction / log, "tong": tong,
+            "bunk": s.bunk_friction / log, "log_rolling": s.rolling_friction / (2.0 * log),
+            "ground_for_tongs": tong_ground / tong}
 
 
 class Plant:
@@ -151,12 +156,21 @@ class Plant:
         self._call(p.changeDynamics, self.ground, -1, lateralFriction=self.frictions["ground"])
         self.crane = self._call(p.loadURDF, str(URDF_PATH), useFixedBase=True,
                                 flags=p.URDF_USE_INERTIA_FROM_FILE)
+        # By the product rule the tongs' steel on the gravel is tong x ground / wood on wood (1.94).
+        # To set that pair on its own the crane touches an invisible twin of the ground, which
+        # touches nothing else (the logs are kept off it in _add_log).
+        unseen = self._call(p.createVisualShape, p.GEOM_BOX, halfExtents=half, rgbaColor=[0, 0, 0, 0])
+        self.ground_for_crane = self._call(p.createMultiBody, 0, ground_shape, unseen, [0, 0, -0.05])
+        self._call(p.changeDynamics, self.ground_for_crane, -1,
+                   lateralFriction=self.frictions["ground_for_tongs"])
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {}
         for i in range(self._call(p.getNumJoints, self.crane)):
             info = self._call(p.getJointInfo, self.crane, i)
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
+        for link in [-1, *self.link_index.values()]:
+            self._call(p.setCollisionFilterPair, self.ground, self.crane, -1, link, 0)
         for name in desc.PASSIVE_JOINTS:
             # Free: no motor; viscous damping so a swing settles.
             self._call(p.setJointMotorControl2, self.crane, self.joint_index[name],
@@ -192,6 +206,7 @@ class Plant:
         if self._bark is not None:
             self._call(p.changeVisualShape, body, -1, textureUniqueId=self._bark,
                        rgbaColor=[min(1.0, 1.25 * shade)] * 3 + [1.0])
+        self._call(p.setCollisionFilterPair, self.ground_for_crane, body, -1, -1, 0)
         self._call(p.changeDynamics, body, -1, lateralFriction=self.frictions["log"],
                    rollingFriction=self.frictions["log_rolling"], spinningFriction=self.frictions["log_rolling"],
                    restitution=0.0, linearDamping=0.04, angularDamping=0.04,

@@ -32,6 +32,11 @@ class PlantSettings:
     ground_friction: float = 0.7
     tong_friction: float = 1.0
     bunk_friction: float = 0.5
+    # Steel on gravel, the tongs' tips on the ground. None: what the product rule gives, tong x
+    # ground / wood on wood (1.94), as in every benchmark so far. 0.7 (what it was while the grasp
+    # motions were tuned, before the pair values) held the same 58 of 60 Table 4.4 replays and put
+    # 81 of 86 logs in the bunk (82 at 1.94): not yet run in the yard.
+    tong_ground_friction: float | None = None
     # Rolling resistance (m, Bullet's rollingFriction) of wood on wood; on the gravel it is this
     # times ground_friction / (2 log_friction): 0.023 (0.014 until the pair rule). (Below 0.024
     # here the bottom logs of 3-log piles rolled apart under the top log.)
@@ -46,6 +51,8 @@ class PlantSettings:
                   "velocity_gain")
         _not_negative(self, "speed", "settle_s", "truth_hz", "joints_truth_hz", "log_friction",
                       "ground_friction", "tong_friction", "bunk_friction", "rolling_friction")
+        if self.tong_ground_friction is not None and not self.tong_ground_friction > 0:
+            raise ValueError(f"tong_ground_friction must be positive (or None), got {self.tong_ground_friction}")
         if not self.log_friction > 0:
             raise ValueError(f"log_friction must be positive (the other pairs are divided by it), got {self.log_friction}")
         if self.solver_iterations < 1:
