@@ -730,40 +730,25 @@ def test_a_log_off_the_bunk_end_fell_only_where_the_ground_was_seen_empty_before
         assert len(s.m.fallen_pending) == pending, forget
 
 
-def test_a_log_fallen_under_the_bunk_is_reported_left_and_comes_off_the_inventory():
+# under its bed; and leaning on a bolster, as the plant leaves a log whose centre of mass went past
+# one (35 deg, centroid at 0.88 m)
+@pytest.mark.parametrize("where, fallen", [
+    ((desc.BUNK.centre[0] + 0.3, desc.BUNK.centre[1] + 0.2, 0.1), "under the bunk"),
+    ((desc.BUNK.bolster_x[0] - 0.3, desc.BUNK.centre[1] - 0.5, 0.88, -0.6), "leaning on the bunk")])
+def test_a_log_fallen_at_the_bunk_is_reported_left_and_comes_off_the_inventory(where, fallen):
     a = at_bearing(10.0)
-    under = (desc.BUNK.centre[0] + 0.3, desc.BUNK.centre[1] + 0.2, 0.1)
     s = Script(yard=[a])
     s.scan()
     s.load(a)
-    s.yard = [under]
+    s.yard = [where]
     s.m.looks = [-1.6]                                 # a view of the bunk
     while s.m.state == "look":
         s.look()
     assert s.m.state == "done"
     (left,) = s.last_map().left_reasons
-    assert left.startswith("under the bunk") and s.m.inventory.logs_loaded == 0
+    assert left.startswith(fallen) and s.m.inventory.logs_loaded == 0
     assert s.m.finish_reason.startswith("yard done, not clear")
-    assert [e for e in s.events("check") if "fell from the load of cycle 1 (under the bunk)" in e.reason]
-
-
-def test_a_log_tipped_off_a_load_leaning_on_the_bunk_is_reported_left_and_comes_off_the_inventory():
-    # as the plant leaves a log whose centre of mass went past a bolster: 35 deg, centroid at 0.88 m
-    a = at_bearing(10.0)
-    b = desc.BUNK
-    leaning = (b.bolster_x[0] - 0.3, b.centre[1] - 0.5, 0.88, -0.6)
-    s = Script(yard=[a])
-    s.scan()
-    s.load(a)
-    s.yard = [leaning]
-    s.m.looks = [-1.6]                                 # a view of the bunk
-    while s.m.state == "look":
-        s.look()
-    assert s.m.state == "done"
-    (left,) = s.last_map().left_reasons
-    assert left.startswith("leaning on the bunk") and s.m.inventory.logs_loaded == 0
-    assert s.m.finish_reason.startswith("yard done, not clear")
-    assert [e for e in s.events("check") if "fell from the load of cycle 1 (leaning on the bunk)" in e.reason]
+    assert [e for e in s.events("check") if f"fell from the load of cycle 1 ({fallen})" in e.reason]
 
 
 def test_looks_refused_again_and_again_end_the_job_instead_of_looping():
