@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from schemas import codec
 from crane import description as desc
 from services.coordinator.machine import (CycleMachine, Event, Inventory, MapUpdate, MotionCommand,
                                           RenderCommand, fused_count)
+from services.coordinator import state_file
 from services.coordinator.settings import Settings
 
 T = codec.msgtype
@@ -681,6 +683,23 @@ def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_firs
     s.finish_motion()
     assert s.m.inventory.logs_loaded == 2 and s.m.inventory.held_pending == 0
     assert s.m.state == "look"                            # then the scan
+
+
+def test_a_target_missed_twice_across_a_restart_is_not_tried_a_third_time():
+    target = at_bearing(0.0)
+    s = Script(yard=[target], max_failed_cycles=5)
+    s.scan()
+    for restart in (False, True):
+        if restart:                                   # killed: a new machine from the state file
+            kept = state_file.parse_inventory(json.dumps(dataclasses.asdict(s.m.inventory)).encode())
+            s.m, s.out = CycleMachine(s.m.settings, kept), []
+            s.feed(s.m.start(s.t))
+            s.looks_until("cluster")
+        s.cluster()
+        s.lift_and_face(target)
+        s.miss()
+        s.looks_until("cluster" if not restart else "done")
+    assert "missed 2 times" in s.m.finish_reason
 
 
 def test_a_coordinator_restarted_during_a_grasp_opens_the_tongs_before_scanning():

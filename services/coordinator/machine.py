@@ -100,6 +100,9 @@ class Inventory:
     # them), and whether a grasp was under way (the tongs may hold an uncounted log).
     held_pending: int = 0
     grasping: bool = False
+    # Where grasps failed, (failure, x, y) base frame m: kept so that a restarted coordinator does
+    # not try a target again and again (the chaos run's seed 202 tried one 4 times over restarts).
+    failed_grasps: list[tuple[int, float, float]] = field(default_factory=list)
 
 
 def stamp_of(msg) -> float:
@@ -191,7 +194,7 @@ class CycleMachine:
         self.look_slew = 0.0
         self.looks_refused = 0      # look motions refused in a row
         self.revisit: tuple[float, float] | None = None   # xy of a grasp whose sector must be seen again
-        self.failed_spots: list[tuple[int, float, float]] = []  # (failure, x, y): where grasps failed
+        self.failed_spots = self.inventory.failed_grasps   # (failure, x, y): where grasps failed
         self.failed_targets: dict[int, int] = {}     # failed grasps per mapped log aimed at
         self.swept = False                  # the last sweep before "area clear" is done
         self.map_stamp = -math.inf
@@ -310,7 +313,8 @@ class CycleMachine:
         attempt = len({k for k, _, _ in self.failed_spots})
         for g in (self.grasp, self.asked):
             if g is not None:
-                self.failed_spots.append((attempt, g.position.x, g.position.y))
+                self.failed_spots.append((attempt, float(g.position.x), float(g.position.y)))
+        self._out.append(self.inventory)   # saved: a restart keeps them
         entry = self._target_entry()
         if entry is not None:
             self.failed_targets[entry.id] = self.failed_targets.get(entry.id, 0) + 1
@@ -591,7 +595,7 @@ class CycleMachine:
             self.finish_reason = ""
             if self.settings.mode == "pick":
                 self.map.clear()   # each pick is a fresh scene
-                self.failed_spots = []
+                self.failed_spots.clear()
                 self._go("home", now, "start")
             else:
                 self.looks = self.map.scan_plan(self.slew)
