@@ -50,6 +50,12 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     return overrides
 
 
+def unknown_overrides(overrides: dict[str, dict], known: dict[str, type]) -> list[str]:
+    """The `section.key` names of `overrides` that are no field of `known[section]` (a dataclass)."""
+    return [f"{section}.{key}" for section, values in overrides.items() for key in values
+            if section not in known or key not in known[section].__dataclass_fields__]
+
+
 def merge(*tables: dict[str, dict]) -> dict[str, dict]:
     out: dict[str, dict] = {}
     for table in tables:

@@ -18,7 +18,7 @@ import numpy as np
 from crane import description as desc
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
-from sim.deployment import parse_overrides
+from sim.deployment import parse_overrides, unknown_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.replay_grasps import execute
@@ -51,8 +51,7 @@ def main(argv=None) -> None:
     ap.add_argument("--set", action="append", default=[], metavar="plant.KEY=VALUE", help="a plant setting")
     args = ap.parse_args(argv)
     overrides = parse_overrides(args.set)
-    unknown = [f"{section}.{key}" for section, values in overrides.items() for key in values
-               if section != "plant" or key not in PlantSettings.__dataclass_fields__]
+    unknown = unknown_overrides(overrides, {"plant": PlantSettings})
     if unknown:
         ap.error(f"--set: not plant settings: {unknown}")
     plant = Plant(PlantSettings(**{"seed": 0, **overrides.get("plant", {})}),

@@ -22,7 +22,7 @@ from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
 from services.coordinator.bunk import next_drop
 from services.coordinator.settings import Settings as CoordinatorSettings
-from sim.deployment import in_bunk, parse_overrides
+from sim.deployment import in_bunk, parse_overrides, unknown_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
@@ -115,10 +115,8 @@ def main(argv=None) -> None:
     ap.add_argument("--limit", type=int, default=0, help="replay only the first N attempts")
     args = ap.parse_args(argv)
     overrides = parse_overrides(args.set)
-    known = {"trajectory": Settings.__dataclass_fields__, "coordinator": CoordinatorSettings.__dataclass_fields__,
-             "plant": PlantSettings.__dataclass_fields__}
-    unknown = [f"{section}.{key}" for section, values in overrides.items() for key in values
-               if key not in known.get(section, ())]
+    unknown = unknown_overrides(overrides, {"trajectory": Settings, "coordinator": CoordinatorSettings,
+                                            "plant": PlantSettings})
     if unknown:
         raise SystemExit(f"--set: not trajectory, coordinator or plant settings: {unknown}")
     planner = MotionPlanner(Settings(**overrides.get("trajectory", {})))

@@ -562,6 +562,8 @@ def test_settings_are_checked():
         Settings(load_axis_tolerance_rad=2.0)
     with pytest.raises(ValueError, match="drop_end_margin_m"):
         Settings(drop_end_margin_m=1.5)
+    with pytest.raises(ValueError, match="held_lateral_m"):
+        Settings(held_lateral_m=0.0)
     with pytest.raises(ValueError, match="fallen_corridor_m"):
         Settings(fallen_corridor_m=-1.0)
     with pytest.raises(ValueError, match="held_open_min_cm"):

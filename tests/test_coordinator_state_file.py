@@ -61,6 +61,8 @@ def test_a_saved_inventory_loads_back_and_no_file_is_no_problem(tmp_path):
     (json.dumps({**GOOD, "logs_loaded": -1}).encode(), "cannot be negative"),
     (json.dumps({**GOOD, "cycle_times": 3.0}).encode(), "cycle_times: expected a list"),
     (json.dumps({**GOOD, "cycle_times": [1.0, "x"]}).encode(), "cycle_times[1]: expected a number"),
+    (json.dumps({**GOOD, "failed_grasps": [[0, 4.2]]}).encode(), "failed_grasps[0]: expected 3 values, got 2"),
+    (json.dumps({**GOOD, "failed_grasps": [[0, "x", 1.0]]}).encode(), "failed_grasps[0][1]: expected a number"),
 ])
 def test_a_bad_file_is_refused_with_the_reason_and_kept_aside(tmp_path, content, fragment):
     path = tmp_path / "inventory.json"

@@ -407,7 +407,7 @@ class CycleMachine:
             if carry is not None:
                 self.fallen_pending[e.id] = carry
                 if at_bunk:    # no log lies there but one that fell from a load
-                    self._fell(e.id, "under the bunk" if "under" in e.left_reason else "leaning on the bunk")
+                    self._fell(e.id, FALLEN_AT_BUNK[e.left_reason])
         for eid, carry in list(self.fallen_pending.items()):
             entry = self.map.entries.get(eid)
             if entry is None:

@@ -99,7 +99,11 @@ def _check(hint: Any, value: Any, where: str) -> Any:
     if origin in (list, tuple):
         if not isinstance(value, list):
             raise StateFileError(f"{where}: expected a list, got {_kind(value)}")
-        item = args[0] if args and (origin is list or args[-1] is Ellipsis) else Any
+        if origin is tuple and args and args[-1] is not Ellipsis:   # fixed length, a type each
+            if len(value) != len(args):
+                raise StateFileError(f"{where}: expected {len(args)} values, got {len(value)}")
+            return tuple(_check(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        item = args[0] if args else Any
         items = [_check(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if origin is dict:

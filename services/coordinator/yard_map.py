@@ -52,8 +52,9 @@ REACH_REASONS = ("beyond reach", "out of reach")
 UNDER_BUNK = "under the bunk, fallen between its bolsters: the tongs cannot get in there"
 LEANING_ON_BUNK = ("leaning on the bunk, fallen off a load with one end on the ground: the tongs cannot "
                    "close around it beside the bolsters and stakes")
-# Logs there that only a load can have left: each is taken off the inventory when found.
-FALLEN_AT_BUNK = (UNDER_BUNK, LEANING_ON_BUNK)
+# Logs there that only a load can have left, each taken off the inventory when found: the reason
+# it is left, and how the inventory's correction says where it lay.
+FALLEN_AT_BUNK = {UNDER_BUNK: "under the bunk", LEANING_ON_BUNK: "leaning on the bunk"}
 
 # A loaded log overhangs the bunk's ends (a 2.8 m log placed 0.3 m from an end of the 2.4 m bed
 # reaches 1.3 m past it): seen there at bed height, its end is in the bunk, not a log beside it
@@ -282,14 +283,14 @@ class YardMap:
                 self._changed(observed[i], before)
             e.log = self._with_id(observed[i], eid)
             e.seen, e.misses = e.seen + 1, 0
-            if fallen_at_bunk(e.log):
-                e.left_reason = fallen_at_bunk(e.log)
+            if fallen := fallen_at_bunk(e.log):
+                e.left_reason = fallen
             elif not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
                 e.left_reason = reach_problem(e.point, e.log.yaw)
         for i in sorted(unmatched):
             e = self._add(observed[i], before)
-            if fallen_at_bunk(e.log):
-                e.left_reason = fallen_at_bunk(e.log)
+            if fallen := fallen_at_bunk(e.log):
+                e.left_reason = fallen
             notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
                          + (f", {e.left_reason}" if e.left_reason else ""))
         if live:
