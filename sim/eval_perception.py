@@ -35,13 +35,14 @@ from services.perception.crane_body import CraneBody
 from services.perception.pipeline import make_mask_source, perceive
 from services.perception.settings import Settings
 from sim.plant.plant import Plant
-from cameras.stereo import PRESETS
+from cameras.stereo import PRESETS, StereoModel
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
 
 FLOORS = {"recall": 0.95, "centroid_m": 0.05, "yaw_deg": 3.0, "length_m": 0.10, "diameter_m": 0.02}
 HALF_VISIBLE = 0.5
 ROOT = Path(__file__).resolve().parent.parent
+SHIPPED_SEGMENTER = ROOT / "models" / "segmentation" / "weights" / "logseg.onnx"
 
 
 def rgbd_message(frame, t: float):
@@ -232,7 +233,10 @@ def plot(path: Path, rows) -> None:
 
 def run(args, preset: str, scale: float) -> tuple[list, dict, list]:
     """Every configuration's placements under one camera model: rows, summary, per config."""
-    settings = Settings(mask_source=args.mask_source, onnx_model=args.onnx_model)
+    # perception is told the camera's nominal noise (its datasheet), not this run's scale
+    nominal = StereoModel.preset(preset).disparity_sigma_px if preset != "ideal" else 0.0
+    settings = Settings(mask_source=args.mask_source, onnx_model=args.onnx_model or str(SHIPPED_SEGMENTER),
+                        disparity_sigma_px=nominal)
     source = make_mask_source(settings)
     cameras = CameraSettings(width=args.width, height=args.height, preset=preset, noise_scale=scale)
     plant = Plant(PlantSettings(seed=args.seed), cameras)
@@ -257,24 +261,25 @@ def run(args, preset: str, scale: float) -> tuple[list, dict, list]:
     return rows, summarise(rows, false_positives, times), per_config
 
 
-def write_sensitivity(out_dir: Path, summaries: dict[float, dict], args) -> None:
+def write_sensitivity(out_dir: Path, summaries: dict[float, dict], args, suffix: str = "") -> None:
     """Recall and median errors against the zed2i noise scale: a table and a plot."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "sensitivity.json").write_text(json.dumps({str(k): v for k, v in summaries.items()}, indent=1))
+    (out_dir / f"sensitivity{suffix}.json").write_text(json.dumps({str(k): v for k, v in summaries.items()}, indent=1))
     median = lambda s, key: s[key].get("median", float("nan"))
     lines = ["# Perception against stereo noise (issue 15)", "",
              f"`python -m sim.eval_perception --preset zed2i --noise-scale {args.noise_scale} --attempts "
-             f"{args.attempts} --width {args.width} --height {args.height} --seed {args.seed}`; scale 0 is the "
+             f"{args.attempts} --width {args.width} --height {args.height} --seed {args.seed} --mask-source "
+             f"{args.mask_source}`; scale 0 is the "
              f"ideal render, 1 the ZED 2i model of cameras/stereo.py.", "",
              "| scale | recall (half visible) | false positives | centroid cm | yaw deg | length cm | diameter cm |",
              "|---|---|---|---|---|---|---|"]
     for scale, s in summaries.items():
         lines.append(f"| {scale:g} | {s['recall']:.1%} | {s['false_positives']} | {100 * median(s, 'centroid_m'):.1f} | "
                      f"{median(s, 'yaw_deg'):.2f} | {100 * median(s, 'length_m'):.1f} | {100 * median(s, 'diameter_m'):.1f} |")
-    (out_dir / "sensitivity.md").write_text("\n".join(lines) + "\n")
+    (out_dir / f"sensitivity{suffix}.md").write_text("\n".join(lines) + "\n")
     scales = list(summaries)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     axes[0].plot(scales, [100 * summaries[k]["recall"] for k in scales], "o-")
@@ -286,7 +291,7 @@ def write_sensitivity(out_dir: Path, summaries: dict[float, dict], args) -> None
     axes[1].set(xlabel="noise scale", ylabel="median error, cm / deg", yscale="log", title="median errors")
     axes[1].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out_dir / "sensitivity.png", dpi=90)
+    fig.savefig(out_dir / f"sensitivity{suffix}.png", dpi=90)
     plt.close(fig)
 
 
@@ -310,16 +315,18 @@ def main(argv=None) -> dict:
         scales = [float(v) for v in args.noise_scale.split(",")]
     except ValueError:
         parser.error(f"--noise-scale: expected numbers separated by commas, got {args.noise_scale!r}")
+    suffix = "" if args.mask_source == "geometric" else f"_{args.mask_source}"
     if len(scales) > 1:
         summaries = {}
         for scale in scales:
             rows, summaries[scale], per_config = run(args, "zed2i", scale)
-            write_results(args.out / f"zed2i_scale{scale:g}", rows, summaries[scale], per_config, args)
-        write_sensitivity(args.out, summaries, args)
-        print((args.out / "sensitivity.md").read_text())
+            write_results(args.out / f"zed2i_scale{scale:g}{suffix}", rows, summaries[scale], per_config, args)
+        write_sensitivity(args.out, summaries, args, suffix)
+        print((args.out / f"sensitivity{suffix}.md").read_text())
         return summaries
     rows, summary, per_config = run(args, args.preset, scales[0])
-    out = args.out if args.preset == "ideal" else args.out / f"{args.preset}_scale{scales[0]:g}"
+    out = (args.out if args.preset == "ideal" and not suffix
+           else args.out / f"{args.preset}_scale{scales[0]:g}{suffix}")
     write_results(out, rows, summary, per_config, args)
     print((out / "summary.md").read_text())
     return summary

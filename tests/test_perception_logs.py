@@ -257,7 +257,7 @@ def test_one_piece_over_two_logs_side_by_side_is_split_in_two():
     frame = Frame(None, depth, CAMERA, position, rotation, 2)
     points = frame.points.reshape(-1, 3).astype(float)
     both = np.flatnonzero((labels[::2, ::2].ravel() >= 0) & (points[:, 2] > 0.03))
-    parts = fit_or_split(both, points, Settings())
+    parts = fit_or_split(both, points, Settings(), frame)
     assert len(parts) == 2
     diameters = sorted(2 * fit.radius for _, fit in parts)
     assert diameters == pytest.approx([2 * r2, 2 * r1], abs=0.01)

@@ -16,9 +16,9 @@ import numpy as np
 from cameras import quaternion_from_rotation, rotation_from_rpy
 from schemas import codec, frames
 
-from .cloud import Frame
+from .cloud import Frame, _rays
 from .cylinder import CylinderFit, fit_circle, fit_cylinder, tait_bryan
-from .masks import MaskSource, height_above_ground
+from .masks import NOT_LOG, MaskSource, height_above_ground
 from .settings import Settings
 
 
@@ -47,11 +47,39 @@ class LogEstimate:
         return tait_bryan(self.fit.axis)
 
 
+def depth_sigma(frame: Frame, s: Settings, depth=None) -> np.ndarray:
+    """The depth error's standard deviation (m) on the grid, or at the given depths."""
+    z = frame.grid_depth if depth is None else np.asarray(depth, dtype=np.float32)
+    return z * z * np.float32(s.disparity_sigma_px / (frame.camera.fx * s.stereo_baseline_m))
+
+
 def candidate_pixels(frame: Frame, settings: Settings) -> np.ndarray:
-    """Grid pixels with a return above the ground and below max_height: where logs can be."""
+    """Grid pixels with a return above the ground and below max_height: where logs can be; with a
+    noisy depth camera, the height must stand noise_k sigma clear of the ground's noise."""
+    height = height_above_ground(frame, settings.ground)
+    floor = np.float32(settings.min_height)
+    if settings.disparity_sigma_px > 0:
+        # a depth error along the ray moves a point's height by the ray's base-frame z per metre
+        ray_z = np.abs(_rays(frame.grid_camera) @ np.asarray(frame.camera_rotation, np.float32).T)[..., 2]
+        floor = np.maximum(floor, settings.noise_k * depth_sigma(frame, settings) * ray_z)
+    with np.errstate(invalid="ignore"):
+        return frame.valid & (height > floor) & (height < settings.max_height)
+
+
+def in_range_pixels(frame: Frame, settings: Settings) -> np.ndarray:
+    """Grid pixels with a return below max_height, whatever their height above the ground."""
     height = height_above_ground(frame, settings.ground)
     with np.errstate(invalid="ignore"):
-        return frame.valid & (height > settings.min_height) & (height < settings.max_height)
+        return frame.valid & (height < settings.max_height)
+
+
+def tolerance(frame: Frame, s: Settings, points: np.ndarray) -> float:
+    """How far (m) a surface point may lie from its fitted log: inlier_tolerance, or noise_k depth
+    sigmas at these points' median depth with a noisy camera."""
+    if s.disparity_sigma_px <= 0 or len(points) == 0:
+        return s.inlier_tolerance
+    z = float(np.nanmedian(frame.to_optical(points)[:, 2])) if np.isfinite(points).all(axis=1).any() else 0.0
+    return max(s.inlier_tolerance, s.noise_k * float(depth_sigma(frame, s, z)))
 
 
 def _pieces(labels: np.ndarray, candidate: np.ndarray) -> list[np.ndarray]:
@@ -119,7 +147,7 @@ def merge_fragments(groups: list[np.ndarray], fits: list[CylinderFit], frame: Fr
             for j in range(i + 1, len(fits)):
                 if _same_log(fits[i], fits[j], frame, s):
                     joined = np.concatenate([groups[i], groups[j]])
-                    fit = fit_cylinder(points[joined], inlier_tolerance=s.inlier_tolerance)
+                    fit = fit_cylinder(points[joined], inlier_tolerance=tolerance(frame, s, points[joined]))
                     if fit is None:
                         continue
                     groups[i], fits[i] = joined, fit
@@ -132,7 +160,7 @@ def merge_fragments(groups: list[np.ndarray], fits: list[CylinderFit], frame: Fr
 
 
 def collect_surface(fits: list[CylinderFit], candidate_idx: np.ndarray, points: np.ndarray,
-                    tolerance: float, end_margin: float) -> list[np.ndarray]:
+                    tolerances: list[float], end_margin: float) -> list[np.ndarray]:
     """Every candidate point within `tolerance` of a fitted surface (and near its extent) goes to
     the nearest such surface: this takes back the pixels cut at edges and folds."""
     pts = points[candidate_idx]
@@ -148,17 +176,17 @@ def collect_surface(fits: list[CylinderFit], candidate_idx: np.ndarray, points: 
         sub = pts[near]
         radial = np.abs(fit.radial_distance(sub))
         t = fit.axial_position(sub)
-        take = ((radial <= tolerance) & (t >= fit.t_min - end_margin) & (t <= fit.t_max + end_margin)
+        take = ((radial <= tolerances[i]) & (t >= fit.t_min - end_margin) & (t <= fit.t_max + end_margin)
                 & (radial < best[near]))
         best[near[take]] = radial[take]
         owner[near[take]] = i
     return [candidate_idx[owner == i] for i in range(len(fits))]
 
 
-def plausible(fit: CylinderFit, s: Settings) -> bool:
+def plausible(fit: CylinderFit, s: Settings, tol: float) -> bool:
     d = 2 * fit.radius
     return (s.min_diameter <= d <= s.max_diameter and fit.length >= s.min_length
-            and fit.length >= 2.0 * d and fit.rms <= s.max_rms_fraction * fit.radius)
+            and fit.length >= 2.0 * d and rms_plausible(fit, s, tol))
 
 
 def ends_seen(fit: CylinderFit, frame: Frame, s: Settings) -> tuple[bool, bool]:
@@ -236,24 +264,32 @@ def split_side_by_side(points: np.ndarray, s: Settings) -> np.ndarray | None:
     return section[:, 0] < best_cut
 
 
-def fit_or_split(idx: np.ndarray, points: np.ndarray, s: Settings, depth: int = 0):
+def fit_or_split(idx: np.ndarray, points: np.ndarray, s: Settings, frame: Frame, depth: int = 0):
     """[(pixel indices, fit)] of one mask piece: one cylinder, or, when one does not fit it
     (too thick, too rough), the pieces of a split between logs lying side by side."""
     if len(idx) < s.min_pixels:
         return []
-    fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance)
-    if fit is not None and plausible_shape(fit, s):
+    tol = tolerance(frame, s, points[idx])
+    fit = fit_cylinder(points[idx], inlier_tolerance=tol)
+    if fit is not None and plausible_shape(fit, s, tol):
         return [(idx, fit)]
     side = split_side_by_side(points[idx], s) if depth < 3 else None
     if side is None:
         return [(idx, fit)] if fit is not None and 2 * fit.radius <= s.max_diameter else []
-    return fit_or_split(idx[side], points, s, depth + 1) + fit_or_split(idx[~side], points, s, depth + 1)
+    return (fit_or_split(idx[side], points, s, frame, depth + 1)
+            + fit_or_split(idx[~side], points, s, frame, depth + 1))
 
 
-def plausible_shape(fit: CylinderFit, s: Settings) -> bool:
+def rms_plausible(fit: CylinderFit, s: Settings, tol: float) -> bool:
+    """The surface is as smooth as a log's (the camera's noise allowed for: the inliers' RMS
+    within half the tolerance)."""
+    return fit.rms <= max(s.max_rms_fraction * fit.radius, 0.5 * tol if tol > s.inlier_tolerance else 0.0)
+
+
+def plausible_shape(fit: CylinderFit, s: Settings, tol: float) -> bool:
     """A fit that looks like one log (its extent may still be short: a piece of an occluded log)."""
     d = 2 * fit.radius
-    return (s.min_diameter <= d <= s.max_log_diameter and fit.rms <= s.max_rms_fraction * fit.radius
+    return (s.min_diameter <= d <= s.max_log_diameter and rms_plausible(fit, s, tol)
             and fit.centre[2] >= -fit.radius / 2)
 
 
@@ -264,23 +300,31 @@ def detect_logs(frame: Frame, source: MaskSource, s: Settings,
     not_logs: (N, 3) base-frame points -> (N,) bool, True for points known not to be logs (the
     crane's own body, see crane_body.py).
     """
-    candidate = candidate_pixels(frame, s)
+    # A learned segmenter finds logs from their look and is given every return in range; the
+    # geometric one only what stands clear of the ground.
+    learned = getattr(source, "learned", False)
+    candidate = in_range_pixels(frame, s) if learned else candidate_pixels(frame, s)
     if not_logs is not None:
         idx = np.flatnonzero(candidate.ravel())
         candidate.ravel()[idx[not_logs(frame.points.reshape(-1, 3)[idx])]] = False
     labels = source.segment(frame, candidate)
+    if learned:   # the surface is collected from what the model calls log, not the ground around it
+        candidate &= labels != NOT_LOG
     points = frame.points.reshape(-1, 3).astype(np.float64)
     groups, fits = [], []
+    finite = np.isfinite(points).all(axis=1)
     for idx in _pieces(labels, candidate):
-        for part, fit in fit_or_split(idx, points, s):
+        for part, fit in fit_or_split(idx[finite[idx]], points, s, frame):
             groups.append(part)
             fits.append(fit)
     groups, fits = merge_fragments(groups, fits, frame, s, points)
-    candidate_idx = np.flatnonzero(candidate.ravel())
+    candidate_idx = np.flatnonzero(candidate.ravel() & finite)
     final = []
-    for idx in collect_surface(fits, candidate_idx, points, s.inlier_tolerance, s.end_margin):
-        fit = fit_cylinder(points[idx], inlier_tolerance=s.inlier_tolerance) if len(idx) >= s.min_pixels else None
-        if fit is not None and plausible(fit, s):
+    tolerances = [tolerance(frame, s, points[g]) for g in groups]
+    for idx in collect_surface(fits, candidate_idx, points, tolerances, s.end_margin):
+        tol = tolerance(frame, s, points[idx])
+        fit = fit_cylinder(points[idx], inlier_tolerance=tol) if len(idx) >= s.min_pixels else None
+        if fit is not None and plausible(fit, s, tol):
             final.append(estimate(fit, frame, s))
     cam = np.asarray(frame.camera_position, dtype=float)
     return sorted(final, key=lambda e: float(np.linalg.norm(e.centre - cam)))

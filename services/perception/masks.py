@@ -14,11 +14,16 @@ import numpy as np
 from .cloud import Frame
 
 
+NOT_LOG = -1          # label of a pixel that is no log
+UNASSIGNED_LOG = -2   # label of a log pixel of no one instance (where a learned model sees logs meet)
+
+
 class MaskSource(Protocol):
     name: str
 
     def segment(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:
-        """(h, w) int32 labels on frame's grid; -1 = not a log.
+        """(h, w) int32 labels on frame's grid; NOT_LOG, or UNASSIGNED_LOG for a log pixel of no
+        one instance.
 
         candidate: (h, w) bool, the pixels with a return above the ground (where logs can be).
         """
@@ -75,4 +80,16 @@ def label_image_from_masks(masks: np.ndarray, scores: np.ndarray, shape: tuple[i
         on = (m >= mask_threshold) & (scores[i] > best)
         labels[on] = label
         best[on] = scores[i]
+    return labels
+
+
+def instances_from_classes(probabilities: np.ndarray, candidate: np.ndarray) -> np.ndarray:
+    """(3, h, w) per-pixel probabilities of not-log, log, contact (where logs meet) -> labels:
+    the connected log regions, cut apart at the contacts; contact pixels are UNASSIGNED_LOG."""
+    classes = np.argmax(probabilities, axis=0)
+    log = (classes == 1) & candidate
+    count, labels = cv2.connectedComponents(log.astype(np.uint8), connectivity=4)
+    labels = labels.astype(np.int32) - 1
+    labels[(classes == 2) & candidate] = UNASSIGNED_LOG
+    labels[~candidate] = NOT_LOG
     return labels

@@ -23,6 +23,12 @@ class Settings:
     ground: Literal["known", "ransac"] = "known"
     # Leave out the crane's own body and the bunk (URDF boxes placed by encoder FK).
     mask_crane_body: bool = True
+    # The depth camera's noise: sigma_z = z^2 disparity_sigma_px / (fx baseline) (a stereo camera;
+    # 0: exact depth). Thresholds grow with it: a candidate must stand noise_k sigma above the
+    # ground, a surface point lies within noise_k sigma of its log.
+    disparity_sigma_px: float = 0.0
+    stereo_baseline_m: float = 0.12
+    noise_k: float = 2.5
     # Log candidates: returns this far above the ground (m) ...
     min_height: float = 0.03
     # ... and below this (the boom and grapple are higher when the crane is parked).

@@ -1,0 +1,197 @@
+"""Train the log segmenter on plant frames and export it to ONNX for the perception service.
+
+    nice -n 10 python -m sim.segmentation_dataset --count 800 --seed 100 --out data/segmentation/train.npz
+    python -m models.segmentation.train --data data/segmentation/train.npz [--steps 3000]
+
+The last 10 % of the frames are held out. Training sees random crops, most of them centred on a log
+(logs are about 1 % of a frame's pixels), with colour randomisation on top of the plant's (exposure,
+white balance, contrast, sensor noise) and mirror images. Loss: pixel-wise cross-entropy weighted
+toward the log and contact classes. The held-out frames are scored whole every `--eval-every`
+steps; the best step's weights are kept and exported (`weights/logseg.onnx`, `weights/logseg.pt`),
+with the curves in `results/training.png` and the figures in `results/training.json`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from .net import CLASSES, Exported, LogSegmenter, parameters
+
+HERE = Path(__file__).resolve().parent
+WEIGHTS = HERE / "weights"
+RESULTS = HERE / "results"
+CLASS_WEIGHTS = (1.0, 2.0, 4.0)
+MULTIPLE = 8   # three poolings
+
+
+def load(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise SystemExit(f"{path}: no such dataset (make one with python -m sim.segmentation_dataset)")
+    data = dict(np.load(path))
+    missing = {"rgb", "depth", "labels"} - set(data)
+    if missing:
+        raise SystemExit(f"{path}: missing arrays {sorted(missing)}")
+    n, h, w = data["labels"].shape
+    if data["rgb"].shape != (n, h, w, 3) or data["depth"].shape != (n, h, w):
+        raise SystemExit(f"{path}: rgb {data['rgb'].shape}, depth {data['depth'].shape} and labels "
+                         f"{data['labels'].shape} do not match")
+    if h % MULTIPLE or w % MULTIPLE:
+        raise SystemExit(f"{path}: frames {w}x{h} must be multiples of {MULTIPLE}")
+    if int(data["labels"].max()) >= CLASSES:
+        raise SystemExit(f"{path}: labels must be 0..{CLASSES - 1}")
+    return data
+
+
+def tensors(rgb: np.ndarray, depth: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    image = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float() / 255.0
+    return image, torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[:, None]
+
+
+def crops(data, frames: np.ndarray, size: int, batch: int, rng: np.random.Generator):
+    """A batch of crops, 80 % centred near a log pixel, with colour randomisation and mirrors."""
+    _, h, w = data["labels"].shape
+    rgb = np.zeros((batch, size, size, 3), np.float32)
+    depth = np.zeros((batch, size, size), np.float32)
+    labels = np.zeros((batch, size, size), np.int64)
+    for b in range(batch):
+        i = int(rng.choice(frames))
+        logs = np.flatnonzero(data["labels"][i].ravel())
+        if len(logs) and rng.random() < 0.8:
+            y, x = divmod(int(rng.choice(logs)), w)
+            y0 = int(np.clip(y - size // 2 + rng.integers(-size // 4, size // 4 + 1), 0, h - size))
+            x0 = int(np.clip(x - size // 2 + rng.integers(-size // 4, size // 4 + 1), 0, w - size))
+        else:
+            y0, x0 = int(rng.integers(0, h - size + 1)), int(rng.integers(0, w - size + 1))
+        window = (i, slice(y0, y0 + size), slice(x0, x0 + size))
+        image = data["rgb"][window].astype(np.float32)
+        gain = rng.uniform(0.7, 1.3) * rng.uniform(0.9, 1.1, 3)
+        mean = image.mean()
+        image = (image - mean) * rng.uniform(0.8, 1.2) + mean
+        image = image * gain + rng.normal(0.0, rng.uniform(0, 4), image.shape)
+        rgb[b] = np.clip(image, 0, 255)
+        depth[b] = data["depth"][window]
+        labels[b] = data["labels"][window]
+        if rng.random() < 0.5:
+            rgb[b], depth[b], labels[b] = rgb[b, :, ::-1], depth[b, :, ::-1], labels[b, :, ::-1]
+    image = torch.from_numpy(rgb).permute(0, 3, 1, 2) / 255.0
+    return image, torch.from_numpy(depth)[:, None], torch.from_numpy(labels)
+
+
+def evaluate(net: LogSegmenter, data, frames: np.ndarray) -> dict:
+    """Whole held-out frames: IoU of the log pixels (log or contact) and of the contact class."""
+    net.eval()
+    inter = np.zeros(2)
+    union = np.zeros(2)
+    with torch.no_grad():
+        for i in frames:
+            image, depth = tensors(data["rgb"][i:i + 1], data["depth"][i:i + 1])
+            pred = net(image, depth).argmax(1)[0].numpy()
+            truth = data["labels"][i]
+            for k, (p, t) in enumerate(((pred > 0, truth > 0), (pred == 2, truth == 2))):
+                inter[k] += (p & t).sum()
+                union[k] += (p | t).sum()
+    net.train()
+    iou = inter / np.maximum(union, 1)
+    return {"log_iou": float(iou[0]), "contact_iou": float(iou[1])}
+
+
+def export(net: LogSegmenter, path: Path, height: int, width: int) -> None:
+    net.eval()
+    model = Exported(net)
+    image, depth = torch.zeros(1, 3, height, width), torch.zeros(1, 1, height, width)
+    dims = {2: "height", 3: "width"}
+    torch.onnx.export(model, (image, depth), str(path), input_names=["image", "depth"], output_names=["classes"],
+                      dynamic_axes={"image": dims, "depth": dims, "classes": dims}, opset_version=17,
+                      dynamo=False)
+
+
+def plot(history: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    steps = [h["step"] for h in history]
+    axes[0].plot(steps, [h["train_loss"] for h in history])
+    axes[0].set(xlabel="step", ylabel="cross-entropy (train crops)", yscale="log")
+    for key in ("log_iou", "contact_iou"):
+        axes[1].plot(steps, [h[key] for h in history], label=key.replace("_", " "))
+    axes[1].set(xlabel="step", ylabel="IoU, held-out frames", ylim=(0, 1))
+    axes[1].legend()
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("log segmenter training")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--crop", type=int, default=160)
+    parser.add_argument("--lr", type=float, default=2e-3)
+    parser.add_argument("--eval-every", type=int, default=250)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=WEIGHTS)
+    args = parser.parse_args(argv)
+    if args.crop % MULTIPLE:
+        parser.error(f"--crop must be a multiple of {MULTIPLE}")
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    data = load(args.data)
+    n, h, w = data["labels"].shape
+    held_out = max(1, n // 10)
+    train_frames, val_frames = np.arange(n - held_out), np.arange(n - held_out, n)
+    net = LogSegmenter()
+    optimiser = torch.optim.Adam(net.parameters(), lr=args.lr)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda step: 0.5 * (1 + math.cos(math.pi * min(step, args.steps) / args.steps)))
+    weights = torch.tensor(CLASS_WEIGHTS)
+    history, best, losses = [], None, []
+    started = time.time()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for step in tqdm(range(1, args.steps + 1), desc="log segmenter"):
+        image, depth, labels = crops(data, train_frames, args.crop, args.batch, rng)
+        loss = F.cross_entropy(net(image, depth), labels, weight=weights)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        losses.append(float(loss))
+        if step % args.eval_every == 0 or step == args.steps:
+            row = {"step": step, "train_loss": float(np.mean(losses)), **evaluate(net, data, val_frames),
+                   "minutes": round((time.time() - started) / 60, 1)}
+            losses = []
+            history.append(row)
+            tqdm.write(json.dumps(row))
+            score = row["log_iou"] + row["contact_iou"]
+            if best is None or score > best[0]:
+                best = (score, row)
+                torch.save(net.state_dict(), args.out / "logseg.pt")
+    net.load_state_dict(torch.load(args.out / "logseg.pt"))
+    export(net, args.out / "logseg.onnx", h, w)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    summary = {"data": str(args.data), "frames": int(n), "held_out": int(held_out), "size": [int(w), int(h)],
+               "parameters": parameters(net), "args": {k: str(v) for k, v in vars(args).items()},
+               "best": best[1], "history": history}
+    (RESULTS / "training.json").write_text(json.dumps(summary, indent=1))
+    plot(history, RESULTS / "training.png")
+    print(f"best step {best[1]['step']}: log IoU {best[1]['log_iou']:.3f}, contact IoU "
+          f"{best[1]['contact_iou']:.3f} -> {args.out / 'logseg.onnx'}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
