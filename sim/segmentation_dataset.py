@@ -4,11 +4,8 @@ Each sample: a random scene (half random yards of Table 4.3 piles, half single T
 settles in the plant; the crane slews so a random log lies a random angle off the boom; the crane
 camera frame is rendered through the ZED 2i model at a random noise scale (domain randomisation:
 depth noise, holes, flying pixels, exposure and white balance, the scene's sun). Labels come from
-the plant's segmentation truth:
-
-- `labels`: 0 not a log, 1 log, 2 log pixel within `CONTACT_PX` of another log (where touching,
-  stacked or crossed logs meet: the network learns to cut there);
-- `instances`: the log id + 1 per pixel (0 = none), to score instance masks.
+the plant's segmentation truth: `instances`, the log id + 1 per pixel (0 = none); the trainer
+makes its targets from them (models/segmentation/instances.py).
 
     nice -n 10 python -m sim.segmentation_dataset --count 800 --seed 100 --out data/segmentation/train.npz
     python -m sim.segmentation_dataset --samples --out models/segmentation/samples.npz
@@ -24,7 +21,6 @@ import argparse
 import math
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -33,23 +29,13 @@ from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import random_scene, table43_scene
 
-CONTACT_PX = 2
 NOISE_SCALE = (0.5, 2.0)
 VIEW_OFFSET = (-0.3, 0.7)   # rad the aimed log lies left of the boom (the camera sits left of it)
 
 
-def labels_of(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Plant segmentation (log ids 0..999, else crane, bunk or background) -> (labels, instances)."""
-    log = (ids >= 0) & (ids < 1000)
-    instances = np.where(log, ids + 1, 0).astype(np.uint16)
-    kernel = np.ones((2 * CONTACT_PX + 1, 2 * CONTACT_PX + 1), np.uint8)
-    # another log within CONTACT_PX: the largest and smallest instance id nearby differ from this one
-    big = cv2.dilate(instances, kernel)
-    small = cv2.erode(np.where(log, instances, np.uint16(65535)), kernel)
-    contact = log & ((big != instances) | (small != instances))
-    labels = np.where(log, 1, 0).astype(np.uint8)
-    labels[contact] = 2
-    return labels, instances
+def instances_of(ids: np.ndarray) -> np.ndarray:
+    """Plant segmentation (log ids 0..999, else crane, bunk or background) -> log id + 1, 0 = none."""
+    return np.where((ids >= 0) & (ids < 1000), ids + 1, 0).astype(np.uint16)
 
 
 def sample_scene(rng: np.random.Generator, index: int, seed: int):
@@ -62,7 +48,6 @@ def generate(count: int, seed: int, width: int, height: int) -> dict[str, np.nda
     rng = np.random.default_rng([seed, 15])
     out = {"rgb": np.zeros((count, height, width, 3), np.uint8),
            "depth": np.zeros((count, height, width), np.float16),
-           "labels": np.zeros((count, height, width), np.uint8),
            "instances": np.zeros((count, height, width), np.uint16),
            "noise_scale": np.zeros(count, np.float32)}
     plants: dict[float, Plant] = {}
@@ -79,10 +64,9 @@ def generate(count: int, seed: int, width: int, height: int) -> dict[str, np.nda
             bearing = math.atan2(aim[1], aim[0] - SLEW_AXIS_X)
             plant.move_joints({"slew": bearing - rng.uniform(*VIEW_OFFSET)}, duration_s=1.0, settle_s=0.5)
             frame = plant.render_crane_camera()
-            labels, instances = labels_of(frame.segmentation)
             out["rgb"][i] = frame.rgb
             out["depth"][i] = np.nan_to_num(frame.depth, nan=0.0).astype(np.float16)
-            out["labels"][i], out["instances"][i], out["noise_scale"][i] = labels, instances, scale
+            out["instances"][i], out["noise_scale"][i] = instances_of(frame.segmentation), scale
     finally:
         for plant in plants.values():
             plant.close()
@@ -140,8 +124,7 @@ def main(argv=None) -> None:
     data = generate(args.count, args.seed, args.width, args.height)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(args.out, **data)
-    share = {k: float((data["labels"] == v).mean()) for k, v in (("log", 1), ("contact", 2))}
-    print(f"{args.count} frames -> {args.out}; pixels: log {share['log']:.3%}, contact {share['contact']:.3%}")
+    print(f"{args.count} frames -> {args.out}; log pixels {float((data['instances'] > 0).mean()):.3%}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
-"""The learned log segmenter (issue 15, item 3): a small RGB-D U-Net that labels every pixel of the
-crane camera frame as not-log, log, or log-contact (where one log meets another); the perception
-service turns that into instances (connected log regions, cut at the contacts) and fits cylinders.
+"""The learned log segmenter (issue 15, item 3): a small RGB-D U-Net that gives every pixel of the
+crane camera frame P(log) and a core score (how far inside its log it lies, instances.py); the
+perception service turns those into instances and fits cylinders.
 
 The exported ONNX graph takes the perception contract's inputs, `image` [1, 3, H, W] RGB 0..1 and
-`depth` [1, 1, H, W] metres (0 = no return), H and W multiples of 8, and outputs `classes`
-[1, 3, H, W], softmax probabilities.
+`depth` [1, 1, H, W] metres (0 = no return), H and W multiples of 8, and outputs `log_core`
+[1, 2, H, W]: P(log) and the core score, both 0..1.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from torch import nn
 
 from models.counting.unet import UNet
 
-CLASSES = 3                   # 0 not a log, 1 log, 2 log within a few pixels of another log
+OUTPUTS = 2                   # logits of P(log) and of the core score
 WIDTHS = (12, 24, 48, 96)     # three poolings: H and W multiples of 8
 DEPTH_SCALE = 0.1             # metres -> network input
 
@@ -21,22 +21,22 @@ DEPTH_SCALE = 0.1             # metres -> network input
 class LogSegmenter(nn.Module):
     def __init__(self, widths=WIDTHS):
         super().__init__()
-        self.unet = UNet(in_channels=4, classes=CLASSES, widths=widths)
+        self.unet = UNet(in_channels=4, classes=OUTPUTS, widths=widths)
 
     def forward(self, image: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """Class logits (N, 3, H, W)."""
+        """Logits (N, 2, H, W): log, core."""
         return self.unet(torch.cat([image, depth * DEPTH_SCALE], dim=1))
 
 
 class Exported(nn.Module):
-    """What the ONNX file holds: softmax probabilities under the name `classes`."""
+    """What the ONNX file holds: P(log) and the core score under the name `log_core`."""
 
     def __init__(self, net: LogSegmenter):
         super().__init__()
         self.net = net
 
     def forward(self, image: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        return torch.softmax(self.net(image, depth), dim=1)
+        return torch.sigmoid(self.net(image, depth))
 
 
 def parameters(net: nn.Module) -> int:

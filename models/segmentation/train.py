@@ -5,10 +5,13 @@
 
 The last 10 % of the frames are held out. Training sees random crops, most of them centred on a log
 (logs are about 1 % of a frame's pixels), with colour randomisation on top of the plant's (exposure,
-white balance, contrast, sensor noise) and mirror images. Loss: pixel-wise cross-entropy weighted
-toward the log and contact classes. The held-out frames are scored whole every `--eval-every`
-steps; the best step's weights are kept and exported (`weights/logseg.onnx`, `weights/logseg.pt`),
-with the curves in `results/training.png` and the figures in `results/training.json`.
+white balance, contrast, sensor noise) and mirror images. Targets from the instance ids
+(instances.py): log or not, and the core score. Loss: binary cross-entropy of P(log) (log pixels
+weighted LOG_WEIGHT) plus that of the core score on log pixels. The held-out frames are scored
+whole every `--eval-every` steps: the log pixels' IoU, and the share of true logs (of at least 30
+pixels) that one predicted instance covers at IoU >= 0.5; the best step's weights are kept and
+exported (`weights/logseg.onnx`, `weights/logseg.pt`), with the curves in `results/training.png`
+and the figures in `results/training.json`.
 """
 from __future__ import annotations
 
@@ -23,30 +26,32 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
-from .net import CLASSES, Exported, LogSegmenter, parameters
+from .instances import core_target, instances_from_outputs
+from .net import Exported, LogSegmenter, parameters
 
 HERE = Path(__file__).resolve().parent
 WEIGHTS = HERE / "weights"
 RESULTS = HERE / "results"
-CLASS_WEIGHTS = (1.0, 2.0, 4.0)
+LOG_WEIGHT = 2.0
+MIN_INSTANCE_PX = 30
 MULTIPLE = 8   # three poolings
 
 
 def load(path: Path) -> dict[str, np.ndarray]:
+    """The dataset of sim.segmentation_dataset, with the core score of every frame added."""
     if not path.is_file():
         raise SystemExit(f"{path}: no such dataset (make one with python -m sim.segmentation_dataset)")
     data = dict(np.load(path))
-    missing = {"rgb", "depth", "labels"} - set(data)
+    missing = {"rgb", "depth", "instances"} - set(data)
     if missing:
         raise SystemExit(f"{path}: missing arrays {sorted(missing)}")
-    n, h, w = data["labels"].shape
+    n, h, w = data["instances"].shape
     if data["rgb"].shape != (n, h, w, 3) or data["depth"].shape != (n, h, w):
-        raise SystemExit(f"{path}: rgb {data['rgb'].shape}, depth {data['depth'].shape} and labels "
-                         f"{data['labels'].shape} do not match")
+        raise SystemExit(f"{path}: rgb {data['rgb'].shape}, depth {data['depth'].shape} and instances "
+                         f"{data['instances'].shape} do not match")
     if h % MULTIPLE or w % MULTIPLE:
         raise SystemExit(f"{path}: frames {w}x{h} must be multiples of {MULTIPLE}")
-    if int(data["labels"].max()) >= CLASSES:
-        raise SystemExit(f"{path}: labels must be 0..{CLASSES - 1}")
+    data["core"] = np.stack([core_target(i) for i in data["instances"]])
     return data
 
 
@@ -57,13 +62,14 @@ def tensors(rgb: np.ndarray, depth: np.ndarray) -> tuple[torch.Tensor, torch.Ten
 
 def crops(data, frames: np.ndarray, size: int, batch: int, rng: np.random.Generator):
     """A batch of crops, 80 % centred near a log pixel, with colour randomisation and mirrors."""
-    _, h, w = data["labels"].shape
+    _, h, w = data["instances"].shape
     rgb = np.zeros((batch, size, size, 3), np.float32)
     depth = np.zeros((batch, size, size), np.float32)
-    labels = np.zeros((batch, size, size), np.int64)
+    log = np.zeros((batch, size, size), np.float32)
+    core = np.zeros((batch, size, size), np.float32)
     for b in range(batch):
         i = int(rng.choice(frames))
-        logs = np.flatnonzero(data["labels"][i].ravel())
+        logs = np.flatnonzero(data["instances"][i].ravel())
         if len(logs) and rng.random() < 0.8:
             y, x = divmod(int(rng.choice(logs)), w)
             y0 = int(np.clip(y - size // 2 + rng.integers(-size // 4, size // 4 + 1), 0, h - size))
@@ -78,29 +84,45 @@ def crops(data, frames: np.ndarray, size: int, batch: int, rng: np.random.Genera
         image = image * gain + rng.normal(0.0, rng.uniform(0, 4), image.shape)
         rgb[b] = np.clip(image, 0, 255)
         depth[b] = data["depth"][window]
-        labels[b] = data["labels"][window]
+        log[b], core[b] = data["instances"][window] > 0, data["core"][window]
         if rng.random() < 0.5:
-            rgb[b], depth[b], labels[b] = rgb[b, :, ::-1], depth[b, :, ::-1], labels[b, :, ::-1]
+            rgb[b], depth[b], log[b], core[b] = rgb[b, :, ::-1], depth[b, :, ::-1], log[b, :, ::-1], core[b, :, ::-1]
     image = torch.from_numpy(rgb).permute(0, 3, 1, 2) / 255.0
-    return image, torch.from_numpy(depth)[:, None], torch.from_numpy(labels)
+    return image, torch.from_numpy(depth)[:, None], torch.from_numpy(log), torch.from_numpy(core)
+
+
+def loss_of(logits: torch.Tensor, log: torch.Tensor, core: torch.Tensor) -> torch.Tensor:
+    weight = 1.0 + (LOG_WEIGHT - 1.0) * log
+    log_loss = F.binary_cross_entropy_with_logits(logits[:, 0], log, weight=weight)
+    core_loss = (F.binary_cross_entropy_with_logits(logits[:, 1], core, reduction="none") * log).sum()
+    return log_loss + core_loss / log.sum().clamp(min=1.0)
 
 
 def evaluate(net: LogSegmenter, data, frames: np.ndarray) -> dict:
-    """Whole held-out frames: IoU of the log pixels (log or contact) and of the contact class."""
+    """Whole held-out frames: the log pixels' IoU, and the share of true logs (>= MIN_INSTANCE_PX
+    pixels) that one predicted instance covers at IoU >= 0.5."""
     net.eval()
-    inter = np.zeros(2)
-    union = np.zeros(2)
+    inter = union = found = logs = 0
     with torch.no_grad():
         for i in frames:
             image, depth = tensors(data["rgb"][i:i + 1], data["depth"][i:i + 1])
-            pred = net(image, depth).argmax(1)[0].numpy()
-            truth = data["labels"][i]
-            for k, (p, t) in enumerate(((pred > 0, truth > 0), (pred == 2, truth == 2))):
-                inter[k] += (p & t).sum()
-                union[k] += (p | t).sum()
+            out = torch.sigmoid(net(image, depth))[0].numpy()
+            truth = data["instances"][i]
+            pred = out[0] > 0.5
+            inter += (pred & (truth > 0)).sum()
+            union += (pred | (truth > 0)).sum()
+            labels = instances_from_outputs(out[0], out[1], np.ones(truth.shape, bool))
+            for value in np.unique(truth[truth > 0]):
+                mask = truth == value
+                if mask.sum() < MIN_INSTANCE_PX:
+                    continue
+                logs += 1
+                ids, counts = np.unique(labels[mask & (labels >= 0)], return_counts=True)
+                if len(ids):
+                    best = labels == ids[np.argmax(counts)]
+                    found += (best & mask).sum() / (best | mask).sum() >= 0.5
     net.train()
-    iou = inter / np.maximum(union, 1)
-    return {"log_iou": float(iou[0]), "contact_iou": float(iou[1])}
+    return {"log_iou": float(inter / max(union, 1)), "instances_found": float(found / max(logs, 1))}
 
 
 def export(net: LogSegmenter, path: Path, height: int, width: int) -> None:
@@ -108,8 +130,8 @@ def export(net: LogSegmenter, path: Path, height: int, width: int) -> None:
     model = Exported(net)
     image, depth = torch.zeros(1, 3, height, width), torch.zeros(1, 1, height, width)
     dims = {2: "height", 3: "width"}
-    torch.onnx.export(model, (image, depth), str(path), input_names=["image", "depth"], output_names=["classes"],
-                      dynamic_axes={"image": dims, "depth": dims, "classes": dims}, opset_version=17,
+    torch.onnx.export(model, (image, depth), str(path), input_names=["image", "depth"], output_names=["log_core"],
+                      dynamic_axes={"image": dims, "depth": dims, "log_core": dims}, opset_version=17,
                       dynamo=False)
 
 
@@ -120,10 +142,10 @@ def plot(history: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     steps = [h["step"] for h in history]
     axes[0].plot(steps, [h["train_loss"] for h in history])
-    axes[0].set(xlabel="step", ylabel="cross-entropy (train crops)", yscale="log")
-    for key in ("log_iou", "contact_iou"):
+    axes[0].set(xlabel="step", ylabel="loss (train crops)", yscale="log")
+    for key in ("log_iou", "instances_found"):
         axes[1].plot(steps, [h[key] for h in history], label=key.replace("_", " "))
-    axes[1].set(xlabel="step", ylabel="IoU, held-out frames", ylim=(0, 1))
+    axes[1].set(xlabel="step", ylabel="held-out frames", ylim=(0, 1))
     axes[1].legend()
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -151,20 +173,19 @@ def main(argv=None) -> dict:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     data = load(args.data)
-    n, h, w = data["labels"].shape
+    n, h, w = data["instances"].shape
     held_out = max(1, n // 10)
     train_frames, val_frames = np.arange(n - held_out), np.arange(n - held_out, n)
     net = LogSegmenter()
     optimiser = torch.optim.Adam(net.parameters(), lr=args.lr)
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda step: 0.5 * (1 + math.cos(math.pi * min(step, args.steps) / args.steps)))
-    weights = torch.tensor(CLASS_WEIGHTS)
     history, best, losses = [], None, []
     started = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
     for step in tqdm(range(1, args.steps + 1), desc="log segmenter"):
-        image, depth, labels = crops(data, train_frames, args.crop, args.batch, rng)
-        loss = F.cross_entropy(net(image, depth), labels, weight=weights)
+        image, depth, log, core = crops(data, train_frames, args.crop, args.batch, rng)
+        loss = loss_of(net(image, depth), log, core)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -176,7 +197,7 @@ def main(argv=None) -> dict:
             losses = []
             history.append(row)
             tqdm.write(json.dumps(row))
-            score = row["log_iou"] + row["contact_iou"]
+            score = row["log_iou"] + row["instances_found"]
             if best is None or score > best[0]:
                 best = (score, row)
                 torch.save(net.state_dict(), args.out / "logseg.pt")
@@ -188,8 +209,8 @@ def main(argv=None) -> dict:
                "best": best[1], "history": history}
     (RESULTS / "training.json").write_text(json.dumps(summary, indent=1))
     plot(history, RESULTS / "training.png")
-    print(f"best step {best[1]['step']}: log IoU {best[1]['log_iou']:.3f}, contact IoU "
-          f"{best[1]['contact_iou']:.3f} -> {args.out / 'logseg.onnx'}")
+    print(f"best step {best[1]['step']}: log IoU {best[1]['log_iou']:.3f}, instances found "
+          f"{best[1]['instances_found']:.1%} -> {args.out / 'logseg.onnx'}")
     return summary
 
 

@@ -215,6 +215,85 @@ def extended_to_assortment(fit: CylinderFit, seen: tuple[bool, bool], min_length
                                coverage=fit.coverage * fit.length / min_length)
 
 
+def _ray_offsets(rays: np.ndarray, origin: np.ndarray, centre: np.ndarray, w: np.ndarray):
+    """Each ray's closest approach to the axis line (centre + t w): its axial position t and its
+    signed offset across the axis as the camera sees it; and that across direction."""
+    d0 = origin - centre
+    uw = rays @ w
+    denom = np.maximum(1.0 - uw ** 2, 1e-6)
+    t = (d0 @ w - uw * (rays @ d0)) / denom
+    along_ray = (uw * (d0 @ w) - rays @ d0) / denom
+    gap = origin + along_ray[:, None] * rays - (centre + t[:, None] * w)
+    across = np.cross(w, d0)
+    across /= max(float(np.linalg.norm(across)), 1e-9)
+    return t, gap @ across, across
+
+
+def _sight_shift(points: np.ndarray, centre: np.ndarray, w: np.ndarray, sight: np.ndarray, radius: float,
+                 tolerance: float) -> float:
+    """How far along `sight` the axis must move for the points to lie a radius from it: the shift
+    with the least truncated squared residual (a grid search, 5 mm steps within 0.3 m)."""
+    shifts = np.arange(-0.3, 0.3001, 0.005)
+    rel = points - centre
+    rel_perp = rel - np.outer(rel @ w, w)
+    # |rel_perp - h sight| for every h: sight is perpendicular to w
+    a = np.einsum("ij,ij->i", rel_perp, rel_perp)
+    b = rel_perp @ sight
+    dist = np.sqrt(np.maximum(a[None, :] - 2 * shifts[:, None] * b[None, :] + shifts[:, None] ** 2, 0.0))
+    cost = np.minimum((dist - radius) ** 2, tolerance ** 2).sum(axis=1)
+    return float(shifts[int(np.argmin(cost))])
+
+
+def refined_by_rays(fit: CylinderFit, idx: np.ndarray, frame: Frame, points: np.ndarray,
+                    tolerance: float) -> CylinderFit:
+    """A log's radius, its place across the line of sight and its ends from the rays of its mask
+    pixels, not from their depths (a stereo camera's depth error runs along the rays and is many
+    times a pixel's footprint); depth sets the axis' direction and distance.
+
+    A ray hits the log where it passes within a radius of the axis, so the mask's pixels pass it at
+    offsets spread evenly over -r..r: each side's 90th percentile / 0.9 is its half width, their
+    mean the radius, half their difference how far the axis lies off the mask's middle. A ray
+    meets a log that ends at t_max when its stretch inside the infinite cylinder reaches below
+    t_max (a cap's rays enter the side beyond the end), so the ends are where the mask's rays need
+    them: the outermost 0.2 % (at least 2) trimmed, half a pixel's footprint added."""
+    rays = _rays(frame.grid_camera).reshape(-1, 3)[idx] @ np.asarray(frame.camera_rotation, float).T
+    rays /= np.linalg.norm(rays, axis=1)[:, None]
+    origin = np.asarray(frame.camera_position, float)
+    w, centre = fit.axis, fit.centre.copy()
+    if len(idx) < 20:
+        return fit
+    surface = points[np.isfinite(points).all(axis=1)]
+    for _ in range(3):
+        # across the line of sight: centre the axis on the mask; the radius from its width
+        t, offset, across = _ray_offsets(rays, origin, centre, w)
+        left, right = -offset[offset < 0], offset[offset >= 0]
+        if len(left) < 10 or len(right) < 10:
+            return fit
+        half = [float(np.percentile(x, 90)) / 0.9 for x in (left, right)]
+        centre = centre + 0.5 * (half[1] - half[0]) * across
+        radius = 0.5 * (half[0] + half[1])
+        # along it: the depths, the radius held (a free radius trades off against the distance)
+        sight = np.cross(across, w)
+        centre = centre + _sight_shift(surface, centre, w, sight, radius, tolerance) * sight
+    t, _, _ = _ray_offsets(rays, origin, centre, w)
+    d0 = origin - centre
+    uw = rays @ w
+    a = rays - uw[:, None] * w
+    b = d0 - (d0 @ w) * w
+    aa, ab = np.einsum("ij,ij->i", a, a), a @ b
+    disc = ab ** 2 - aa * (b @ b - radius ** 2)
+    hit = (disc >= 0) & (aa > 1e-9)
+    root = np.sqrt(np.where(hit, disc, 0.0))
+    t_in = np.where(hit, d0 @ w + (-ab - root) / np.maximum(aa, 1e-9) * uw, t)
+    t_out = np.where(hit, d0 @ w + (-ab + root) / np.maximum(aa, 1e-9) * uw, t)
+    k = max(2, int(0.002 * len(t)))
+    half_pixel = 0.5 * float(np.linalg.norm(d0)) / frame.grid_camera.fx
+    lo = float(np.sort(np.maximum(t_in, t_out))[k]) - half_pixel
+    hi = float(np.sort(np.minimum(t_in, t_out))[-1 - k]) + half_pixel
+    mid = 0.5 * (lo + hi)
+    return dataclasses.replace(fit, radius=radius, centre=centre + mid * w, t_min=lo - mid, t_max=hi - mid)
+
+
 def estimate(fit: CylinderFit, frame: Frame, s: Settings) -> LogEstimate:
     seen = ends_seen(fit, frame, s)
     if s.min_log_length > 0:
@@ -324,6 +403,8 @@ def detect_logs(frame: Frame, source: MaskSource, s: Settings,
     for idx in collect_surface(fits, candidate_idx, points, tolerances, s.end_margin):
         tol = tolerance(frame, s, points[idx])
         fit = fit_cylinder(points[idx], inlier_tolerance=tol) if len(idx) >= s.min_pixels else None
+        if fit is not None and learned:
+            fit = refined_by_rays(fit, idx, frame, points[idx], tol)
         if fit is not None and plausible(fit, s, tol):
             final.append(estimate(fit, frame, s))
     cam = np.asarray(frame.camera_position, dtype=float)

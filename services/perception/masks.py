@@ -11,11 +11,11 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from models.segmentation.instances import NOT_LOG, UNASSIGNED_LOG  # noqa: F401 (the label values)
+
 from .cloud import Frame
 
 
-NOT_LOG = -1          # label of a pixel that is no log
-UNASSIGNED_LOG = -2   # label of a log pixel of no one instance (where a learned model sees logs meet)
 
 
 class MaskSource(Protocol):
@@ -82,14 +82,3 @@ def label_image_from_masks(masks: np.ndarray, scores: np.ndarray, shape: tuple[i
         best[on] = scores[i]
     return labels
 
-
-def instances_from_classes(probabilities: np.ndarray, candidate: np.ndarray) -> np.ndarray:
-    """(3, h, w) per-pixel probabilities of not-log, log, contact (where logs meet) -> labels:
-    the connected log regions, cut apart at the contacts; contact pixels are UNASSIGNED_LOG."""
-    classes = np.argmax(probabilities, axis=0)
-    log = (classes == 1) & candidate
-    count, labels = cv2.connectedComponents(log.astype(np.uint8), connectivity=4)
-    labels = labels.astype(np.int32) - 1
-    labels[(classes == 2) & candidate] = UNASSIGNED_LOG
-    labels[~candidate] = NOT_LOG
-    return labels

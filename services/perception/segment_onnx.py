@@ -6,9 +6,9 @@ The model contract (services/perception/README.md):
   input 1 (optional): "depth" float32 [1, 1, H, W], metres, 0 where there is no return;
   outputs: "masks" float32 [N, H', W'] or [N, 1, H', W'], per-instance probabilities 0..1, and
            "scores" float32 [N], instance confidences 0..1 (looked up by name, else outputs 0, 1);
-           or, from a semantic model (models/segmentation), "classes" float32 [1, 3, H', W'],
-           per-pixel probabilities of not-log, log and contact (where logs meet): the instances are
-           the connected log regions, cut at the contacts.
+           or, from a semantic model (models/segmentation), "log_core" float32 [1, 2, H', W'],
+           per pixel P(log) and a core score (how far inside its log), from which
+           models.segmentation.instances makes the instances.
 """
 from __future__ import annotations
 
@@ -18,7 +18,9 @@ import cv2
 import numpy as np
 
 from .cloud import Frame
-from .masks import instances_from_classes, label_image_from_masks
+from models.segmentation.instances import instances_from_outputs
+
+from .masks import label_image_from_masks
 
 
 class OnnxSegmenter:
@@ -48,12 +50,12 @@ class OnnxSegmenter:
             raise ValueError(f"{path}: input 0 must be [1, 3, H, W], is {shape}")
         self.size = (shape[3], shape[2]) if all(isinstance(d, int) for d in shape[2:]) else None
         names = [o.name for o in self.session.get_outputs()]
-        # a semantic model: per-pixel classes not-log, log, contact; instances are made here
-        self.learned = "classes" in names
+        # a semantic model: per pixel P(log) and a core score; the instances are made here
+        self.learned = "log_core" in names
         if self.learned:
-            self.outputs = ["classes"]
+            self.outputs = ["log_core"]
         elif len(names) < 2:
-            raise ValueError(f"{path}: the model must output masks and scores, or classes; has {names}")
+            raise ValueError(f"{path}: the model must output masks and scores, or log_core; has {names}")
         else:
             self.outputs = ["masks", "scores"] if {"masks", "scores"} <= set(names) else names[:2]
 
@@ -71,14 +73,13 @@ class OnnxSegmenter:
             # the network pools three times: pad the frame to multiples of 8, crop its answer
             pad = ((0, 0), (0, 0), (0, -size[1] % 8), (0, -size[0] % 8))
             feed = {name: np.pad(value, pad, mode="edge") for name, value in feed.items()}
-            (classes,) = self.session.run(self.outputs, feed)
-            classes = classes[:, :, :size[1], :size[0]]
-            classes = np.asarray(classes, dtype=np.float32)[0]
-            if classes.shape[0] != 3:
-                raise ValueError(f"model output classes {classes.shape}: expected [1, 3, H, W]")
-            if classes.shape[1:] != (h, w):
-                classes = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in classes])
-            return instances_from_classes(classes, candidate)
+            (out,) = self.session.run(self.outputs, feed)
+            out = np.asarray(out, dtype=np.float32)[0, :, :size[1], :size[0]]
+            if out.shape[0] != 2:
+                raise ValueError(f"model output log_core {out.shape}: expected [1, 2, H, W]")
+            if out.shape[1:] != (h, w):
+                out = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in out])
+            return instances_from_outputs(out[0], out[1], candidate)
         masks, scores = self.session.run(self.outputs, feed)
         masks = np.asarray(masks, dtype=np.float32)
         scores = np.asarray(scores, dtype=np.float32).reshape(-1)
