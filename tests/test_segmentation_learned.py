@@ -2,6 +2,7 @@
 path in perception (with a hand-built semantic model), the training CLI's checks."""
 import math
 
+import cv2
 import numpy as np
 import onnx
 import pytest
@@ -134,3 +135,17 @@ def test_noisy_depth_with_exact_masks_gives_logs_within_a_few_centimetres(tmp_pa
                            abs(e.diameter - logs.diameters[i])))
     centroid, length, diameter = np.median(errors, axis=0)
     assert centroid < 0.08 and length < 0.12 and diameter < 0.025
+
+
+def test_a_piece_of_crossed_logs_splits_into_its_lines():
+    from services.perception.logs import split_by_lines
+    width = 200
+    canvas = np.zeros((120, width), np.uint8)
+    cv2.line(canvas, (20, 20), (180, 100), 1, 7)      # one log, 7 px wide
+    cv2.line(canvas, (30, 100), (170, 25), 2, 5)      # one across it
+    idx = np.flatnonzero(canvas.ravel() > 0)
+    lines = split_by_lines(idx, width)
+    assert len(lines) == 2
+    for line in lines:
+        values = canvas.ravel()[line]
+        assert np.mean(values == np.bincount(values).argmax()) > 0.85   # mostly one log's pixels

@@ -1,7 +1,9 @@
 """Train the log segmenter on plant frames and export it to ONNX for the perception service.
 
     nice -n 10 python -m sim.segmentation_dataset --count 800 --seed 100 --out data/segmentation/train.npz
-    python -m models.segmentation.train --data data/segmentation/train.npz [--steps 3000]
+    nice -n 10 python -m sim.segmentation_dataset --count 600 --seed 101 --width 1280 --height 720 \
+        --out data/segmentation/train720.npz
+    python -m models.segmentation.train --data data/segmentation/train.npz data/segmentation/train720.npz
 
 The last 10 % of the frames are held out. Training sees random crops, most of them centred on a log
 (logs are about 1 % of a frame's pixels), with colour randomisation on top of the plant's (exposure,
@@ -60,15 +62,19 @@ def tensors(rgb: np.ndarray, depth: np.ndarray) -> tuple[torch.Tensor, torch.Ten
     return image, torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[:, None]
 
 
-def crops(data, frames: np.ndarray, size: int, batch: int, rng: np.random.Generator):
-    """A batch of crops, 80 % centred near a log pixel, with colour randomisation and mirrors."""
-    _, h, w = data["instances"].shape
+def crops(datasets: list[dict], frames: list[np.ndarray], size: int, batch: int, rng: np.random.Generator):
+    """A batch of crops, each from a dataset drawn at random (one per resolution: the same log is
+    wider in pixels at 1280x720), 80 % centred near a log pixel, with colour randomisation and
+    mirrors."""
     rgb = np.zeros((batch, size, size, 3), np.float32)
     depth = np.zeros((batch, size, size), np.float32)
     log = np.zeros((batch, size, size), np.float32)
     core = np.zeros((batch, size, size), np.float32)
     for b in range(batch):
-        i = int(rng.choice(frames))
+        k = int(rng.integers(len(datasets)))
+        data = datasets[k]
+        _, h, w = data["instances"].shape
+        i = int(rng.choice(frames[k]))
         logs = np.flatnonzero(data["instances"][i].ravel())
         if len(logs) and rng.random() < 0.8:
             y, x = divmod(int(rng.choice(logs)), w)
@@ -98,13 +104,13 @@ def loss_of(logits: torch.Tensor, log: torch.Tensor, core: torch.Tensor) -> torc
     return log_loss + core_loss / log.sum().clamp(min=1.0)
 
 
-def evaluate(net: LogSegmenter, data, frames: np.ndarray) -> dict:
+def evaluate(net: LogSegmenter, datasets: list[dict], frames: list[np.ndarray]) -> dict:
     """Whole held-out frames: the log pixels' IoU, and the share of true logs (>= MIN_INSTANCE_PX
     pixels) that one predicted instance covers at IoU >= 0.5."""
     net.eval()
     inter = union = found = logs = 0
     with torch.no_grad():
-        for i in frames:
+        for data, i in ((d, i) for d, f in zip(datasets, frames) for i in f):
             image, depth = tensors(data["rgb"][i:i + 1], data["depth"][i:i + 1])
             out = torch.sigmoid(net(image, depth))[0].numpy()
             truth = data["instances"][i]
@@ -157,12 +163,14 @@ def plot(history: list[dict], path: Path) -> None:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--data", type=Path, nargs="+", required=True,
+                        help="one or more datasets (e.g. one at 640x360 and one at 1280x720)")
+    parser.add_argument("--steps", type=int, default=3500)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--crop", type=int, default=160)
     parser.add_argument("--lr", type=float, default=2e-3)
-    parser.add_argument("--eval-every", type=int, default=250)
+    parser.add_argument("--eval-every", type=int, default=500)
+    parser.add_argument("--eval-frames", type=int, default=30, help="held-out frames scored at each evaluation")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=WEIGHTS)
@@ -172,10 +180,10 @@ def main(argv=None) -> dict:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    data = load(args.data)
-    n, h, w = data["instances"].shape
-    held_out = max(1, n // 10)
-    train_frames, val_frames = np.arange(n - held_out), np.arange(n - held_out, n)
+    datasets = [load(path) for path in args.data]
+    held = [max(1, len(d["instances"]) // 10) for d in datasets]
+    train_frames = [np.arange(len(d["instances"]) - k) for d, k in zip(datasets, held)]
+    val_frames = [np.arange(len(d["instances"]) - k, len(d["instances"]))[:args.eval_frames] for d, k in zip(datasets, held)]
     net = LogSegmenter()
     optimiser = torch.optim.Adam(net.parameters(), lr=args.lr)
     schedule = torch.optim.lr_scheduler.LambdaLR(
@@ -184,7 +192,7 @@ def main(argv=None) -> dict:
     started = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
     for step in tqdm(range(1, args.steps + 1), desc="log segmenter"):
-        image, depth, log, core = crops(data, train_frames, args.crop, args.batch, rng)
+        image, depth, log, core = crops(datasets, train_frames, args.crop, args.batch, rng)
         loss = loss_of(net(image, depth), log, core)
         optimiser.zero_grad()
         loss.backward()
@@ -192,8 +200,8 @@ def main(argv=None) -> dict:
         schedule.step()
         losses.append(float(loss))
         if step % args.eval_every == 0 or step == args.steps:
-            row = {"step": step, "train_loss": float(np.mean(losses)), **evaluate(net, data, val_frames),
-                   "minutes": round((time.time() - started) / 60, 1)}
+            row = {"step": step, "train_loss": float(np.mean(losses)),
+                   **evaluate(net, datasets, val_frames), "minutes": round((time.time() - started) / 60, 1)}
             losses = []
             history.append(row)
             tqdm.write(json.dumps(row))
@@ -202,9 +210,11 @@ def main(argv=None) -> dict:
                 best = (score, row)
                 torch.save(net.state_dict(), args.out / "logseg.pt")
     net.load_state_dict(torch.load(args.out / "logseg.pt"))
+    _, h, w = datasets[0]["instances"].shape
     export(net, args.out / "logseg.onnx", h, w)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    summary = {"data": str(args.data), "frames": int(n), "held_out": int(held_out), "size": [int(w), int(h)],
+    summary = {"data": [str(p) for p in args.data], "frames": [len(d["instances"]) for d in datasets],
+               "held_out": held, "sizes": [list(d["instances"].shape[:0:-1]) for d in datasets],
                "parameters": parameters(net), "args": {k: str(v) for k, v in vars(args).items()},
                "best": best[1], "history": history}
     (RESULTS / "training.json").write_text(json.dumps(summary, indent=1))

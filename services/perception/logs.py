@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
+import cv2
 import numpy as np
 
 from cameras import quaternion_from_rotation, rotation_from_rpy
@@ -365,6 +366,40 @@ def rms_plausible(fit: CylinderFit, s: Settings, tol: float) -> bool:
     return fit.rms <= max(s.max_rms_fraction * fit.radius, 0.5 * tol if tol > s.inlier_tolerance else 0.0)
 
 
+def split_by_lines(idx: np.ndarray, width: int, max_logs: int = 6, seed: int = 0) -> list[np.ndarray]:
+    """A mask piece that is several straight logs (crossed, or one across another) as the pixels of
+    each: RANSAC lines in the image, each taking the pixels within a log's half width of it (the
+    piece's 95th-percentile distance to its edge, x 1.5), the best supported first."""
+    rng = np.random.default_rng(seed)
+    v, u = np.divmod(idx, width)
+    top, left = v.min(), u.min()
+    mask = np.zeros((v.max() - top + 3, u.max() - left + 3), np.uint8)
+    mask[v - top + 1, u - left + 1] = 1
+    inside = cv2.distanceTransform(mask, cv2.DIST_L2, 3)[v - top + 1, u - left + 1]
+    band = 1.5 * max(float(np.percentile(inside, 95)), 1.0)
+    xy = np.column_stack([u, v]).astype(float)
+    left_over = np.arange(len(idx))
+    lines = []
+    while len(left_over) >= 30 and len(lines) < max_logs:
+        pts = xy[left_over]
+        best = None
+        for _ in range(100):
+            a, b = pts[rng.choice(len(pts), 2, replace=False)]
+            d = b - a
+            norm = float(np.hypot(*d))
+            if norm < 2 * band:
+                continue
+            normal = np.array([-d[1], d[0]]) / norm
+            near = np.abs((pts - a) @ normal) <= band
+            if best is None or near.sum() > best.sum():
+                best = near
+        if best is None or best.sum() < 30:
+            break
+        lines.append(idx[left_over[best]])
+        left_over = left_over[~best]
+    return lines
+
+
 def plausible_shape(fit: CylinderFit, s: Settings, tol: float) -> bool:
     """A fit that looks like one log (its extent may still be short: a piece of an occluded log)."""
     d = 2 * fit.radius
@@ -393,7 +428,12 @@ def detect_logs(frame: Frame, source: MaskSource, s: Settings,
     groups, fits = [], []
     finite = np.isfinite(points).all(axis=1)
     for idx in _pieces(labels, candidate):
-        for part, fit in fit_or_split(idx[finite[idx]], points, s, frame):
+        idx = idx[finite[idx]]
+        parts = fit_or_split(idx, points, s, frame)
+        if learned and not parts:   # crossed logs the model made one instance: split it by lines
+            parts = [part for line in split_by_lines(idx, frame.grid_camera.width)
+                     for part in fit_or_split(line, points, s, frame)]
+        for part, fit in parts:
             groups.append(part)
             fits.append(fit)
     groups, fits = merge_fragments(groups, fits, frame, s, points)

@@ -20,7 +20,7 @@ import numpy as np
 from .cloud import Frame
 from models.segmentation.instances import instances_from_outputs
 
-from .masks import label_image_from_masks
+from .masks import NOT_LOG, label_image_from_masks
 
 
 class OnnxSegmenter:
@@ -63,23 +63,10 @@ class OnnxSegmenter:
         if frame.rgb is None:
             raise ValueError("the ONNX mask source needs the RGB image")
         h, w = candidate.shape
-        size = self.size or (w, h)
-        rgb = cv2.resize(np.asarray(frame.rgb), size, interpolation=cv2.INTER_AREA)
-        feed = {self.inputs[0]: (rgb.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]}
-        if len(self.inputs) == 2:
-            depth = np.nan_to_num(np.asarray(frame.depth, dtype=np.float32), nan=0.0)
-            feed[self.inputs[1]] = cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)[None, None]
         if self.learned:
-            # the network pools three times: pad the frame to multiples of 8, crop its answer
-            pad = ((0, 0), (0, 0), (0, -size[1] % 8), (0, -size[0] % 8))
-            feed = {name: np.pad(value, pad, mode="edge") for name, value in feed.items()}
-            (out,) = self.session.run(self.outputs, feed)
-            out = np.asarray(out, dtype=np.float32)[0, :, :size[1], :size[0]]
-            if out.shape[0] != 2:
-                raise ValueError(f"model output log_core {out.shape}: expected [1, 2, H, W]")
-            if out.shape[1:] != (h, w):
-                out = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in out])
-            return instances_from_outputs(out[0], out[1], candidate)
+            return self._learned(frame, candidate)
+        size = self.size or (w, h)
+        feed = self._feed(frame, size)
         masks, scores = self.session.run(self.outputs, feed)
         masks = np.asarray(masks, dtype=np.float32)
         scores = np.asarray(scores, dtype=np.float32).reshape(-1)
@@ -97,3 +84,36 @@ class OnnxSegmenter:
         _, refined = np.unique(pair, return_inverse=True)
         refined = refined.reshape(labels.shape).astype(np.int32) - (1 if (~both).any() else 0)
         return refined
+
+    def _feed(self, frame: Frame, size: tuple[int, int]) -> dict:
+        rgb = np.asarray(frame.rgb)
+        if rgb.shape[1::-1] != size:
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        feed = {self.inputs[0]: (rgb.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]}
+        if len(self.inputs) == 2:
+            depth = np.nan_to_num(np.asarray(frame.depth, dtype=np.float32), nan=0.0)
+            if depth.shape[::-1] != size:
+                depth = cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)
+            feed[self.inputs[1]] = depth[None, None]
+        return feed
+
+    def _learned(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:
+        """A semantic model runs on the whole frame, not the processing grid (a far log is a few
+        pixels wide); its instances are made there and then taken at the grid's pixels."""
+        height, width = np.asarray(frame.depth).shape
+        size = self.size or (width, height)
+        feed = self._feed(frame, size)
+        # the network pools three times: pad the frame to multiples of 8, crop its answer
+        pad = ((0, 0), (0, 0), (0, -size[1] % 8), (0, -size[0] % 8))
+        feed = {name: np.pad(value, pad, mode="edge") for name, value in feed.items()}
+        (out,) = self.session.run(self.outputs, feed)
+        out = np.asarray(out, dtype=np.float32)[0, :, :size[1], :size[0]]
+        if out.shape[0] != 2:
+            raise ValueError(f"model output log_core {out.shape}: expected [1, 2, H, W]")
+        if out.shape[1:] != (height, width):
+            out = np.stack([cv2.resize(c, (width, height), interpolation=cv2.INTER_LINEAR) for c in out])
+        labels = instances_from_outputs(out[0], out[1], np.ones((height, width), bool))
+        s = frame.stride
+        labels = labels[::s, ::s]
+        labels[~candidate] = NOT_LOG
+        return labels
