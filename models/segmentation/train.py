@@ -173,6 +173,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--eval-frames", type=int, default=30, help="held-out frames scored at each evaluation")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--init", type=Path, help="start from these weights (.pt) instead of random ones")
     parser.add_argument("--out", type=Path, default=WEIGHTS)
     args = parser.parse_args(argv)
     if args.crop % MULTIPLE:
@@ -185,6 +186,8 @@ def main(argv=None) -> dict:
     train_frames = [np.arange(len(d["instances"]) - k) for d, k in zip(datasets, held)]
     val_frames = [np.arange(len(d["instances"]) - k, len(d["instances"]))[:args.eval_frames] for d, k in zip(datasets, held)]
     net = LogSegmenter()
+    if args.init is not None:
+        net.load_state_dict(torch.load(args.init))
     optimiser = torch.optim.Adam(net.parameters(), lr=args.lr)
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda step: 0.5 * (1 + math.cos(math.pi * min(step, args.steps) / args.steps)))
