@@ -21,8 +21,7 @@ from services.perception.camera_pose import camera_pose
 from services.perception.crane_body import CraneBody
 from services.perception.pipeline import make_mask_source, perceive
 from services.perception.settings import Settings
-from cameras.stereo import StereoModel
-from sim.eval_perception import SHIPPED_SEGMENTER, look_at_pile, rgbd_message
+from sim.eval_perception import look_at_pile, perception_settings, rgbd_message
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
@@ -42,8 +41,7 @@ def main() -> None:
             look_at_pile(plant, 0.35)
             frame = plant.render_crane_camera()
             frames.append((codec.encode(rgbd_message(frame, plant.time)).tobytes(), plant.encoder_joints()))
-    settings = (Settings(mask_source="onnx", onnx_model=str(SHIPPED_SEGMENTER),
-                         disparity_sigma_px=StereoModel().disparity_sigma_px) if args.learned else Settings())
+    settings = perception_settings("zed2i", "onnx") if args.learned else Settings()
     source = make_mask_source(settings)
     crane = CraneModel()
     body = CraneBody(crane)

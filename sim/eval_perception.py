@@ -231,12 +231,17 @@ def plot(path: Path, rows) -> None:
     plt.close(fig)
 
 
+def perception_settings(preset: str, mask_source: str = "geometric", onnx_model: str = "") -> Settings:
+    """Perception's settings for a camera preset: told the camera's nominal noise (its
+    datasheet, not a run's noise scale); an ONNX source defaults to the shipped segmenter."""
+    nominal = StereoModel.preset(preset).disparity_sigma_px if preset != "ideal" else 0.0
+    return Settings(mask_source=mask_source, onnx_model=onnx_model or str(SHIPPED_SEGMENTER),
+                    disparity_sigma_px=nominal)
+
+
 def run(args, preset: str, scale: float) -> tuple[list, dict, list]:
     """Every configuration's placements under one camera model: rows, summary, per config."""
-    # perception is told the camera's nominal noise (its datasheet), not this run's scale
-    nominal = StereoModel.preset(preset).disparity_sigma_px if preset != "ideal" else 0.0
-    settings = Settings(mask_source=args.mask_source, onnx_model=args.onnx_model or str(SHIPPED_SEGMENTER),
-                        disparity_sigma_px=nominal)
+    settings = perception_settings(preset, args.mask_source, args.onnx_model)
     source = make_mask_source(settings)
     cameras = CameraSettings(width=args.width, height=args.height, preset=preset, noise_scale=scale)
     plant = Plant(PlantSettings(seed=args.seed), cameras)

@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from crane.kinematics import SLEW_AXIS_X
+from sim.eval_perception import look_at_pile
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import random_scene, table43_scene
@@ -83,11 +84,8 @@ def samples(width: int, height: int) -> dict[str, np.ndarray]:
     try:
         for config in SAMPLE_CONFIGS:
             plant.reset(table43_scene(config, 0, 7), 7000 + config * 10)
-            logs = plant.logs()
-            centre = np.mean([log.position for log in logs], axis=0)
-            plant.move_joints({"slew": math.atan2(centre[1], centre[0] - SLEW_AXIS_X) - 0.35},
-                              duration_s=2.0, settle_s=1.5)
-            rows.append((plant.render_crane_camera(), plant.encoder_joints()["slew"], logs))
+            look_at_pile(plant, 0.35)   # as the perception evaluation looks
+            rows.append((plant.render_crane_camera(), plant.encoder_joints()["slew"], plant.logs()))
     finally:
         plant.close()
     n = max(len(logs) for _, _, logs in rows)

@@ -42,3 +42,13 @@ def test_the_tolerance_grows_with_the_square_of_depth():
     assert float(depth_sigma(frame, told, 4.0)) == pytest.approx(16 * 0.15 / (CAMERA.fx * 0.12))
     # an ideal camera: the fixed tolerance
     assert tolerance(frame, Settings(), far[None]) == Settings().inlier_tolerance
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("disparity_sigma_px", -0.1, "disparity_sigma_px must not be negative"),
+    ("stereo_baseline_m", 0.0, "stereo_baseline_m must be positive"),
+    ("noise_k", 0.0, "noise_k must be positive"),
+])
+def test_a_bad_noise_setting_is_refused_by_name(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        Settings(**{field: value})

@@ -149,3 +149,36 @@ def test_a_piece_of_crossed_logs_splits_into_its_lines():
     for line in lines:
         values = canvas.ravel()[line]
         assert np.mean(values == np.bincount(values).argmax()) > 0.85   # mostly one log's pixels
+
+
+def test_training_refuses_missing_weights_and_a_crop_larger_than_the_frames(tmp_path):
+    path = tmp_path / "small.npz"
+    np.savez(path, rgb=np.zeros((2, 16, 24, 3), np.uint8), depth=np.zeros((2, 16, 24), np.float16),
+             instances=np.zeros((2, 16, 24), np.uint16))
+    with pytest.raises(SystemExit):
+        train.main(["--data", str(path), "--init", str(tmp_path / "none.pt")])
+    with pytest.raises(SystemExit):
+        train.main(["--data", str(path), "--crop", "32", "--out", str(tmp_path)])
+
+
+def test_the_dataset_generator_keeps_off_the_evaluation_seeds(capsys):
+    from sim import segmentation_dataset
+    with pytest.raises(SystemExit):
+        segmentation_dataset.main(["--seed", "7", "--out", "/nonexistent/x.npz"])
+    assert "evaluation scenes" in capsys.readouterr().err
+
+
+def test_a_semantic_model_with_the_wrong_number_of_outputs_is_refused(tmp_path):
+    """log_core must be [1, 2, H, W]: three channels get a message that says so."""
+    nodes = [helper.make_node("Concat", ["image"], ["log_core"], axis=1)]
+    graph = helper.make_graph(
+        nodes, "three_channels",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, "H", "W"])],
+        [helper.make_tensor_value_info("log_core", TensorProto.FLOAT, [1, 3, "H", "W"])])
+    path = tmp_path / "three.onnx"
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    logs = truth_logs([(4.2, -0.5, 0.13, -0.3, 2.8, 0.26)])
+    depth, labels, position, rotation = render_frame(logs)
+    frame = Frame(np.zeros(depth.shape + (3,), np.uint8), depth, CAMERA, position, rotation, 2)
+    with pytest.raises(ValueError, match=r"expected \[1, 2, H, W\]"):
+        OnnxSegmenter(path).segment(frame, np.ones(frame.valid.shape, bool))

@@ -8,18 +8,15 @@ import numpy as np
 import pytest
 
 from cameras import PinholeCamera
-from cameras.stereo import StereoModel
 from crane.kinematics import CraneModel
 from services.perception.camera_pose import camera_pose
 from services.perception.cloud import Frame
 from services.perception.logs import detect_logs
 from services.perception.pipeline import make_mask_source
-from services.perception.settings import Settings
+from sim.eval_perception import perception_settings
 
 ROOT = Path(__file__).resolve().parent.parent
-MODEL = ROOT / "models" / "segmentation" / "weights" / "logseg.onnx"
 SAMPLES = np.load(ROOT / "models" / "segmentation" / "samples.npz")
-TOLD = StereoModel().disparity_sigma_px
 
 
 def frames():
@@ -49,7 +46,7 @@ def found_right(estimates, truth, centroid_m=0.10, length_m=0.25, diameter_m=0.0
 
 def test_the_shipped_segmenter_finds_the_top_log_of_a_crossed_pair():
     frame, truth = list(frames())[0]
-    learned = Settings(mask_source="onnx", onnx_model=str(MODEL), disparity_sigma_px=TOLD)
+    learned = perception_settings("zed2i", "onnx")
     estimates = detect_logs(frame, make_mask_source(learned), learned)
     assert found_right(estimates, truth, centroid_m=0.10, length_m=0.15, diameter_m=0.08) >= 1
     assert len(estimates) <= len(truth)
@@ -57,7 +54,7 @@ def test_the_shipped_segmenter_finds_the_top_log_of_a_crossed_pair():
 
 def test_the_shipped_segmenter_reports_no_more_logs_than_a_pile_holds():
     frame, truth = list(frames())[1]
-    learned = Settings(mask_source="onnx", onnx_model=str(MODEL), disparity_sigma_px=TOLD)
+    learned = perception_settings("zed2i", "onnx")
     estimates = detect_logs(frame, make_mask_source(learned), learned)
     assert 1 <= len(estimates) <= len(truth)
     # the top log is among them: on its line within 0.15 m and 8 deg (at 640x360 the pile's lower

@@ -178,10 +178,16 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     if args.crop % MULTIPLE:
         parser.error(f"--crop must be a multiple of {MULTIPLE}")
+    if args.init is not None and not args.init.is_file():
+        parser.error(f"--init {args.init}: no such weights file")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     datasets = [load(path) for path in args.data]
+    for path, d in zip(args.data, datasets):
+        if min(d["instances"].shape[1:]) < args.crop:
+            parser.error(f"{path}: frames {d['instances'].shape[2]}x{d['instances'].shape[1]} are smaller "
+                         f"than --crop {args.crop}")
     held = [max(1, len(d["instances"]) // 10) for d in datasets]
     train_frames = [np.arange(len(d["instances"]) - k) for d, k in zip(datasets, held)]
     val_frames = [np.arange(len(d["instances"]) - k, len(d["instances"]))[:args.eval_frames] for d, k in zip(datasets, held)]

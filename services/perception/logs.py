@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from cameras import quaternion_from_rotation, rotation_from_rpy
+from cameras.stereo import StereoModel
 from schemas import codec, frames
 
 from .cloud import Frame, _rays
@@ -49,9 +50,11 @@ class LogEstimate:
 
 
 def depth_sigma(frame: Frame, s: Settings, depth=None) -> np.ndarray:
-    """The depth error's standard deviation (m) on the grid, or at the given depths."""
+    """The depth error's standard deviation (m) on the grid, or at the given depths: the stereo
+    model's (cameras/stereo.py) for the camera perception is told of."""
     z = frame.grid_depth if depth is None else np.asarray(depth, dtype=np.float32)
-    return z * z * np.float32(s.disparity_sigma_px / (frame.camera.fx * s.stereo_baseline_m))
+    camera = StereoModel(baseline_m=s.stereo_baseline_m, disparity_sigma_px=s.disparity_sigma_px)
+    return camera.depth_sigma(z, frame.camera.fx).astype(np.float32)
 
 
 def candidate_pixels(frame: Frame, settings: Settings) -> np.ndarray:
@@ -416,7 +419,7 @@ def detect_logs(frame: Frame, source: MaskSource, s: Settings,
     """
     # A learned segmenter finds logs from their look and is given every return in range; the
     # geometric one only what stands clear of the ground.
-    learned = getattr(source, "learned", False)
+    learned = source.learned
     candidate = in_range_pixels(frame, s) if learned else candidate_pixels(frame, s)
     if not_logs is not None:
         idx = np.flatnonzero(candidate.ravel())

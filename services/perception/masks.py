@@ -11,19 +11,20 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from models.segmentation.instances import NOT_LOG, UNASSIGNED_LOG  # noqa: F401 (the label values)
+from models.segmentation.instances import NOT_LOG
 
 from .cloud import Frame
 
 
-
-
 class MaskSource(Protocol):
     name: str
+    # a learned source finds logs from their look: it is given every return in range, and its
+    # logs are refined from their masks' rays (logs.detect_logs)
+    learned: bool
 
     def segment(self, frame: Frame, candidate: np.ndarray) -> np.ndarray:
-        """(h, w) int32 labels on frame's grid; NOT_LOG, or UNASSIGNED_LOG for a log pixel of no
-        one instance.
+        """(h, w) int32 labels on frame's grid; NOT_LOG, or UNASSIGNED_LOG for a log pixel of no one
+        instance (both defined in models.segmentation.instances).
 
         candidate: (h, w) bool, the pixels with a return above the ground (where logs can be).
         """
@@ -81,4 +82,3 @@ def label_image_from_masks(masks: np.ndarray, scores: np.ndarray, shape: tuple[i
         labels[on] = label
         best[on] = scores[i]
     return labels
-

@@ -37,6 +37,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 class GeometricSegmenter:
     name = "geometric"
+    learned = False
 
     def __init__(self, params: GeometricParams = GeometricParams()):
         self.params = params

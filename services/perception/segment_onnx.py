@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .cloud import Frame
 from models.segmentation.instances import instances_from_outputs
 
+from .cloud import Frame
 from .masks import NOT_LOG, label_image_from_masks
 
 

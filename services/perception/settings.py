@@ -83,5 +83,11 @@ class Settings:
             raise ValueError("need 0 < min_height < max_height")
         if not 0 <= self.min_log_length <= 12.0:
             raise ValueError(f"min_log_length must be in [0, 12] m (0: off), got {self.min_log_length}")
+        if not self.disparity_sigma_px >= 0:
+            raise ValueError(f"disparity_sigma_px must not be negative (0: exact depth), got {self.disparity_sigma_px}")
+        if not self.stereo_baseline_m > 0:
+            raise ValueError(f"stereo_baseline_m must be positive, got {self.stereo_baseline_m}")
+        if not self.noise_k > 0:
+            raise ValueError(f"noise_k must be positive, got {self.noise_k}")
         if not 0 < self.min_diameter < self.max_diameter:
             raise ValueError("need 0 < min_diameter < max_diameter")
