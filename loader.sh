@@ -11,13 +11,22 @@ stamp="$venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
   echo "loader.sh: creating $venv (first run or pyproject.toml changed)"
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
-  echo "loader.sh: [1/3] pip"
-  "$venv/bin/python" -m pip install -q --upgrade pip
-  # the CPU build of torch first (it lies on disk here), so nothing pulls a CUDA build
-  echo "loader.sh: [2/3] torch 2.13.0 (CPU)"
-  "$venv/bin/python" -m pip install -q torch==2.13.0
-  echo "loader.sh: [3/3] the project and its test tools (pyproject.toml)"
-  "$venv/bin/python" -m pip install -q -e '.[test]'
+  # uv installs the wheels in parallel: about 20 s from a clean clone instead of 70 s with pip.
+  # uv does not look for the CPU torch that lies on disk, so it is given the file; without that
+  # file (another machine), or if uv cannot be had, pip does it all
+  torch_wheel=$(ls /opt/wheels/torch-2.13.0+cpu-cp311-*.whl 2>/dev/null | head -n 1 || true)
+  if [ -n "$torch_wheel" ] && "$venv/bin/python" -m pip install -q uv; then
+    echo "loader.sh: [1/2] uv; [2/2] torch 2.13.0 (CPU, $torch_wheel), the project and its test tools"
+    "$venv/bin/uv" pip install --python "$venv/bin/python" -q "$torch_wheel" -e '.[test]'
+  else
+    echo "loader.sh: [1/3] pip"
+    "$venv/bin/python" -m pip install -q --upgrade pip
+    # the CPU build of torch first, so nothing pulls a CUDA build
+    echo "loader.sh: [2/3] torch 2.13.0 (CPU)"
+    "$venv/bin/python" -m pip install -q torch==2.13.0
+    echo "loader.sh: [3/3] the project and its test tools (pyproject.toml)"
+    "$venv/bin/python" -m pip install -q -e '.[test]'
+  fi
   echo "loader.sh: environment ready"
   rm -f "$venv"/.installed-*
   touch "$stamp"
@@ -29,7 +38,7 @@ case "$action" in
   main) exec "$venv/bin/python" -m sim.main_job "$@" ;;
   # two workers: most tests wait on processes and Zenoh, so two at a time fill the two cores
   # (about 4.5 min instead of 6); `./loader.sh test -n 0` runs them one at a time
-  test) exec "$venv/bin/python" -m pytest -n 2 "$@" ;;
+  test) exec "$venv/bin/python" -m pytest -n 2 --dist worksteal "$@" ;;
   env) ;;
   run) [ $# -gt 0 ] || { echo "usage: ./loader.sh run MODULE [args...]" >&2; exit 2; }
        module="$1"; shift; exec "$venv/bin/python" -m "$module" "$@" ;;

@@ -26,3 +26,24 @@ def wall_config(tmp_path, monkeypatch):
     path.write_text(text)
     monkeypatch.setenv("LOADER_CONFIG", str(path))
     return path
+
+
+
+# The longest tests (--durations on an idle 2-core machine), longest first. They start the
+# collection, so that under `--dist worksteal` one worker runs them one after another from the
+# start while the other takes the short tests and steals from the first one's tail. Two whole
+# stacks at once on two cores starve each other: with one test at the head of each worker's share
+# the suite took longer (408 s against 330 s) and a restarted service missed its 60 s to come back.
+LONGEST_FIRST = (
+    "tests/test_yard_job.py::",                                                             # 124 s
+    "tests/test_loading_restart.py::",                                                      # 98 s
+    "tests/test_process_replay.py::test_case_reproduces_its_recorded_outputs[coordinator]",  # 38 s
+)
+
+
+def _rank(item) -> int:
+    return next((i for i, prefix in enumerate(LONGEST_FIRST) if item.nodeid.startswith(prefix)), len(LONGEST_FIRST))
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=_rank)   # stable: the rest keep their order

@@ -1,10 +1,14 @@
 """Process replay: every case under recordings/ runs its service on the recorded inputs and must
 reproduce the recorded outputs; the harness itself must notice a changed output."""
+import dataclasses
+import time
+
 import numpy as np
 import pytest
 
-from runtime.recording.process_replay import differences, find_cases, load_case, plain, run_case
-from schemas import codec
+from runtime.recording.process_replay import (differences, expected_counts, find_cases, load_case, plain,
+                                              read, run_case, run_service)
+from schemas import codec, keys
 from tests.procs import ROOT
 from tests.recording_helpers import config_with
 
@@ -33,6 +37,24 @@ def test_harness_reports_a_changed_output(wall_config, tmp_path):
     result = run_case(load_case(ROOT / "recordings" / "echo"), config=changed)
     assert result.differences
     assert all(".to_state: 'echo:" in d and "!= 'changed:" in d for d in result.differences)
+
+
+def test_outputs_recorded_after_the_next_input_do_not_make_the_harness_wait_out_its_timeout(tmp_path):
+    """A recording can hold the first input's answer after the second input (the first frame
+    loaded networks when it was cut), while the service now answers at once: the harness waits
+    for the outputs due by each input, not per input, so it does not sit out timeout_s for an
+    answer that already came (the counting case waited 120 s of its 129 s this way)."""
+    case = dataclasses.replace(load_case(ROOT / "recordings" / "echo"), timeout_s=60.0)
+    exprs = {keys.lookup(n).expr: n for n in case.inputs + case.outputs}
+    messages = list(read(case.recording_path, set(exprs)))
+    inputs = [m for m in messages if exprs[m.topic] in case.inputs]
+    counts = expected_counts(case, inputs, [m for m in messages if exprs[m.topic] in case.outputs])
+    assert len(counts) >= 2 and counts[0] == 1
+    shifted = [0, counts[1] + 1] + counts[2:]
+    began = time.monotonic()
+    run = run_service(case, inputs, shifted)
+    assert time.monotonic() - began < 30.0
+    assert len(run.produced) == sum(counts)
 
 
 def log(x, stamp=1.0, length=3.0):

@@ -50,6 +50,7 @@ import numpy as np
 from canbus import CanBusSettings
 from canbus.bus import isolated_env
 from runtime import config as cfg
+from runtime.health import health
 from runtime.processes import terminate
 from runtime.session import declare_key_publisher, open_session
 from schemas import codec, keys
@@ -318,6 +319,15 @@ def _wait_alive(session, name: str, proc, timeout: float = 30.0) -> None:
     raise TimeoutError(f"{name} was not live within {timeout} s")
 
 
+RESEND_AFTER_S = 5.0   # an input with no answer by then is checked against the service's messages_in
+
+
+def _messages_in(session, name: str) -> int | None:
+    """The service's count of samples received (its health), None when it does not answer."""
+    h = health(session, name)
+    return None if h is None else int(h.messages_in)
+
+
 def expected_counts(case: Case, inputs: list[Recorded], expected: list[Recorded]) -> list[int]:
     """How many recorded outputs follow each input before the next one (response mode)."""
     times = [m.log_time for m in inputs] + [float("inf")]
@@ -369,14 +379,27 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
         if not wait_for_subscribers(pubs.values(), 10.0):
             raise TimeoutError(f"{case.name} did not subscribe to every input key {sorted(pubs)}")
         if case.mode == "response":
-            for m, count in zip(inputs, counts):
+            received = _messages_in(session, case.name)
+            due = 0    # outputs due by now: a late answer to one input (a first frame loading
+            #            networks) may come in while the next one waits, and counts there
+            for i, (m, count) in enumerate(zip(inputs, counts)):
                 before = len(captured)
+                due += count
                 marks.append(time.monotonic_ns())
                 pubs[m.topic].put(m.data)
                 if case.last:   # a stream's count says nothing: give each input its time
                     time.sleep(case.quiet_s)
                 elif count:
-                    wait_count(before + count, case.timeout_s)
+                    deadline = time.monotonic() + case.timeout_s
+                    wait_count(due, min(RESEND_AFTER_S, case.timeout_s))
+                    # Zenoh can drop a put even after the publisher matched the service's
+                    # subscriber (under the full suite the counting service once received 13 of
+                    # its 14 frames). Sent again only if the service's own counter says it never
+                    # arrived: a slow answer (networks loading) is waited for, not re-sent.
+                    if (len(captured) < due and received is not None
+                            and _messages_in(session, case.name) == received + i):
+                        pubs[m.topic].put(m.data)
+                    wait_count(due, max(deadline - time.monotonic(), 0.0))
                 else:
                     time.sleep(case.quiet_s)
                 with arrived:
