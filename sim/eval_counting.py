@@ -29,7 +29,7 @@ from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
 from sim.grapple_dataset import generate
 from sim.pile_grasps import PileLoader, on_the_ground
 from sim.plant.plant import Plant
-from sim.plant.settings import CameraSettings, PlantSettings
+from sim.plant.settings import PRESETS, CameraSettings, PlantSettings
 from sim.scenes import SceneError, random_scene
 
 RESULTS = Path(__file__).parent / "results" / "counting"
@@ -67,13 +67,15 @@ def evaluate(pipe: CountingPipeline, data: dict) -> dict:
             "overall_count_accuracy_pct": float(100 * np.mean(pred_count == truth_count))}
 
 
-def protocol_set(name: str, seed: int, **kwargs) -> dict:
-    """The protocol's frames, generated once per grapple geometry (a cached set of another
-    grapple would be judged against networks that never saw it)."""
+def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.0), **kwargs) -> dict:
+    """The protocol's frames, generated once per grapple geometry and camera model (a cached set
+    of another grapple would be judged against networks that never saw it)."""
     grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
-    path = DATA / f"{name}-{grapple}.npz"
+    preset, scale = cameras
+    model = "" if preset == "ideal" else f"-{preset}x{scale:g}"
+    path = DATA / f"{name}-{grapple}{model}.npz"
     if not path.exists():
-        generate(kwargs.pop("count", 600), seed, path, balanced=True, **kwargs)
+        generate(kwargs.pop("count", 600), seed, path, balanced=True, preset=preset, noise_scale=scale, **kwargs)
     return dict(np.load(path))
 
 
@@ -85,11 +87,12 @@ def table51(args) -> None:
     torch.set_num_threads(args.threads)
     rgbd = CountingPipeline.load(args.weights)
     depth_only = CountingPipeline.load(args.weights, "unet_depth.pt")
-    facing = protocol_set("table51_facing", 51, facing_only=True, still=True)
-    turned = protocol_set("table51_turned_swinging", 52, facing_fraction=0.0, swinging_fraction=1.0)
+    cams = (args.preset, args.noise_scale)
+    facing = protocol_set("table51_facing", 51, cams, facing_only=True, still=True)
+    turned = protocol_set("table51_turned_swinging", 52, cams, facing_fraction=0.0, swinging_fraction=1.0)
     big = dict(count=100 * len(BIG_LOADS), loads=BIG_LOADS, empty_half=False)
-    facing = merged(facing, protocol_set("table51_facing_4", 53, facing_only=True, still=True, **big))
-    turned = merged(turned, protocol_set("table51_turned_swinging_4", 54, facing_fraction=0.0,
+    facing = merged(facing, protocol_set("table51_facing_4", 53, cams, facing_only=True, still=True, **big))
+    turned = merged(turned, protocol_set("table51_turned_swinging_4", 54, cams, facing_fraction=0.0,
                                          swinging_fraction=1.0, **big))
     results = {"facing_still_rgbd": evaluate(rgbd, facing),
                "facing_still_depth_only_unet": evaluate(depth_only, facing),
@@ -97,8 +100,8 @@ def table51(args) -> None:
     lines = ["# Table 5.1 in the plant: grapple opening and log counting (700 positions each)", "",
              "Protocol: 300 empty grapples with random openings, 100 each with 1, 2, 3 held logs, at",
              "random reachable positions (the thesis' 600), and 100 with 4 held logs of 0.1-0.2 m (a",
-             "row the thesis does not have); `python -m sim.eval_counting table51`.",
-             "Thesis figures are Isaac Sim (Table 5.1).", ""]
+             f"row the thesis does not have); `python -m sim.eval_counting table51{camera_args(args)}`.",
+             f"Cameras: {camera_words(args)}. Thesis figures are Isaac Sim (Table 5.1).", ""]
     titles = {"facing_still_rgbd": "Grapple facing the camera, still (the thesis protocol), RGB-D U-Net",
               "facing_still_depth_only_unet": "Same frames, depth-only U-Net (thesis 6.2)",
               "turned_away_swinging_rgbd": "Grapple turned away from the camera (>= 20 deg) and swinging, RGB-D U-Net"}
@@ -115,6 +118,16 @@ def table51(args) -> None:
                   f"opening MAE in the more confident half {res['opening_abs_err_cm_high_conf_half']:.1f} cm, "
                   f"in the less confident half {res['opening_abs_err_cm_low_conf_half']:.1f} cm.", ""]
     write(args.out, "table51", results, lines)
+
+
+def camera_args(args) -> str:
+    return "" if args.preset == "ideal" else f" --preset {args.preset} --noise-scale {args.noise_scale:g}"
+
+
+def camera_words(args) -> str:
+    return ("ideal (exact depth, flat colours)" if args.preset == "ideal" else
+            f"{args.preset} stereo model at noise scale {args.noise_scale:g} (cameras/README.md): depth noise, "
+            f"holes, flying pixels, colour noise and exposure")
 
 
 def write(out: Path, name: str, results: dict, lines: list[str]) -> None:
@@ -164,7 +177,8 @@ def cycle(plant: Plant, pipe: CountingPipeline, scene, max_attempts: int) -> dic
 def table52(args) -> None:
     torch.set_num_threads(args.threads)
     pipe = CountingPipeline.load(args.weights)
-    plant = Plant(PlantSettings(seed=52 + args.first_seed), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))
+    plant = Plant(PlantSettings(seed=52 + args.first_seed),
+                  CameraSettings(crane_rate_hz=0, grapple_rate_hz=0, preset=args.preset, noise_scale=args.noise_scale))
     scenes, seed = [], args.first_seed
     while len(scenes) < 5:   # the first five 3-pile scenes with at least 8 logs (thesis: 9-12)
         try:
@@ -187,10 +201,10 @@ def table52(args) -> None:
     counted_small = sum(a["counted"] for a in loads if a["true"] <= 3)
     error_small_pct = 100.0 * abs(counted_small - true_small) / max(true_small, 1)
     lines = ["# Table 5.2 in the plant: log inventory counting over 5 loading cycles", "",
-             "In-process plant-driven cycles (`python -m sim.eval_counting table52`): grasp the topmost",
-             "log, carry to the bunk, face the camera, count the load just before dropping it.",
+             f"In-process plant-driven cycles (`python -m sim.eval_counting table52{camera_args(args)}`): grasp",
+             "the topmost log, carry to the bunk, face the camera, count the load just before dropping it.",
              f"The first five 3-pile scenes of at least 8 logs from scene seed {args.first_seed} up.",
-             "Thesis figures are Isaac Sim (Table 5.2).", "",
+             f"Cameras: {camera_words(args)}. Thesis figures are Isaac Sim (Table 5.2).", "",
              "| cycle | scene | attempts | true logs | counted logs | thesis true / counted |", "|---|---|---|---|---|---|"]
     for i, (c, t) in enumerate(zip(cycles, THESIS_52), 1):
         lines.append(f"| {i} | {c['scene']} ({c['logs_in_scene']} logs) | {len(c['attempts'])} | "
@@ -214,10 +228,14 @@ def main(argv=None):
     ap.add_argument("--max-attempts", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0,
                     help="table52: first scene seed tried (the training frames use 1000 up)")
+    ap.add_argument("--preset", choices=PRESETS, default="ideal", help="the cameras' model ([cameras] preset)")
+    ap.add_argument("--noise-scale", type=float, default=1.0, help="zed2i: multiplies every noise magnitude")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
     args = ap.parse_args(argv)
     if args.first_seed < 0 or args.max_attempts < 1:
         ap.error(f"--first-seed must be >= 0 and --max-attempts >= 1, got {args.first_seed}, {args.max_attempts}")
+    if not args.noise_scale >= 0:
+        ap.error(f"--noise-scale must be >= 0, got {args.noise_scale}")
     {"table51": table51, "table52": table52}[args.table](args)
 
 

@@ -175,17 +175,19 @@ class GrappleStager:
 def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2, 0.2, 0.2),
              facing_fraction: float = 0.7, swinging_fraction: float = 0.3,
              facing_only: bool = False, still: bool = False, balanced: bool = False,
-             loads: tuple[int, ...] = (1, 2, 3), empty_half: bool = True) -> dict:
+             loads: tuple[int, ...] = (1, 2, 3), empty_half: bool = True, preset: str = "ideal",
+             noise_scale: float = 1.0) -> dict:
     """Write `count` samples to `out` (.npz, see models/counting/dataset.py); returns the arrays.
     `counts`: the share of each load size 0, 1, 2, ... (up to MAX_HELD logs).
 
     `balanced`: exact shares as in Table 5.1: half empty (unless not `empty_half`), the rest evenly
-    over `loads` (a sixth each of 1, 2, 3)."""
+    over `loads` (a sixth each of 1, 2, 3). `preset`, `noise_scale`: the cameras' model ([cameras])."""
     if not 0 < len(counts) <= MAX_HELD + 1 or not set(loads) <= set(range(1, MAX_HELD + 1)):
         raise ValueError(f"loads of 0..{MAX_HELD} logs only (counts {counts}, loads {loads})")
     rng = np.random.default_rng(seed)
     settings = PlantSettings(settle_s=0.0, seed=seed)
-    plant = Plant(settings, CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0))
+    plant = Plant(settings, CameraSettings(grapple_size=size, crane_rate_hz=0, grapple_rate_hz=0, preset=preset,
+                                           noise_scale=noise_scale))
     stager = GrappleStager(plant)
     camera_xy = plant.camera_pose()[:2, 3]   # moves with slew; refined per pose below
     if balanced:

@@ -77,6 +77,10 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
                                        "grasp": 80.0, "execute": 120.0, "verify": 80.0, "unload": 120.0,
                                        "release": 120.0}},
         "rendering": {"render_on_target": False},
+        # a restarted trajectory service waits this long (sim time) for the bridge's joint_states:
+        # config/sim.toml's 30 s is 7.5 s of wall time at speed 4, which a service just restarted on
+        # a loaded 2-core host missed once ("execute refused: no fresh joint_states ... within 30 s")
+        "trajectory": {"joint_states_wait_s": 80.0},
         **({"grasp": {"weights": weights}} if weights else {}),
     })
     with Stack(config=str(config), exclude=["recorder", "counting"],
