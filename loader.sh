@@ -37,7 +37,9 @@ action="${1:-}"
 case "$action" in
   main) exec "$venv/bin/python" -m sim.main_job "$@" ;;
   # two workers: most tests wait on processes and Zenoh, so two at a time fill the two cores
-  # (about 4.5 min instead of 6); `./loader.sh test -n 0` runs them one at a time
+  # (three were slower: 5:35 against 4:30-5:20, and starved a CAN replay case); worksteal lets the
+  # worker with the short tests take over the other's queue while it runs the long stack tests
+  # (tests/conftest.py puts them first); `./loader.sh test -n 0` runs them one at a time
   test) exec "$venv/bin/python" -m pytest -n 2 --dist worksteal "$@" ;;
   env) ;;
   run) [ $# -gt 0 ] || { echo "usage: ./loader.sh run MODULE [args...]" >&2; exit 2; }
