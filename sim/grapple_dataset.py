@@ -26,7 +26,7 @@ from tqdm import tqdm
 from crane import description as desc
 from crane.kinematics import UnreachableError, plumb_passive, solve_ik, wrap_angle
 from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, Plant
-from sim.plant.settings import CameraSettings, PlantSettings
+from sim.plant.settings import PRESETS, CameraSettings, PlantSettings
 from sim.scenes import LogSpec, Scene
 
 LENGTH_RANGE = (2.5, 2.8)       # thesis 4.1.3 logs
@@ -264,9 +264,14 @@ def main(argv=None):
     ap.add_argument("--swinging-fraction", type=float, default=0.3)
     ap.add_argument("--counts", type=float, nargs="+", default=[0.4, 0.2, 0.2, 0.2],
                     help=f"share of loads of 0, 1, 2, ... logs (up to {MAX_HELD})")
+    ap.add_argument("--preset", choices=PRESETS, default="ideal", help="the cameras' model ([cameras] preset)")
+    ap.add_argument("--noise-scale", type=float, default=1.0, help="zed2i: multiplies every noise magnitude")
     args = ap.parse_args(argv)
+    if not args.noise_scale >= 0:
+        ap.error(f"--noise-scale must be >= 0, got {args.noise_scale}")
     generate(args.count, args.seed, args.out, args.size, counts=tuple(args.counts),
-             facing_fraction=args.facing_fraction, swinging_fraction=args.swinging_fraction)
+             facing_fraction=args.facing_fraction, swinging_fraction=args.swinging_fraction,
+             preset=args.preset, noise_scale=args.noise_scale)
 
 
 if __name__ == "__main__":

@@ -93,3 +93,22 @@ def test_the_counting_evaluation_refuses_a_negative_scene_seed(capsys):
     with pytest.raises(SystemExit):
         main(["table52", "--first-seed", "-1"])
     assert "--first-seed must be >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module", ["sim.eval_counting", "sim.grapple_dataset"])
+def test_a_negative_noise_scale_is_refused(module, capsys):
+    import importlib
+    main = importlib.import_module(module).main
+    with pytest.raises(SystemExit):
+        main((["table51"] if module == "sim.eval_counting" else []) + ["--preset", "zed2i", "--noise-scale", "-1"])
+    assert "--noise-scale must be >= 0" in capsys.readouterr().err
+
+
+def test_zed2i_grapple_frames_have_the_stereo_models_holes():
+    """The counting data and evaluation under the stereo model draw their frames through it."""
+    import tempfile
+    from pathlib import Path
+    with tempfile.TemporaryDirectory() as tmp:
+        ideal = generate(2, 5, Path(tmp) / "ideal.npz", size=64, balanced=True)
+        noisy = generate(2, 5, Path(tmp) / "zed.npz", size=64, balanced=True, preset="zed2i")
+    assert np.isnan(noisy["depth"]).any() and not np.isnan(ideal["depth"]).any()

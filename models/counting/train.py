@@ -139,7 +139,7 @@ def train_unet(args):
                "val_miou": miou, "val_iou_background_grapple_logs": ious,
                "train_images": len(train_idx), "val_images": len(val_idx),
                "init": str(args.init) if args.init else "random", "history": history}
-    finish(summary, name, [("loss", "cross-entropy"), ("miou", "mIoU")],
+    finish(args.results, summary, name, [("loss", "cross-entropy"), ("miou", "mIoU")],
            f"{name}: U-Net ({'depth only' if depth_only else 'RGB-D'})")
 
 
@@ -224,7 +224,7 @@ def train_branch(args, target: str):
                "init": str(args.init) if args.init else "random", "lr": args.lr, "cosine": args.cosine,
                "dropout": not args.no_dropout,
                "train_images": len(train_idx), "val_images": len(val_idx), "history": history}
-    finish(summary, target, [("loss", "loss"), metric], f"{target} branch")
+    finish(args.results, summary, target, [("loss", "loss"), metric], f"{target} branch")
 
 
 def warm_start_branch(net, source) -> None:
@@ -239,10 +239,10 @@ def warm_start_branch(net, source) -> None:
         print(f"warm start: {len(fits)} tensors kept, new: {fresh}")
 
 
-def finish(summary: dict, name: str, keys, title: str) -> None:
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
-    (RESULTS_DIR / f"{name}.json").write_text(json.dumps(summary, indent=1))
-    plot(summary["history"], keys, title, RESULTS_DIR / f"{name}_curves.png")
+def finish(results: Path, summary: dict, name: str, keys, title: str) -> None:
+    results.mkdir(parents=True, exist_ok=True)
+    (results / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    plot(summary["history"], keys, title, results / f"{name}_curves.png")
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
 
 
@@ -251,6 +251,7 @@ def main(argv=None):
     p.add_argument("part", choices=("unet", "masks", "counting", "opening"))
     p.add_argument("--data", type=Path, default=Path("data/counting/train.npz"))
     p.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
+    p.add_argument("--results", type=Path, default=RESULTS_DIR, help="where the curves and summaries go")
     p.add_argument("--unet", default="unet_rgbd.pt", help="U-Net whose masks the branches train on")
     p.add_argument("--depth-only", action="store_true", help="1-channel U-Net (thesis 6.2)")
     p.add_argument("--init", type=Path, help="start from these weights (a depth-only U-Net widens to RGB-D)")
