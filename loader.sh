@@ -13,11 +13,12 @@ if [ ! -f "$stamp" ]; then
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   # uv installs the wheels in parallel: about 20 s from a clean clone instead of 70 s with pip.
   # uv does not look for the CPU torch that lies on disk, so it is given the file; without that
-  # file (another machine), or if uv cannot be had, pip does it all
+  # file (another machine), or if uv cannot be had or fails, pip does it all
   torch_wheel=$(ls /opt/wheels/torch-2.13.0+cpu-cp311-*.whl 2>/dev/null | head -n 1 || true)
-  if [ -n "$torch_wheel" ] && "$venv/bin/python" -m pip install -q uv; then
-    echo "loader.sh: [1/2] uv; [2/2] torch 2.13.0 (CPU, $torch_wheel), the project and its test tools"
-    "$venv/bin/uv" pip install --python "$venv/bin/python" -q "$torch_wheel" -e '.[test]'
+  if [ -n "$torch_wheel" ] && "$venv/bin/python" -m pip install -q uv \
+     && echo "loader.sh: [1/2] uv; [2/2] torch 2.13.0 (CPU, $torch_wheel), the project and its test tools" \
+     && "$venv/bin/uv" pip install --python "$venv/bin/python" -q "$torch_wheel" -e '.[test]'; then
+    :
   else
     echo "loader.sh: [1/3] pip"
     "$venv/bin/python" -m pip install -q --upgrade pip
