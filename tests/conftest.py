@@ -28,7 +28,6 @@ def wall_config(tmp_path, monkeypatch):
     return path
 
 
-
 # The longest tests (--durations on an idle 2-core machine), longest first. They start the
 # collection, so that under `--dist worksteal` one worker runs them one after another from the
 # start while the other takes the short tests and steals from the first one's tail. Two whole
