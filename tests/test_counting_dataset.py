@@ -104,11 +104,8 @@ def test_a_negative_noise_scale_is_refused(module, capsys):
     assert "--noise-scale must be >= 0" in capsys.readouterr().err
 
 
-def test_zed2i_grapple_frames_have_the_stereo_models_holes():
+def test_zed2i_grapple_frames_have_the_stereo_models_holes(tmp_path):
     """The counting data and evaluation under the stereo model draw their frames through it."""
-    import tempfile
-    from pathlib import Path
-    with tempfile.TemporaryDirectory() as tmp:
-        ideal = generate(2, 5, Path(tmp) / "ideal.npz", size=64, balanced=True)
-        noisy = generate(2, 5, Path(tmp) / "zed.npz", size=64, balanced=True, preset="zed2i")
+    ideal = generate(2, 5, tmp_path / "ideal.npz", size=64, balanced=True)
+    noisy = generate(2, 5, tmp_path / "zed.npz", size=64, balanced=True, preset="zed2i")
     assert np.isnan(noisy["depth"]).any() and not np.isnan(ideal["depth"]).any()

@@ -16,11 +16,12 @@ import numpy as np
 
 from cameras import quaternion_from_rotation, rotation_from_rpy
 from cameras.stereo import StereoModel
+from models.segmentation.instances import NOT_LOG
 from schemas import codec, frames
 
 from .cloud import Frame, _rays
 from .cylinder import CylinderFit, fit_circle, fit_cylinder, tait_bryan
-from .masks import NOT_LOG, MaskSource, height_above_ground
+from .masks import MaskSource, height_above_ground
 from .settings import Settings
 
 

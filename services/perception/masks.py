@@ -11,8 +11,6 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from models.segmentation.instances import NOT_LOG
-
 from .cloud import Frame
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from models.segmentation.instances import instances_from_outputs
+from models.segmentation.instances import NOT_LOG, instances_from_outputs
 
 from .cloud import Frame
-from .masks import NOT_LOG, label_image_from_masks
+from .masks import label_image_from_masks
 
 
 class OnnxSegmenter:
