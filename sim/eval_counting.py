@@ -2,6 +2,7 @@
 
     python -m sim.eval_counting table51      # 600 grapple positions: opening RMSE/MAE, count accuracy
     python -m sim.eval_counting table52      # 5 plant-driven loading cycles: true vs counted logs
+    python -m sim.eval_counting verify       # loads grasped from piles, seen as the yard's verify sees them
 
 table51 follows the thesis protocol (300 empty with random openings, 100 each with 1, 2, 3 logs,
 grapple facing the camera, still), on plant samples drawn with seeds the training set never used;
@@ -10,7 +11,10 @@ and the depth-only U-Net. table52 is run in-process (the loading stack of issue 
 each cycle is a random 3-pile scene; the plant grasps the topmost remaining log along its axis,
 lifts, carries the load to the bunk, turns the grapple to face the camera there, and the
 pipeline counts the load just before the tongs open; the truth is the plant's held-log count.
-Results: sim/results/counting/table51.{md,json}, table52.{md,json}.
+verify counts loads that the plant grasped from random piles (scene seeds 9000 up; training uses
+1000-8999), each turned where it hangs above the pile to face the camera and settled, two frames
+0.4 s apart, as the yard's coordinator counts them (sim/pile_grasps.py).
+Results: sim/results/counting/table51.{md,json}, table52.{md,json}, verify.{md,json}.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from crane.kinematics import UnreachableError
 from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
 from sim.grapple_dataset import generate
 from sim.pile_grasps import PileLoader, on_the_ground
+from sim.pile_grasps import generate as generate_grasped
 from sim.plant.plant import Plant
 from sim.plant.settings import PRESETS, CameraSettings, PlantSettings
 from sim.scenes import SceneError, random_scene
@@ -77,6 +82,31 @@ def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.
     if not path.exists():
         generate(kwargs.pop("count", 600), seed, path, balanced=True, preset=preset, noise_scale=scale, **kwargs)
     return dict(np.load(path))
+
+
+def grasped_set(name: str, seed: int, loads: int) -> dict:
+    """Frames of loads grasped from piles at the yard's verify pose, generated once per grapple."""
+    grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
+    path = DATA / f"{name}{loads}-{grapple}.npz"
+    if not path.exists():
+        generate_grasped(loads, seed, path, frames_per_load=0, verify_frames=2, pair_fraction=0.5)
+    return dict(np.load(path))
+
+
+def verify_table(args) -> None:
+    torch.set_num_threads(args.threads)
+    res = evaluate(CountingPipeline.load(args.weights), grasped_set("verify_grasped", 9000, args.loads))
+    top = len(res["confusion_truth_rows"]) - 1
+    lines = ["# Counting loads grasped from piles, as the yard's verify sees them", "",
+             f"`python -m sim.eval_counting verify --loads {args.loads}` with `--weights {args.weights}`: the plant grasps",
+             "a log of a random 1-3-pile scene (scene seeds 9000 up, half the grasps aimed between two parallel",
+             "neighbours), turns the load where it hangs to face the camera, settles, and two frames 0.4 s apart",
+             "are counted (one for an empty grapple). Cameras ideal. No thesis row: its Table 5.1 stages the loads.", "",
+             "| logs | frames | counting accuracy % |", "|---|---|---|"]
+    lines += [f"| {k} | {row['n']} | {row['count_accuracy_pct']:.1f} |" for k, row in res["per_count"].items()]
+    lines += ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
+              f"counted 0..{top}): {res['confusion_truth_rows']}."]
+    write(args.out, "verify", res, lines)
 
 
 def merged(a: dict, b: dict) -> dict:
@@ -142,7 +172,7 @@ def write(out: Path, name: str, results: dict, lines: list[str]) -> None:
 def count_load(loader: PileLoader, pipe: CountingPipeline, log) -> dict:
     """Grasp `log`, carry the load to the bunk facing the camera, count it, drop it."""
     plant = loader.plant
-    loader.grasp_and_lift(log)
+    loader.grasp_and_lift(log.position, log.rpy[2])
     count_at = loader.count_point()
     loader.move(count_at, loader.facing_yaw(count_at), 4.0, 2.0)
     truth = plant.grapple_truth()
@@ -222,7 +252,7 @@ def table52(args) -> None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("table", choices=("table51", "table52"))
+    ap.add_argument("table", choices=("table51", "table52", "verify"))
     ap.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--max-attempts", type=int, default=20)
@@ -230,13 +260,16 @@ def main(argv=None):
                     help="table52: first scene seed tried (the training frames use 1000 up)")
     ap.add_argument("--preset", choices=PRESETS, default="ideal", help="the cameras' model ([cameras] preset)")
     ap.add_argument("--noise-scale", type=float, default=1.0, help="zed2i: multiplies every noise magnitude")
+    ap.add_argument("--loads", type=int, default=200, help="verify: grasps (a set is made once and cached)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
     args = ap.parse_args(argv)
+    if args.loads < 1:
+        ap.error(f"--loads must be >= 1, got {args.loads}")
     if args.first_seed < 0 or args.max_attempts < 1:
         ap.error(f"--first-seed must be >= 0 and --max-attempts >= 1, got {args.first_seed}, {args.max_attempts}")
     if not args.noise_scale >= 0:
         ap.error(f"--noise-scale must be >= 0, got {args.noise_scale}")
-    {"table51": table51, "table52": table52}[args.table](args)
+    {"table51": table51, "table52": table52, "verify": verify_table}[args.table](args)
 
 
 if __name__ == "__main__":

@@ -359,6 +359,37 @@ def test_a_target_whose_verification_times_out_twice_is_left_too():
     assert "missed 2 times" in s.last_map().left_reasons[0]
 
 
+def test_a_slow_turn_to_the_camera_is_waited_for_and_the_counting_frames_timed_from_its_end():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
+    s.finish_motion()                                # lifted; now turning to the camera
+    face = s.last_motion()
+    assert face.action == "face"
+    limits = s.m.settings.timeouts_s
+    s.advance(limits["verify"] + 2.0)                # a half turn takes longer than verify's wait
+    assert s.events("timeout") == [] and s.last_motion() is face
+    s.finish_motion()                                # faces the camera: frames due from now
+    s.advance(limits["verify"] - 1.0)
+    assert s.events("timeout") == []
+    s.advance(2.0)                                   # still no frame: that is a verify timeout
+    assert "no answer within" in s.events("timeout")[-1].reason
+    assert s.last_motion().action == "face" and s.last_motion() is not face
+
+
+def test_a_turn_to_the_camera_that_never_ends_times_out_on_its_own_limit():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    s.render_and_grasp(x=target[0], y=target[1])
+    s.finish_motion()
+    s.advance(s.m.settings.timeouts_s["face"] + 1.0)
+    assert "no turn to the camera within" in s.events("timeout")[-1].reason
+
+
 def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     target = at_bearing(0.0)
     s = Script(yard=[target], verify_frames=5)

@@ -57,10 +57,42 @@ def test_loads_grasped_from_piles_are_labelled_from_the_plant(tmp_path):
         assert ((labels == 2).sum() > 0) == (count > 0)
 
 
+def _ground_log(log_id, x, y, yaw):
+    from sim.plant.plant import LogState
+    c, s = np.cos(yaw), np.sin(yaw)
+    return LogState(log_id, 2.6, 0.2, np.array([x, y, 0.1]), np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+
+
+def test_a_grasp_aimed_at_a_pair_closes_between_two_parallel_neighbours_only():
+    from sim.pile_grasps import grasp_aim
+    rng = np.random.default_rng(0)
+    pair = [_ground_log(1, 4.0, 0.0, 0.3), _ground_log(2, 4.0, 0.3, 0.35)]
+    centre, yaw = grasp_aim(pair, rng, pair_fraction=1.0)
+    assert centre[:2] == pytest.approx([4.0, 0.15]) and yaw in (pytest.approx(0.3), pytest.approx(0.35))
+    crossed = [_ground_log(1, 4.0, 0.0, 0.3), _ground_log(2, 4.0, 0.3, 1.2)]   # 52 deg apart
+    far = [_ground_log(1, 4.0, 0.0, 0.3), _ground_log(2, 4.0, 0.9, 0.3)]       # parallel, 0.9 m apart
+    for logs in (crossed, far):
+        centre, _ = grasp_aim(logs, rng, pair_fraction=1.0)
+        assert any(centre[:2] == pytest.approx(log.position[:2]) for log in logs)
+    centre, _ = grasp_aim(pair, rng, pair_fraction=0.0)
+    assert any(centre[:2] == pytest.approx(log.position[:2]) for log in pair)
+
+
+@pytest.mark.slow
+def test_loads_grasped_from_piles_are_photographed_at_the_yards_verify_pose(tmp_path):
+    from sim.pile_grasps import generate as generate_grasped
+    data = generate_grasped(3, 1000, tmp_path / "verify.npz", size=64, frames_per_load=0, verify_frames=2)
+    held = int((data["count"] > 0).sum())
+    assert len(data["count"]) >= 3 and held % 2 == 0        # two frames of a held load, one of an empty grapple
+    assert data["facing"].all()
+
+
 def test_pile_grasps_refuse_an_empty_request(tmp_path):
     from sim.pile_grasps import generate as generate_grasped
     with pytest.raises(ValueError, match="at least one load"):
         generate_grasped(0, 1000, tmp_path / "g.npz")
+    with pytest.raises(ValueError, match="frame per load"):
+        generate_grasped(2, 1000, tmp_path / "g.npz", frames_per_load=0, verify_frames=0)
 
 
 def test_merged_datasets_keep_every_frame_and_refuse_other_sizes(tmp_path):

@@ -74,7 +74,7 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
         # sim-time step timeouts long enough for a restart (a quarter of that in wall time at speed 4)
         "coordinator": {"mode": "pick", "autostart": False, "max_failed_cycles": 1,
                         "timeouts_s": {"home": 80.0, "look": 80.0, "perceive": 80.0, "cluster": 80.0, "render": 80.0,
-                                       "grasp": 80.0, "execute": 120.0, "verify": 80.0, "unload": 120.0,
+                                       "grasp": 80.0, "execute": 120.0, "face": 120.0, "verify": 80.0, "unload": 120.0,
                                        "release": 120.0}},
         "rendering": {"render_on_target": False},
         # a restarted trajectory service waits this long (sim time) for the bridge's joint_states:

@@ -809,9 +809,13 @@ class CycleMachine:
 
     def tick(self, now: float) -> list:
         if self.state in WAITING_STATES:
-            limit = self.settings.timeouts_s[self.state]
-            if now - self.entered > limit:
-                self._emit("timeout", self.state, f"no answer within {limit:.0f} s")
+            step, since = self.state, self.entered
+            if self.state == "verify" and self.settings.verify_source == "grapple_state":
+                # the turn to the camera is a motion; the counting frames are due once it is done
+                step, since = ("face", since) if self.counting_from == math.inf else ("verify", self.counting_from)
+            limit = self.settings.timeouts_s[step]
+            if now - since > limit:
+                self._emit("timeout", self.state, f"no {'turn to the camera' if step == 'face' else 'answer'} within {limit:.0f} s")
                 self._retry(now, f"timeout after {limit:.0f} s")
         return self._flush()
 
