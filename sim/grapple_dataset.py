@@ -39,6 +39,10 @@ ROWS = {4: (2, 2)}
 BIG_LOAD_DIAMETER = (0.1, 0.2)
 MAX_HELD = max(ROWS)             # 0..3 as the thesis, then ROWS
 HEIGHT_RANGE = (1.6, 3.2)       # m, frame 7 above ground (the load clears the ground)
+# Skewed loads (generate's `skewed` share): logs held off the hinge axis as grasps from piles hold
+# them (sim/pile_grasps.py frames: crossed, pitched, gripped near one end): sigma of the turn about
+# frame 7's z and y, and the shift along the axis, uniform within +-SKEW_ALONG_M.
+SKEW_YAW_RAD, SKEW_PITCH_RAD, SKEW_ALONG_M = math.radians(15.0), math.radians(12.0), 0.8
 CLOSE_S, SETTLE_S = 1.4, 0.35
 
 
@@ -104,6 +108,16 @@ def _rows(d: np.ndarray, rng) -> list[tuple[float, float]]:
     return centres
 
 
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def ground_logs(rng, point, first_id: int) -> list[LogSpec]:
     """0..3 logs lying on the ground near the grapple's footprint (background in the labels)."""
     out = []
@@ -133,15 +147,21 @@ class GrappleStager:
         joints["grapple_roll"] = plumb["grapple_roll"] + pose.swing[1]
         return joints
 
-    def stage(self, pose: Pose, n_logs: int, opening_cm: float, rng, seed: int) -> None:
-        """Reset the plant with the held logs and the ground logs, pose the crane, grasp."""
+    def stage(self, pose: Pose, n_logs: int, opening_cm: float, rng, seed: int, skewed: bool = False) -> None:
+        """Reset the plant with the held logs and the ground logs, pose the crane, grasp.
+        `skewed`: each log turned off the hinge axis and shifted along it (SKEW_*), as loads
+        grasped from piles hang, not a neat bundle."""
         plant = self.plant
         joints = self.joints_for(pose)
         frame7 = plant.kinematics.frame_pose(joints, "rotator_link")
         held = []
         for i, (across, depth, along, diameter) in enumerate(bundle(n_logs, rng)):
+            turn = np.eye(3)
+            if skewed:
+                along = float(rng.uniform(-SKEW_ALONG_M, SKEW_ALONG_M))
+                turn = _rz(float(rng.normal(0.0, SKEW_YAW_RAD))) @ _ry(float(rng.normal(0.0, SKEW_PITCH_RAD)))
             centre = frame7[:3, :3] @ np.array([along, across, depth]) + frame7[:3, 3]
-            axis = frame7[:3, 0]
+            axis = frame7[:3, :3] @ turn[:, 0]
             yaw = math.atan2(axis[1], axis[0])
             pitch = math.atan2(-axis[2], math.hypot(axis[0], axis[1]))
             held.append(LogSpec(i, float(rng.uniform(*LENGTH_RANGE)), diameter,
@@ -176,12 +196,13 @@ def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2
              facing_fraction: float = 0.7, swinging_fraction: float = 0.3,
              facing_only: bool = False, still: bool = False, balanced: bool = False,
              loads: tuple[int, ...] = (1, 2, 3), empty_half: bool = True, preset: str = "ideal",
-             noise_scale: float = 1.0) -> dict:
+             noise_scale: float = 1.0, skewed: float = 0.0) -> dict:
     """Write `count` samples to `out` (.npz, see models/counting/dataset.py); returns the arrays.
     `counts`: the share of each load size 0, 1, 2, ... (up to MAX_HELD logs).
 
     `balanced`: exact shares as in Table 5.1: half empty (unless not `empty_half`), the rest evenly
-    over `loads` (a sixth each of 1, 2, 3). `preset`, `noise_scale`: the cameras' model ([cameras])."""
+    over `loads` (a sixth each of 1, 2, 3). `preset`, `noise_scale`: the cameras' model ([cameras]).
+    `skewed`: the share of loads staged skewed (GrappleStager.stage); 0 draws exactly as before."""
     if not 0 < len(counts) <= MAX_HELD + 1 or not set(loads) <= set(range(1, MAX_HELD + 1)):
         raise ValueError(f"loads of 0..{MAX_HELD} logs only (counts {counts}, loads {loads})")
     rng = np.random.default_rng(seed)
@@ -212,8 +233,9 @@ def generate(count: int, seed: int, out: Path, size: int = 128, counts=(0.4, 0.2
                 camera_xy = plant.kinematics.camera_pose({"slew": slew})[:2, 3]
                 pose = aim(pose, camera_xy, rng)
                 opening = float(rng.uniform(desc.GRAPPLE.opening_min_cm, desc.GRAPPLE.opening_max_cm))
+                skew = bool(skewed) and rng.random() < skewed
                 try:
-                    stager.stage(pose, int(n_logs), opening, rng, int(rng.integers(1 << 30)))
+                    stager.stage(pose, int(n_logs), opening, rng, int(rng.integers(1 << 30)), skew)
                 except UnreachableError:
                     rejected += 1
                     continue
@@ -266,12 +288,15 @@ def main(argv=None):
                     help=f"share of loads of 0, 1, 2, ... logs (up to {MAX_HELD})")
     ap.add_argument("--preset", choices=PRESETS, default="ideal", help="the cameras' model ([cameras] preset)")
     ap.add_argument("--noise-scale", type=float, default=1.0, help="zed2i: multiplies every noise magnitude")
+    ap.add_argument("--skewed", type=float, default=0.0, help="share of loads held skewed, as grasps from piles hold them")
     args = ap.parse_args(argv)
     if not args.noise_scale >= 0:
         ap.error(f"--noise-scale must be >= 0, got {args.noise_scale}")
+    if not 0 <= args.skewed <= 1:
+        ap.error(f"--skewed must be in [0, 1], got {args.skewed}")
     generate(args.count, args.seed, args.out, args.size, counts=tuple(args.counts),
              facing_fraction=args.facing_fraction, swinging_fraction=args.swinging_fraction,
-             preset=args.preset, noise_scale=args.noise_scale)
+             preset=args.preset, noise_scale=args.noise_scale, skewed=args.skewed)
 
 
 if __name__ == "__main__":

@@ -239,6 +239,11 @@ def test_joint_history_interpolates_and_refuses_stale_readings():
                                position=np.array([0.3, slew]), velocity=np.zeros(2), effort=np.zeros(0)))
     assert history.slew_at(1.05, 0.5) == pytest.approx(0.05)
     assert history.slew_at(3.0, 0.5) is None
+    # a frame processed while readings came in for seconds more still gets its own pose
+    for k in range(1, 81):
+        history.add(JointState(header=codec.header(1.1 + 0.05 * k), name=["slew"], position=np.array([0.1]),
+                               velocity=np.zeros(1), effort=np.zeros(0)))
+    assert history.slew_at(1.05, 0.5) == pytest.approx(0.05)
     with pytest.raises(ValueError):
         history.add(JointState(header=codec.header(1.2), name=["slew"], position=np.array([np.nan]),
                                velocity=np.zeros(0), effort=np.zeros(0)))

@@ -12,7 +12,10 @@ from schemas import codec
 class JointHistory:
     """Recent encoder readings, so a frame gets the camera pose of the instant it was taken."""
 
-    def __init__(self, horizon_s: float = 2.0):
+    # Kept this long (sim s): a frame waits while the one before it is processed, and on the loaded
+    # 2-core host at 3x real time that reached 2.5 s of sim time; with 2 s kept its readings were
+    # gone and the frame was refused ("no slew encoder reading": a yard run refused 4 frames so).
+    def __init__(self, horizon_s: float = 20.0):
         self.horizon_s = horizon_s
         self._times: list[float] = []
         self._slew: list[float] = []
