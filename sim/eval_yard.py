@@ -121,13 +121,18 @@ def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> st
 
 
 HELD = re.compile(r"(\d+) log\(s\) held")
+PROBABILITIES = re.compile(r"class probabilities ([\d. ]+)\)")
 
 
 def verdict(ev, truth_grapple) -> dict:
-    """What the coordinator concluded after a lift, beside the plant's truth at that moment."""
+    """What the coordinator concluded after a lift, beside the plant's truth at that moment (and
+    the counting network's mean class probabilities over the frames it counted, when it said)."""
     m = HELD.search(ev.reason)
-    return {"cycle": int(ev.cycle), "counted": int(m.group(1)) if m else 0,
-            "held_truth": int(truth_grapple.log_count) if truth_grapple is not None else -1}
+    out = {"cycle": int(ev.cycle), "counted": int(m.group(1)) if m else 0,
+           "held_truth": int(truth_grapple.log_count) if truth_grapple is not None else -1}
+    if p := PROBABILITIES.search(ev.reason):
+        out["probabilities"] = [float(v) for v in p.group(1).split()]
+    return out
 
 
 GRASP_AT = re.compile(r"grasp at \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) yaw ([-\d.]+)")

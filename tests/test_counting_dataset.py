@@ -45,6 +45,17 @@ def test_generated_samples_hold_what_they_say(tmp_path):
 
 
 @pytest.mark.slow
+def test_skewed_loads_are_held_as_staged_and_labelled_from_the_plant(tmp_path):
+    data = generate(4, 11, tmp_path / "s.npz", size=64, counts=(0, 0, 1), skewed=1.0)
+    assert list(data["count"]) == [2, 2, 2, 2]
+    assert all((labels == 2).sum() > 0 for labels in data["labels"])
+    # a skewed share of 0 draws exactly as before the option existed
+    plain = generate(2, 11, tmp_path / "p.npz", size=64, balanced=True)
+    again = generate(2, 11, tmp_path / "q.npz", size=64, balanced=True, skewed=0.0)
+    assert np.array_equal(plain["depth"], again["depth"], equal_nan=True)
+
+
+@pytest.mark.slow
 def test_loads_grasped_from_piles_are_labelled_from_the_plant(tmp_path):
     from sim.pile_grasps import generate as generate_grasped
     out = tmp_path / "grasped.npz"

@@ -63,6 +63,9 @@ def test_grasp_outcomes_pair_each_grasp_with_its_tally():
     ev = SimpleNamespace(cycle=3, reason="2 log(s) held (grapple_state)")
     grapple = SimpleNamespace(log_count=3)
     assert verdict(ev, grapple) == {"cycle": 3, "counted": 2, "held_truth": 3}
+    sure = SimpleNamespace(cycle=5, reason="2 log(s) held (grapple_state, class probabilities 0.00 0.10 0.85 0.05 0.00)")
+    assert verdict(sure, grapple) == {"cycle": 5, "counted": 2, "held_truth": 3,
+                                      "probabilities": [0.0, 0.1, 0.85, 0.05, 0.0]}
     missed = SimpleNamespace(cycle=4, reason="grasp missed: no log held (grapple_state)")
     v = [verdict(ev, grapple), verdict(missed, SimpleNamespace(log_count=0)),
          verdict(missed, SimpleNamespace(log_count=1)), verdict(ev, SimpleNamespace(log_count=2))]

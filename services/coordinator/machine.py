@@ -798,7 +798,9 @@ class CycleMachine:
                     self.held_probabilities = None   # overruled: the network's no longer the count
                     self._emit("check", self.state, f"counted 0, but the tongs stand open ({opening:.0f} cm "
                                                     f"> {s.held_open_min_cm:.0f} cm): taken as 1 log held")
-                self._verified(now, held, "grapple_state")
+                p = self.held_probabilities
+                self._verified(now, held, "grapple_state", "" if p is None else
+                               f", class probabilities {' '.join(f'{v:.2f}' for v in p)}")
         return self._flush()
 
     def on_service_back(self, service: str, now: float) -> list:
@@ -837,7 +839,7 @@ class CycleMachine:
                    if log.pose.position.z <= s.ground_log_max_height_m
                    and math.hypot(log.pose.position.x - c.x, log.pose.position.y - c.y) <= s.pile_radius_m)
 
-    def _verified(self, now: float, held: int, source: str) -> None:
+    def _verified(self, now: float, held: int, source: str, detail: str = "") -> None:
         if held > 0:
             self.held = held
             if self._drop() is None:
@@ -847,7 +849,7 @@ class CycleMachine:
             if self.settings.mode == "load":
                 self.inventory.held_pending, self.inventory.grasping = held, False
                 self._out.append(self.inventory)
-            self._go("unload", now, f"{held} log(s) held ({source})")
+            self._go("unload", now, f"{held} log(s) held ({source}{detail})")
             return
         if self.settings.mode == "load" and source == "grapple_state":
             # a count can miss a log that is held: open the tongs over the pile before moving on,
