@@ -1,8 +1,8 @@
 """The yard benchmark: the whole stack (counting service included) clears random yards, and the
 plant's truth scores what ended in the bunk.
 
-    python -m sim.eval_yard [--yards 20] [--first-seed 0] [--chaos] [--speed 3] [--record] [--out DIR]
-                            [--set SECTION.KEY=VALUE]
+    python -m sim.eval_yard [--yards 20] [--first-seed 0] [--chaos] [--speed 3] [--record] [--harvest]
+                            [--out DIR] [--set SECTION.KEY=VALUE]
 
 Each yard (sim/scenes/yard.py): 2-4 piles anywhere over the crane's slewing range, 8-20 logs,
 some just out of reach. Per yard it records the logs in the scene, the reachable ones and those
@@ -10,7 +10,9 @@ in the bunk (truth), the counted inventory, grasps, logs per grasp, cycles and t
 logs per simulated hour, wall time, and every reachable log left by kind of failure. Writes
 sim/results/yard/summary.{md,json,png} (sim/yard_report.py), one folder per yard beside them
 (scene, config, service logs, events). `--chaos` SIGKILLs a random pipeline service every 60
-simulated seconds; the launcher restarts it. The main job (sim/main_job.py) is one yard of this.
+simulated seconds; the launcher restarts it. `--harvest` keeps the grapple frames of every load
+turned to the camera, labelled from truth, as counting training data (sim/grapple_harvest.py).
+The main job (sim/main_job.py) is one yard of this.
 """
 from __future__ import annotations
 
@@ -38,6 +40,7 @@ from sim.cycle_phases import (cycle_phases, load_losses, log_volume_m3, phase_at
                               running_phases, swing_amplitudes, swing_statistics)
 from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
                             verification_plan)
+from sim.grapple_harvest import Harvest
 from sim.scenes import Scene, scene_to_json
 from sim.scenes.yard import random_yard, reachable
 from sim.yard_report import FAILURE_KINDS, print_progress, write_summary
@@ -278,9 +281,10 @@ def drained(listener: Listener, name: str) -> list:
 
 def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_s: float = 1200.0,
              overrides: dict | None = None, chaos_period_s: float = 0.0, record: bool = True,
-             echo=print) -> dict:
+             harvest: bool = False, echo=print) -> dict:
     """Run the whole stack on `scene` until the coordinator is done (or `timeout_s` of wall
-    time); the yard's record, also written to out/record.json."""
+    time); the yard's record, also written to out/record.json. `harvest`: the grapple frames of
+    each load facing the camera, labelled from truth, to out/grapple_frames.npz (sim/grapple_harvest.py)."""
     out.mkdir(parents=True, exist_ok=True)
     scene_path = out / "scene.json"
     scene_path.write_text(scene_to_json(scene))
@@ -316,6 +320,7 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
                                                    "sim_truth_grapple", "sim_clock"),
                             queued=("cycle_events", "crane_faults", "motion_status", "sim_truth_joints",
                                     "sim_truth_grapple", "sim_truth_logs"))
+        harvester = Harvest(stack.session) if harvest else None
         initial = None   # the logs as they lie before the first grasp (settled)
         stop = threading.Event()
         if chaos_period_s > 0:
@@ -363,6 +368,8 @@ def run_yard(scene: Scene, out: Path, *, seed: int, speed: float = 2.0, timeout_
         statuses, joints = drained(listener, "motion_status"), drained(listener, "sim_truth_joints")
         grapples, truths = drained(listener, "sim_truth_grapple"), drained(listener, "sim_truth_logs")
         listener.close()
+        if harvester is not None:
+            record["harvested_frames"] = harvester.write(out / "grapple_frames.npz")
     phases = cycle_phases(events, statuses)
     swing = swing_amplitudes(statuses, joints)
     record.update({"phases": phase_statistics(phases), "cycle_phases": phases,
@@ -385,6 +392,8 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout-s", type=float, default=900.0, help="wall-clock limit per yard")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--record", action="store_true", help="run the recorder too (MCAP per yard)")
+    ap.add_argument("--harvest", action="store_true",
+                    help="keep the grapple frames of each counted load with their truth (grapple_frames.npz per yard)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a setting of config/sim.toml (repeatable)")
     args = ap.parse_args(argv)
@@ -402,7 +411,8 @@ def main(argv=None) -> int:
               flush=True)
         records.append(run_yard(scene, args.out / f"yard_{seed}", seed=seed, speed=args.speed,
                                 timeout_s=args.timeout_s, overrides=overrides,
-                                chaos_period_s=60.0 if args.chaos else 0.0, record=args.record))
+                                chaos_period_s=60.0 if args.chaos else 0.0, record=args.record,
+                                harvest=args.harvest))
         print_progress(i + 1, args.yards, records[-1])
         write_summary(records, args.out, meta)   # a partial summary after every yard
     totals = write_summary(records, args.out, meta)

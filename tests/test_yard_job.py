@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
 import pytest
 
 from crane import description as desc
@@ -28,7 +29,7 @@ def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
     # no recorder (its MCAP is the recorder tests' business) and the crane camera at 320x180 (as the
     # loading-restart test): this test alone kept both cores busy (161 CPU-s in 88 s; 125 in 79 so)
     record = run_yard(scene, tmp_path / "yard", seed=1, timeout_s=420.0, record=False, echo=lambda *_: None,
-                      overrides={"cameras": {"width": 320, "height": 180}})
+                      overrides={"cameras": {"width": 320, "height": 180}}, harvest=True)
     assert record["finished"], (tmp_path / "yard" / "events.txt").read_text()[-3000:]
     # Both logs in the bunk is what the yard benchmark measures (a grasp misses now and then, more
     # on a loaded host); what the loop guarantees is that "area clear" is never said over a
@@ -50,3 +51,11 @@ def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
     assert record["reachable_logs_truth"] == 2 and record["reachable_in_bunk_truth"] >= 1
     assert any("beyond reach" in left for left in record["left_reported"]), record["left_reported"]
     assert record["max_attempts_per_target"] <= 2
+    # the harvest: the grapple frames of each load facing the camera, labelled from the truth
+    from models.counting.dataset import load
+    frames = load(tmp_path / "yard" / "grapple_frames.npz")
+    assert len(frames["count"]) == record["harvested_frames"] > 0
+    assert set(frames["count"].tolist()) <= {v["held_truth"] for v in record["verdicts"]} | {0}
+    # (the count is the truth nearest in time: a frame as a log slips may disagree with its labels)
+    agree = [((labels == 2).sum() > 0) == (count > 0) for labels, count in zip(frames["labels"], frames["count"])]
+    assert np.mean(agree) >= 0.9, agree
