@@ -3,6 +3,7 @@
     python -m sim.eval_counting table51      # 600 grapple positions: opening RMSE/MAE, count accuracy
     python -m sim.eval_counting table52      # 5 plant-driven loading cycles: true vs counted logs
     python -m sim.eval_counting verify       # loads grasped from piles, seen as the yard's verify sees them
+    python -m sim.eval_counting frames --data A.npz [B.npz ...] --name NAME   # any grapple frames with truth
 
 table51 follows the thesis protocol (300 empty with random openings, 100 each with 1, 2, 3 logs,
 grapple facing the camera, still), on plant samples drawn with seeds the training set never used;
@@ -14,7 +15,9 @@ pipeline counts the load just before the tongs open; the truth is the plant's he
 verify counts loads that the plant grasped from random piles (scene seeds 9000 up; training uses
 1000-8999), each turned where it hangs above the pile to face the camera and settled, two frames
 0.4 s apart, as the yard's coordinator counts them (sim/pile_grasps.py).
-Results: sim/results/counting/table51.{md,json}, table52.{md,json}, verify.{md,json}.
+frames counts any datasets of models/counting/dataset.py's format, such as the yard's own verify
+frames (`sim.eval_yard --harvest`, grapple_frames.npz per yard).
+Results: sim/results/counting/table51.{md,json}, table52.{md,json}, verify.{md,json}, NAME.{md,json}.
 """
 from __future__ import annotations
 
@@ -107,6 +110,25 @@ def verify_table(args) -> None:
     lines += ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
               f"counted 0..{top}): {res['confusion_truth_rows']}."]
     write(args.out, "verify", res, lines)
+
+
+def frames_table(args) -> None:
+    from models.counting.dataset import load
+    if not args.data:
+        raise SystemExit("eval_counting frames: --data needs at least one .npz")
+    parts = [load(path) for path in args.data]
+    data = {k: np.concatenate([part[k] for part in parts]) for k in ("rgb", "depth", "opening_cm", "count")}
+    torch.set_num_threads(args.threads)
+    res = evaluate(CountingPipeline.load(args.weights), data)
+    top = len(res["confusion_truth_rows"]) - 1
+    lines = [f"# Counting on {args.name}", "",
+             f"`python -m sim.eval_counting frames --name {args.name} --weights {args.weights}` on "
+             f"{', '.join(str(path) for path in args.data)}: every frame counted alone.", "",
+             "| logs | frames | counting accuracy % |", "|---|---|---|"]
+    lines += [f"| {k} | {row['n']} | {row['count_accuracy_pct']:.1f} |" for k, row in res["per_count"].items()]
+    lines += ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
+              f"counted 0..{top}): {res['confusion_truth_rows']}."]
+    write(args.out, args.name, res, lines)
 
 
 def merged(a: dict, b: dict) -> dict:
@@ -252,7 +274,7 @@ def table52(args) -> None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("table", choices=("table51", "table52", "verify"))
+    ap.add_argument("table", choices=("table51", "table52", "verify", "frames"))
     ap.add_argument("--weights", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--max-attempts", type=int, default=20)
@@ -261,6 +283,8 @@ def main(argv=None):
     ap.add_argument("--preset", choices=PRESETS, default="ideal", help="the cameras' model ([cameras] preset)")
     ap.add_argument("--noise-scale", type=float, default=1.0, help="zed2i: multiplies every noise magnitude")
     ap.add_argument("--loads", type=int, default=200, help="verify: grasps (a set is made once and cached)")
+    ap.add_argument("--data", type=Path, nargs="*", default=[], help="frames: the datasets to count")
+    ap.add_argument("--name", default="frames", help="frames: the results' name")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results folder (default %(default)s)")
     args = ap.parse_args(argv)
     if args.loads < 1:
@@ -269,7 +293,7 @@ def main(argv=None):
         ap.error(f"--first-seed must be >= 0 and --max-attempts >= 1, got {args.first_seed}, {args.max_attempts}")
     if not args.noise_scale >= 0:
         ap.error(f"--noise-scale must be >= 0, got {args.noise_scale}")
-    {"table51": table51, "table52": table52, "verify": verify_table}[args.table](args)
+    {"table51": table51, "table52": table52, "verify": verify_table, "frames": frames_table}[args.table](args)
 
 
 if __name__ == "__main__":

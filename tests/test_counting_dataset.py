@@ -138,6 +138,15 @@ def test_the_counting_evaluation_refuses_a_negative_scene_seed(capsys):
     assert "--first-seed must be >= 0" in capsys.readouterr().err
 
 
+def test_counting_frames_needs_a_dataset_and_refuses_one_without_its_arrays(tmp_path):
+    from sim.eval_counting import main
+    with pytest.raises(SystemExit, match="--data needs at least one"):
+        main(["frames", "--out", str(tmp_path)])
+    np.savez(tmp_path / "bad.npz", rgb=np.zeros((1, 4, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="missing arrays"):
+        main(["frames", "--data", str(tmp_path / "bad.npz"), "--out", str(tmp_path)])
+
+
 @pytest.mark.parametrize("module", ["sim.eval_counting", "sim.grapple_dataset"])
 def test_a_negative_noise_scale_is_refused(module, capsys):
     import importlib
