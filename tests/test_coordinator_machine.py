@@ -359,13 +359,18 @@ def test_a_target_whose_verification_times_out_twice_is_left_too():
     assert "missed 2 times" in s.last_map().left_reasons[0]
 
 
-def test_a_slow_turn_to_the_camera_is_waited_for_and_the_counting_frames_timed_from_its_end():
-    target = at_bearing(0.0)
+def turning_a_load(target):
+    """A script whose grasp at `target` has lifted and whose load is turning to the camera."""
     s = Script(yard=[target])
     s.scan()
     s.cluster()
     s.render_and_grasp(x=target[0], y=target[1])
-    s.finish_motion()                                # lifted; now turning to the camera
+    s.finish_motion()
+    return s
+
+
+def test_a_slow_turn_to_the_camera_is_waited_for_and_the_counting_frames_timed_from_its_end():
+    s = turning_a_load(at_bearing(0.0))
     face = s.last_motion()
     assert face.action == "face"
     limits = s.m.settings.timeouts_s
@@ -380,12 +385,7 @@ def test_a_slow_turn_to_the_camera_is_waited_for_and_the_counting_frames_timed_f
 
 
 def test_a_turn_to_the_camera_that_never_ends_times_out_on_its_own_limit():
-    target = at_bearing(0.0)
-    s = Script(yard=[target])
-    s.scan()
-    s.cluster()
-    s.render_and_grasp(x=target[0], y=target[1])
-    s.finish_motion()
+    s = turning_a_load(at_bearing(0.0))
     s.advance(s.m.settings.timeouts_s["face"] + 1.0)
     assert "no turn to the camera within" in s.events("timeout")[-1].reason
 
