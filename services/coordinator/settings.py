@@ -8,8 +8,9 @@ from typing import Literal
 
 def _default_timeouts() -> dict[str, float]:
     # Service-clock seconds each step may wait before it is retried. The verify step's turn of the
-    # load to the camera ("face") has its own: a half turn of the rotator takes ~7 s, and timed
-    # with the counting frames under verify's 10 s it timed out in 33 of 163 yard verifies.
+    # load to the camera ("face") has its own: timed with the counting frames under verify's 10 s
+    # (a turn of 2-4 s with its settle, then five frames ~0.7 s apart at 3x), 33 of 163 yard
+    # verifies timed out; on the same 10 seeds, 11 timeouts before, 2 after.
     return {"home": 60.0, "look": 60.0, "perceive": 10.0, "cluster": 5.0, "render": 5.0, "grasp": 10.0,
             "execute": 90.0, "face": 30.0, "verify": 10.0, "unload": 120.0, "release": 90.0}
 
