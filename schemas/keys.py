@@ -103,7 +103,7 @@ KEYS: dict[str, Key] = _table(
     ("sim_truth_grapple_segmentation", "loader/sim/truth/grapple_segmentation",
      "sensor_msgs/msg/Image", 5, False, "topic",
      "per-pixel class of the grapple view (0 background, 1 grapple, 2 grasped log)",
-     ("plant",), ()),
+     ("plant",), (HARNESS,)),
     ("sim_truth_grapple", "loader/sim/truth/grapple", "loader_msgs/msg/GrappleState", 5, True,
      "topic", "true tong opening and number of logs held",
      ("plant",), (HARNESS,)),
@@ -116,7 +116,7 @@ KEYS: dict[str, Key] = _table(
      ("plant",), ("perception",)),
     ("grapple_camera", "loader/camera/grapple/rgbd", "loader_msgs/msg/RgbdFrame", 5, True, "topic",
      "the crane camera's view of the grapple for counting",
-     ("plant",), ("counting",)),
+     ("plant",), ("counting", HARNESS)),
     # --- crane actuation (CAN bridge)
     ("joint_states", "loader/crane/joint_states", "sensor_msgs/msg/JointState", 100, True, "topic",
      "encoder positions and velocities of the actuated joints",
@@ -167,7 +167,7 @@ KEYS: dict[str, Key] = _table(
     # --- motion
     ("motion_request", "loader/trajectory/request", "loader_msgs/msg/MotionRequest", 0, True,
      "topic", "execute a grasp, unload, home, stop",
-     ("coordinator",), ("trajectory",)),
+     ("coordinator",), ("trajectory", HARNESS)),
     ("motion_status", "loader/trajectory/status", "loader_msgs/msg/MotionStatus", 0, True, "topic",
      "phase and outcome of the motion in progress",
      ("trajectory",), ("coordinator", HARNESS)),

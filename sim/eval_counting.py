@@ -22,6 +22,7 @@ Results: sim/results/counting/table51.{md,json}, table52.{md,json}, verify.{md,j
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -75,13 +76,17 @@ def evaluate(pipe: CountingPipeline, data: dict) -> dict:
             "overall_count_accuracy_pct": float(100 * np.mean(pred_count == truth_count))}
 
 
+def grapple_tag() -> str:
+    """Names cached frame sets by the grapple's geometry (a set of another grapple is not reused)."""
+    return hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
+
+
 def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.0), **kwargs) -> dict:
     """The protocol's frames, generated once per grapple geometry and camera model (a cached set
     of another grapple would be judged against networks that never saw it)."""
-    grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
     preset, scale = cameras
     model = "" if preset == "ideal" else f"-{preset}x{scale:g}"
-    path = DATA / f"{name}-{grapple}{model}.npz"
+    path = DATA / f"{name}-{grapple_tag()}{model}.npz"
     if not path.exists():
         generate(kwargs.pop("count", 600), seed, path, balanced=True, preset=preset, noise_scale=scale, **kwargs)
     return dict(np.load(path))
@@ -89,8 +94,7 @@ def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.
 
 def grasped_set(name: str, seed: int, loads: int) -> dict:
     """Frames of loads grasped from piles at the yard's verify pose, generated once per grapple."""
-    grapple = hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
-    path = DATA / f"{name}{loads}-{grapple}.npz"
+    path = DATA / f"{name}{loads}-{grapple_tag()}.npz"
     if not path.exists():
         generate_grasped(loads, seed, path, frames_per_load=0, verify_frames=2, pair_fraction=0.5)
     return dict(np.load(path))
@@ -99,36 +103,34 @@ def grasped_set(name: str, seed: int, loads: int) -> dict:
 def verify_table(args) -> None:
     torch.set_num_threads(args.threads)
     res = evaluate(CountingPipeline.load(args.weights), grasped_set("verify_grasped", 9000, args.loads))
-    top = len(res["confusion_truth_rows"]) - 1
     lines = ["# Counting loads grasped from piles, as the yard's verify sees them", "",
              f"`python -m sim.eval_counting verify --loads {args.loads}` with `--weights {args.weights}`: the plant grasps",
              "a log of a random 1-3-pile scene (scene seeds 9000 up, half the grasps aimed between two parallel",
              "neighbours), turns the load where it hangs to face the camera, settles, and two frames 0.4 s apart",
-             "are counted (one for an empty grapple). Cameras ideal. No thesis row: its Table 5.1 stages the loads.", "",
-             "| logs | frames | counting accuracy % |", "|---|---|---|"]
-    lines += [f"| {k} | {row['n']} | {row['count_accuracy_pct']:.1f} |" for k, row in res["per_count"].items()]
-    lines += ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
-              f"counted 0..{top}): {res['confusion_truth_rows']}."]
-    write(args.out, "verify", res, lines)
+             "are counted (one for an empty grapple). Cameras ideal. No thesis row: its Table 5.1 stages the loads.", ""]
+    write(args.out, "verify", res, lines + accuracy_lines(res))
 
 
 def frames_table(args) -> None:
     from models.counting.dataset import load
     if not args.data:
         raise SystemExit("eval_counting frames: --data needs at least one .npz")
-    parts = [load(path) for path in args.data]
-    data = {k: np.concatenate([part[k] for part in parts]) for k in ("rgb", "depth", "opening_cm", "count")}
+    data = functools.reduce(merged, [load(path) for path in args.data])
     torch.set_num_threads(args.threads)
     res = evaluate(CountingPipeline.load(args.weights), data)
-    top = len(res["confusion_truth_rows"]) - 1
     lines = [f"# Counting on {args.name}", "",
              f"`python -m sim.eval_counting frames --name {args.name} --weights {args.weights}` on "
-             f"{', '.join(str(path) for path in args.data)}: every frame counted alone.", "",
-             "| logs | frames | counting accuracy % |", "|---|---|---|"]
-    lines += [f"| {k} | {row['n']} | {row['count_accuracy_pct']:.1f} |" for k, row in res["per_count"].items()]
-    lines += ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
-              f"counted 0..{top}): {res['confusion_truth_rows']}."]
-    write(args.out, args.name, res, lines)
+             f"{', '.join(str(path) for path in args.data)}: every frame counted alone.", ""]
+    write(args.out, args.name, res, lines + accuracy_lines(res))
+
+
+def accuracy_lines(res: dict) -> list[str]:
+    """Counting accuracy per load size, overall, and the confusion (an `evaluate` result)."""
+    top = len(res["confusion_truth_rows"]) - 1
+    return (["| logs | frames | counting accuracy % |", "|---|---|---|"]
+            + [f"| {k} | {row['n']} | {row['count_accuracy_pct']:.1f} |" for k, row in res["per_count"].items()]
+            + ["", f"Overall {res['overall_count_accuracy_pct']:.1f} %. Confusion (rows true 0..{top}, columns "
+                   f"counted 0..{top}): {res['confusion_truth_rows']}."])
 
 
 def merged(a: dict, b: dict) -> dict:

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from crane import description as desc
 from crane.kinematics import UnreachableError, plumb_passive, solve_ik, wrap_angle
+from crane.urdf import rot_y, rot_z
 from sim.plant.plant import GRAPPLE_CLOSE, GRAPPLE_HOLD, Plant
 from sim.plant.settings import PRESETS, CameraSettings, PlantSettings
 from sim.scenes import LogSpec, Scene
@@ -108,16 +109,6 @@ def _rows(d: np.ndarray, rng) -> list[tuple[float, float]]:
     return centres
 
 
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
 def ground_logs(rng, point, first_id: int) -> list[LogSpec]:
     """0..3 logs lying on the ground near the grapple's footprint (background in the labels)."""
     out = []
@@ -159,7 +150,7 @@ class GrappleStager:
             turn = np.eye(3)
             if skewed:
                 along = float(rng.uniform(-SKEW_ALONG_M, SKEW_ALONG_M))
-                turn = _rz(float(rng.normal(0.0, SKEW_YAW_RAD))) @ _ry(float(rng.normal(0.0, SKEW_PITCH_RAD)))
+                turn = rot_z(float(rng.normal(0.0, SKEW_YAW_RAD))) @ rot_y(float(rng.normal(0.0, SKEW_PITCH_RAD)))
             centre = frame7[:3, :3] @ np.array([along, across, depth]) + frame7[:3, 3]
             axis = frame7[:3, :3] @ turn[:, 0]
             yaw = math.atan2(axis[1], axis[0])

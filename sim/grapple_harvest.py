@@ -89,16 +89,21 @@ class Harvest:
         self.segmentations: dict[float, np.ndarray] = {}
         self.truth_times: list[float] = []
         self.truth_values: list[tuple[int, float]] = []
+        self.malformed: dict[str, int] = {}
+        self.last_error = ""
         self._subs = [zsession.declare_subscriber(keys.lookup(name).expr, self._handler(name)) for name in KEYS]
 
     def _handler(self, name):
-        msgtype = keys.lookup(name).msgtype
+        return lambda sample: self.receive(name, sample.payload.to_bytes())
 
-        def handle(sample):
-            msg = codec.decode(sample.payload.to_bytes(), msgtype)
-            with self.lock:
-                self.on(name, msg)
-        return handle
+    def receive(self, name: str, payload: bytes) -> None:
+        """One payload of key `name`; a malformed one is counted and skipped (said at write)."""
+        with self.lock:
+            try:
+                self.on(name, codec.decode(payload, keys.lookup(name).msgtype))
+            except ValueError as exc:     # codec.DecodeError, or an image that is not one
+                self.malformed[name] = self.malformed.get(name, 0) + 1
+                self.last_error = f"{name}: {exc}"
 
     def on(self, name: str, msg) -> None:
         t = codec.seconds(msg.header.stamp)
@@ -120,6 +125,8 @@ class Harvest:
         """Write the harvested frames (models/counting/dataset.py's .npz); returns how many."""
         for s in self._subs:
             s.undeclare()
+        if self.malformed:
+            print(f"harvest: malformed messages skipped {self.malformed}; last: {self.last_error}")
         with self.lock:
             arrays = samples(self.frames, self.segmentations, (self.truth_times, self.truth_values), self.windows)
         if arrays is None:

@@ -49,7 +49,7 @@ def test_skewed_loads_are_held_as_staged_and_labelled_from_the_plant(tmp_path):
     data = generate(4, 11, tmp_path / "s.npz", size=64, counts=(0, 0, 1), skewed=1.0)
     assert list(data["count"]) == [2, 2, 2, 2]
     assert all((labels == 2).sum() > 0 for labels in data["labels"])
-    # a skewed share of 0 draws exactly as before the option existed
+    # a skewed share of 0 draws no extra random numbers: the same frames as the default
     plain = generate(2, 11, tmp_path / "p.npz", size=64, balanced=True)
     again = generate(2, 11, tmp_path / "q.npz", size=64, balanced=True, skewed=0.0)
     assert np.array_equal(plain["depth"], again["depth"], equal_nan=True)
@@ -161,3 +161,16 @@ def test_zed2i_grapple_frames_have_the_stereo_models_holes(tmp_path):
     ideal = generate(2, 5, tmp_path / "ideal.npz", size=64, balanced=True)
     noisy = generate(2, 5, tmp_path / "zed.npz", size=64, balanced=True, preset="zed2i")
     assert np.isnan(noisy["depth"]).any() and not np.isnan(ideal["depth"]).any()
+
+
+@pytest.mark.parametrize("module, argv, says", [
+    ("sim.pile_grasps", ["--pairs", "1.5"], "--pairs in [0, 1]"),
+    ("sim.pile_grasps", ["--verify-frames", "-1"], "--verify-frames must be >= 0"),
+    ("sim.grapple_dataset", ["--skewed", "-0.1"], "--skewed must be in [0, 1]"),
+    ("sim.eval_counting", ["verify", "--loads", "0"], "--loads must be >= 1"),
+])
+def test_the_new_dataset_and_evaluation_options_refuse_bad_values(module, argv, says, capsys, tmp_path):
+    import importlib
+    with pytest.raises(SystemExit):
+        importlib.import_module(module).main([*argv, "--out", str(tmp_path / "x")])
+    assert says in capsys.readouterr().err

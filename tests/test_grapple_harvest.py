@@ -1,8 +1,10 @@
 """The yard's grapple-frame harvest (sim/grapple_harvest.py): which frames are kept and how they
 are labelled (the wiring through processes is in tests/test_yard_job.py)."""
 import numpy as np
+import zenoh
 
-from sim.grapple_harvest import FaceWindows, nearest, samples
+from schemas import codec
+from sim.grapple_harvest import FaceWindows, Harvest, nearest, samples
 
 
 def test_frames_are_kept_from_a_face_motions_end_until_the_next_request():
@@ -42,3 +44,18 @@ def test_samples_pair_frames_with_their_labels_and_the_truth_count():
     assert data["count"].tolist() == [2, 1] and data["opening_cm"].tolist() == [11.0, 20.0]
     assert data["rgb"].shape == (2, 4, 4, 3) and data["facing"].all() and data["labels"].dtype == np.uint8
     assert samples({}, {}, truths, w) is None
+
+
+def test_a_malformed_payload_is_counted_and_skipped_and_the_harvest_goes_on(tmp_path, capsys):
+    session = zenoh.open(zenoh.Config())
+    try:
+        harvest = Harvest(session)
+        harvest.receive("motion_request", b"not cdr")
+        status = codec.msgtype("loader_msgs/msg/MotionStatus")(
+            header=codec.header(2.0), request_id=5, action="face", phase="done", state="done", reason="")
+        harvest.receive("motion_status", codec.encode(status).tobytes())
+        assert harvest.malformed == {"motion_request": 1} and "motion_request" in harvest.last_error
+        assert harvest.write(tmp_path / "none.npz") == 0 and not (tmp_path / "none.npz").exists()
+        assert "malformed messages skipped {'motion_request': 1}" in capsys.readouterr().out
+    finally:
+        session.close()

@@ -244,6 +244,11 @@ def test_joint_history_interpolates_and_refuses_stale_readings():
         history.add(JointState(header=codec.header(1.1 + 0.05 * k), name=["slew"], position=np.array([0.1]),
                                velocity=np.zeros(1), effort=np.zeros(0)))
     assert history.slew_at(1.05, 0.5) == pytest.approx(0.05)
+    assert history.joints_near(1.04)["slew"] == 0.0 and history.joints_near(1.07)["slew"] == pytest.approx(0.1)
+    # readings older than the horizon before the newest go
+    history.add(JointState(header=codec.header(30.0), name=["slew"], position=np.array([0.2]),
+                           velocity=np.zeros(1), effort=np.zeros(0)))
+    assert history.slew_at(1.05, 0.5) is None and history.joints_near(1.0)["slew"] == pytest.approx(0.2)
     with pytest.raises(ValueError):
         history.add(JointState(header=codec.header(1.2), name=["slew"], position=np.array([np.nan]),
                                velocity=np.zeros(0), effort=np.zeros(0)))

@@ -40,17 +40,21 @@ class JointHistory:
             self._times.append(t)
             self._slew.append(joints["slew"])
             self._joints.append(joints)
-            while self._times and self._times[0] < t - self.horizon_s:
-                self._times.pop(0)
-                self._slew.pop(0)
-                self._joints.pop(0)
+            stale = bisect.bisect_left(self._times, t - self.horizon_s)
+            if stale:
+                del self._times[:stale], self._slew[:stale], self._joints[:stale]
+
+    def _nearest(self, t: float) -> int:
+        """Index of the reading nearest time t (the readings are in time order; one at least)."""
+        k = bisect.bisect_left(self._times, t)
+        return min((j for j in (k - 1, k) if 0 <= j < len(self._times)), key=lambda j: abs(self._times[j] - t))
 
     def joints_near(self, t: float) -> dict[str, float]:
         """The reading nearest time t (all joints), {} when there is none."""
         with self._lock:
             if not self._times:
                 return {}
-            return dict(self._joints[min(range(len(self._times)), key=lambda j: abs(self._times[j] - t))])
+            return dict(self._joints[self._nearest(t)])
 
     def slew_at(self, t: float, max_gap_s: float) -> float | None:
         """Slew interpolated at time t; None when no reading lies within max_gap_s of t."""
@@ -63,7 +67,7 @@ class JointHistory:
                 if t1 - t0 <= 2 * max_gap_s:
                     w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
                     return self._slew[k - 1] + w * (self._slew[k] - self._slew[k - 1])
-            nearest = min(range(len(self._times)), key=lambda j: abs(self._times[j] - t))
+            nearest = self._nearest(t)
             if abs(self._times[nearest] - t) > max_gap_s:
                 return None
             return self._slew[nearest]

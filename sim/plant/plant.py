@@ -26,7 +26,7 @@ from cameras.pinhole import PinholeCamera
 from cameras.stereo import StereoModel
 from crane import description as desc
 from crane.kinematics import CraneModel
-from crane.urdf import URDF_PATH
+from crane.urdf import URDF_PATH, rot_x, rot_y, rot_z
 from sim.scenes import Scene
 from schemas.grapple import CLOSE as GRAPPLE_CLOSE, HOLD as GRAPPLE_HOLD, OPEN as GRAPPLE_OPEN
 
@@ -200,7 +200,7 @@ class Plant:
         visual = self._call(p.createVisualShape, p.GEOM_CYLINDER, radius=radius, length=length,
                             rgbaColor=colour)
         roll, pitch, yaw = spec.rpy
-        rot = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ _LOG_TO_BODY
+        rot = rot_z(yaw) @ rot_y(pitch) @ rot_x(roll) @ _LOG_TO_BODY
         body = self._call(p.createMultiBody, mass, shape, visual, list(spec.position),
                           list(quaternion_from_rotation(rot)))
         if self._bark is not None:
@@ -447,17 +447,3 @@ class Plant:
                 classes[objects == body] = HELD_LOG_CLASS
         return CameraFrame(rgb, depth, classes, k, pose, self.time, window)
 
-
-def _rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
