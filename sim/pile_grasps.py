@@ -35,9 +35,11 @@ DEEPEST_TIP_M = max(desc.GRAPPLE.tip_depth(a) for a in np.linspace(0.0, 1.3, 131
 LIFT_HEIGHT_M = 2.8
 # Neighbours a grasp may take together: parallel within 10 deg, centres within 0.45 m.
 PAIR_YAW_RAD, PAIR_GAP_M = math.radians(10.0), 0.45
-# The yard's verify pose: lifted 2.2-3 m, turned to the camera (1-2 s), settled 0.5-1.5 s as the
-# trajectory service's carry_settle_s plus the coordinator's perceive_settle_s.
-VERIFY_HEIGHT_M, VERIFY_TURN_S, VERIFY_SETTLE_S = (2.2, 3.0), (1.0, 2.0), (0.5, 1.5)
+# The yard's verify pose: the held logs' axis (the grasp centre, grasp_depth below frame 7) at
+# 2.0-2.4 m, about where the trajectory service lifts it (lift_height_m 2.2; less far out), turned
+# to the camera (1-2 s), settled 0.5-1.5 s as the trajectory service's carry_settle_s plus the
+# coordinator's perceive_settle_s.
+VERIFY_CENTRE_HEIGHT_M, VERIFY_TURN_S, VERIFY_SETTLE_S = (2.0, 2.4), (1.0, 2.0), (0.5, 1.5)
 MAX_COUNT = COUNT_CLASSES - 1    # the counting branch counts 0..3 logs and 4 or more
 
 
@@ -182,7 +184,7 @@ def photograph_verify(plant: Plant, loader: PileLoader, rng, frames: int) -> lis
         return []
     joints = plant.encoder_joints()
     here = plant.kinematics.frame_pose(joints, "rotator_link")[:3, 3]
-    point = (float(here[0]), float(here[1]), float(rng.uniform(*VERIFY_HEIGHT_M)))
+    point = (float(here[0]), float(here[1]), float(rng.uniform(*VERIFY_CENTRE_HEIGHT_M)) + desc.GRAPPLE.grasp_depth)
     try:
         loader.move(point, loader.facing_yaw(point), float(rng.uniform(*VERIFY_TURN_S)),
                     float(rng.uniform(*VERIFY_SETTLE_S)), rotator_hint=joints["rotator"])

@@ -98,6 +98,26 @@ def test_loads_grasped_from_piles_are_photographed_at_the_yards_verify_pose(tmp_
     assert data["facing"].all()
 
 
+def test_the_verify_pose_holds_the_load_where_the_trajectory_service_lifts_it():
+    """The yard counts a load at the lift point; frames of it from lower down taught the counting
+    branch a grapple 10 px lower in the image than the yard's (session 17)."""
+    from services.trajectory.settings import Settings as TrajectorySettings
+    from sim.pile_grasps import VERIFY_CENTRE_HEIGHT_M, PileLoader, photograph_verify
+    from sim.plant.plant import Plant
+    from sim.plant.settings import CameraSettings, PlantSettings
+    low, high = VERIFY_CENTRE_HEIGHT_M
+    assert low <= TrajectorySettings().lift_height_m <= high
+    plant = Plant(PlantSettings(seed=3), CameraSettings(grapple_size=64, crane_rate_hz=0, grapple_rate_hz=0))
+    try:
+        loader = PileLoader(plant)
+        loader.move((4.0, 0.0, 2.5), 0.0, 2.0, 0.5)
+        frames = photograph_verify(plant, loader, np.random.default_rng(0), 1)
+        centre = plant.kinematics.grapple_centre(plant.encoder_joints())
+        assert len(frames) == 1 and low - 0.05 <= centre[2] <= high + 0.05
+    finally:
+        plant.close()
+
+
 def test_pile_grasps_refuse_an_empty_request(tmp_path):
     from sim.pile_grasps import generate as generate_grasped
     with pytest.raises(ValueError, match="at least one load"):
