@@ -35,7 +35,7 @@ from crane import description as desc
 from crane.kinematics import UnreachableError
 from models.counting.pipeline import WEIGHTS_DIR, CountingPipeline
 from sim.grapple_dataset import generate
-from sim.pile_grasps import PileLoader, on_the_ground
+from sim.pile_grasps import VERIFY_CENTRE_HEIGHT_M, VERIFY_SETTLE_S, VERIFY_TURN_S, PileLoader, on_the_ground
 from sim.pile_grasps import generate as generate_grasped
 from sim.plant.plant import Plant
 from sim.plant.settings import PRESETS, CameraSettings, PlantSettings
@@ -76,9 +76,11 @@ def evaluate(pipe: CountingPipeline, data: dict) -> dict:
             "overall_count_accuracy_pct": float(100 * np.mean(pred_count == truth_count))}
 
 
-def grapple_tag() -> str:
-    """Names cached frame sets by the grapple's geometry (a set of another grapple is not reused)."""
-    return hashlib.sha1(repr(desc.GRAPPLE).encode()).hexdigest()[:8]
+def grapple_tag(*more) -> str:
+    """Names cached frame sets by the grapple's geometry and whatever else made them (`more`): a
+    set of another grapple, or of another pose, is not reused."""
+    key = repr(desc.GRAPPLE) + (repr(more) if more else "")
+    return hashlib.sha1(key.encode()).hexdigest()[:8]
 
 
 def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.0), **kwargs) -> dict:
@@ -94,7 +96,7 @@ def protocol_set(name: str, seed: int, cameras: tuple[str, float] = ("ideal", 1.
 
 def grasped_set(name: str, seed: int, loads: int) -> dict:
     """Frames of loads grasped from piles at the yard's verify pose, generated once per grapple."""
-    path = DATA / f"{name}{loads}-{grapple_tag()}.npz"
+    path = DATA / f"{name}{loads}-{grapple_tag(VERIFY_CENTRE_HEIGHT_M, VERIFY_TURN_S, VERIFY_SETTLE_S)}.npz"
     if not path.exists():
         generate_grasped(loads, seed, path, frames_per_load=0, verify_frames=2, pair_fraction=0.5)
     return dict(np.load(path))
