@@ -447,6 +447,20 @@ def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
     assert s.m.inventory.logs_loaded == 2
 
 
+def test_an_unsure_count_is_not_recounted_by_a_view_that_shows_no_log_gone():
+    # yard seed 206: 2 logs held and counted 2 at 0.61, the next view matched the pile's entries
+    # to its settled logs and saw none leave; the fusion took 1. No log gone is no evidence.
+    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(8.0)]
+    s = Script(yard=pile)
+    s.scan()
+    s.load(pile[0], held=2, probabilities=[0.0, 0.38, 0.61, 0.01, 0.0])
+    s.yard = pile                                    # a log settled where each taken one lay
+    s.looks_until("cluster")
+    (check,) = counting_checks(s)
+    assert check.reason.startswith("not rechecked: counted 2")
+    assert s.m.inventory.logs_loaded == 2
+
+
 def test_fused_count_keeps_a_sure_count_and_reads_the_top_class_as_or_more():
     assert fused_count([0.0, 0.02, 0.40, 0.55, 0.03], 2, 0.75) == 2
     assert fused_count([0.0, 0.02, 0.40, 0.55, 0.03], 3, 0.75) == 3

@@ -456,6 +456,11 @@ class CycleMachine:
         gone = sum(1 for i in ids if i not in self.map.entries)
         if gone == counted:
             return
+        if gone == 0:   # a tallied load took at least one: the view has not shown the pile's change
+            # (two 20-yard runs: the map's 0 was right in 1 of 22 disagreements, the count in 21)
+            self._emit("check", self.state, f"not rechecked: counted {counted}, but no log of its pile "
+                                            f"has left the map yet")
+            return
         top = self.count_top
         fused = counted if probabilities is None else fused_count(probabilities, gone, self.settings.map_count_right)
         if counted >= top and gone > counted:   # the count saturates: the map's is the larger
