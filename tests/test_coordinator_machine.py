@@ -419,12 +419,13 @@ def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
     assert s.m.map.coverage.visible(np.array([[*target, 0.0]]), release.return_slew)[0]
 
 
-@pytest.mark.parametrize("classes, corrected", [(4, True), (5, False)])
-def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, corrected):
-    # four logs left with the grasp, counted 3: the top class of a 0..3 network ("3 or more"), a
-    # plain disagreement for a 0..4 one (its count is trusted)
+@pytest.mark.parametrize("classes, saturates_at, corrected", [(4, 3, True), (5, 3, True), (5, 4, False)])
+def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, saturates_at, corrected):
+    # four logs left with the grasp, counted 3: the top class of a 0..3 network ("3 or more"); for
+    # a 0..4 one, 3 is read as "3 or more" too (count_saturates_at: yard seed 201, a 4-log load
+    # counted 3 at 0.99), unless its counts are trusted up to its top class
     pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
-    s = Script(yard=pile)
+    s = Script(yard=pile, count_saturates_at=saturates_at)
     s.scan()
     s.load(pile[0], held=3, classes=classes)
     s.yard = pile[4:]
@@ -868,3 +869,22 @@ def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
 def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
     s = counted_nothing((-60.0, 10.0, -70.0))   # one stray frame does not decide
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
+
+
+@pytest.mark.parametrize("from_the_start", [True, False])
+def test_a_log_the_crane_put_out_of_reach_keeps_the_yard_from_being_clear(from_the_start):
+    # yard seed 213: a grasp knocked a log out to 7.2 m; the job said "area clear" over it. One
+    # lying there from the start is the yard's, not the job's: that yard is clear.
+    target, out = at_bearing(10.0), at_bearing(-40.0, 7.1)
+    s = Script(yard=[target, out] if from_the_start else [target])
+    s.scan()
+    s.load(target)
+    s.yard = [out]
+    s.looks_until("done")
+    (left,) = s.m.map.left_report()
+    assert "beyond reach" in left
+    if from_the_start:
+        assert s.m.finish_reason.startswith("area clear") and "dropped or pushed" not in left
+    else:
+        assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")
+        assert "not there before the crane's grasps: dropped or pushed out of reach" in left

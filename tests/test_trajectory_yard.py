@@ -249,3 +249,21 @@ def test_release_can_return_to_a_look_pose_instead_of_home(planner):
     np.testing.assert_allclose(steps[-1].end, goal)
     assert steps[-1].phase == "return"
     np.testing.assert_allclose(planner.plan("release", lowered)[-1].end, planner.home_joints)
+
+
+def test_a_load_lifted_far_out_over_the_bunk_is_drawn_in_to_rise_clear(planner):
+    # yard seed 217: a log lifted 6.7 m out, beyond the bunk, left the booms 3 cm over a stake,
+    # below the 0.1 m margin, where the crane cannot rise: the transfer, the look and the return
+    # home were all refused, and the job ended with the log in the tongs
+    lifted = planner.grasp(planner.home_joints, (3.58, -5.72, 0.10), 0.06)[-1].end
+    assert not planner.loaded.is_valid(lifted)
+    start = planner.centre(lifted)
+    for steps in (planner.unload(lifted), planner.plan("look", lifted, yaw=-1.2), planner.home(lifted)):
+        path = steps[0].path
+        clear = next(k for k, q in enumerate(path.waypoints) if planner.loaded.is_valid(q))
+        risen = planner.centre(path.waypoints[clear])
+        # drawn in towards the slew axis, a little, and up; nothing touched on the way
+        assert 0 < math.hypot(*(risen[:2] - start[:2])) <= 2.0 + 1e-6
+        assert math.hypot(risen[0] - desc.DH_TABLE[0].a, risen[1]) < math.hypot(start[0] - desc.DH_TABLE[0].a, start[1])
+        assert risen[2] > start[2]
+        assert min(planner.loaded.distances(q).min() for q in dense(path)) > 0.0

@@ -31,7 +31,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import FALLEN_AT_BUNK, REACH_REASONS, YardMap, yaw_gap
+from .yard_map import FALLEN_AT_BUNK, MOVED_OUT, REACH_REASONS, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -189,6 +189,7 @@ class CycleMachine:
         self.load_offset = 0.0
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
+        self.grasp_sent_at = math.inf       # when the latest grasp motion was sent (it may push logs)
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
@@ -247,6 +248,7 @@ class CycleMachine:
                 self.inventory.grasps_attempted += 1
                 self.inventory.grasping = self.settings.mode == "load"
                 self._out.append(self.inventory)
+            self.grasp_sent_at = now
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
             point, yaw = self._placed(self._drop())
@@ -379,10 +381,13 @@ class CycleMachine:
         self._publish_map(now)
         left = m.left_report()
         within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
+        moved = [e for e in m.left() if e.moved_out and e.left_reason.startswith(REACH_REASONS)]
         listing = f"; {len(left)} logs left: " + "; ".join(left) if left else ""
-        if within:   # logs it could reach but not load (missed, refused): the area is not clear
-            self._finish(now, f"yard done, not clear: {len(within)} log(s) within reach left that the crane "
-                              f"could not load; every sector seen since it last changed" + listing)
+        if within or moved:   # logs it could reach but not load (missed, refused), or put out of reach
+            what = "; ".join(part for part in (
+                f"{len(within)} log(s) within reach left that the crane could not load" if within else "",
+                f"{len(moved)} log(s) moved out of reach by the crane" if moved else "") if part)
+            self._finish(now, f"yard done, not clear: {what}; every sector seen since it last changed" + listing)
         else:
             self._finish(now, "area clear: every sector seen empty since it last changed" + listing)
 
@@ -402,6 +407,8 @@ class CycleMachine:
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
         mapped elsewhere) that the next view does not find."""
         for e in new_entries:
+            if e.left_reason.startswith(REACH_REASONS) and self._put_there_by_a_grasp(e.xy, seen_before):
+                e.moved_out = True
             at_bunk = e.left_reason in FALLEN_AT_BUNK
             carry = self._fallen_from(e.xy, seen_before, at_bunk)
             if carry is not None:
@@ -414,6 +421,14 @@ class CycleMachine:
                 del self.fallen_pending[eid]      # gone again: not a log
             elif entry.seen >= 2:
                 self._fell(eid, "seen again")
+
+    def _put_there_by_a_grasp(self, xy, seen_before) -> bool:
+        """A new log where the ground had been seen before the latest grasp, and where no mapped
+        log went missing: the crane dropped or pushed it there. Only inside the area's grid (its
+        0.25 m step): the ground just past the area's edge is not known to have been seen."""
+        last_seen = self.map.last_seen(xy, seen_before, within=0.25)
+        return (math.isfinite(last_seen) and last_seen < self.grasp_sent_at
+                and not self.map.was_mapped_near(xy))
 
     def _fell(self, eid: int, confirmed: str) -> None:
         carry = self.fallen_pending.pop(eid)
@@ -463,8 +478,9 @@ class CycleMachine:
             return
         top = self.count_top
         fused = counted if probabilities is None else fused_count(probabilities, gone, self.settings.map_count_right)
-        if counted >= top and gone > counted:   # the count saturates: the map's is the larger
-            self._correct(gone - counted, f"{counted} counted is the top class, {gone} logs left the pile")
+        if counted >= min(top, self.settings.count_saturates_at) and gone > counted:   # the count saturates
+            what = "the top class" if counted >= top else f"read as {counted} or more"
+            self._correct(gone - counted, f"{counted} counted is {what}, {gone} logs left the pile")
         elif fused != counted:
             p = ", ".join(f"{v:.2f}" for v in probabilities)
             self._correct(fused - counted, f"counted {counted} (class probabilities {p}), {gone} logs left "

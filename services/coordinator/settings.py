@@ -49,6 +49,11 @@ class Settings:
     # map (logs gone from the pile) then corrects the inventory. Each grapple_state's
     # count_probabilities tell the top class (4 now); this is used before the first one.
     count_top_class: int = 4
+    # Counts from this class up are read as "this many or more" too, below the top class: the
+    # shipped network has seen few loads of 4 at the yard's verify pose and reads them as 3 at
+    # 0.99 (three 4-log loads over two 20-yard runs, 639c4c2 and 03ce71c, counted 3 or 2; where
+    # 3 was counted and more logs left the pile, the map's count was the truth each time).
+    count_saturates_at: int = 3
     # The yard map's second opinion, as a sensor: the logs gone from a pile equal the load with
     # this probability, and are otherwise one off (either way) or, rarely, further. Fused with
     # the counting network's class probabilities (mean over the verify frames): the inventory
@@ -116,6 +121,8 @@ class Settings:
     first_request_id: int = 0
 
     def __post_init__(self):
+        if self.count_saturates_at < 1:
+            raise ValueError(f"count_saturates_at must be at least 1, got {self.count_saturates_at}")
         if not 0 < self.map_count_right < 1:
             raise ValueError(f"map_count_right must be in (0, 1), got {self.map_count_right}")
         if self.first_request_id < 0:

@@ -28,6 +28,7 @@ class MapLog:
     seen: int = 1
     misses: int = 0
     left_reason: str = ""       # set: left in the yard, no longer a target
+    moved_out: bool = False     # new out of reach on ground seen before a grasp: the crane put it there
 
     @property
     def xy(self) -> np.ndarray:
@@ -47,6 +48,10 @@ def yaw_gap(a: float, b: float) -> float:
 
 
 REACH_REASONS = ("beyond reach", "out of reach")
+# A log found out of reach where the ground had been seen before a grasp and no log was mapped:
+# dropped or pushed there by the crane (yard seed 213: one knocked out to 7.2 m in a grasp, and
+# the job said "area clear" over it). It was the job's, so the yard is not clear.
+MOVED_OUT = "not there before the crane's grasps: dropped or pushed out of reach"
 
 
 UNDER_BUNK = "under the bunk, fallen between its bolsters: the tongs cannot get in there"
@@ -370,5 +375,6 @@ class YardMap:
         out = []
         for e in self.left():
             r = math.hypot(e.xy[0] - desc.DH_TABLE[0].a, e.xy[1])
-            out.append(f"log {e.id} at ({e.xy[0]:.1f}, {e.xy[1]:.1f}), {r:.1f} m out: {e.left_reason}")
+            out.append(f"log {e.id} at ({e.xy[0]:.1f}, {e.xy[1]:.1f}), {r:.1f} m out: {e.left_reason}"
+                       + (f" ({MOVED_OUT})" if e.moved_out and e.left_reason.startswith(REACH_REASONS) else ""))
         return out

@@ -26,6 +26,7 @@ JOINTS = desc.ACTUATED_JOINTS
 ACTIONS = ("grasp", "unload", "release", "look", "face", "home", "stop")
 # A start in collision rises straight up in steps of this much until it is clear, m.
 RISE_STEP_M = 0.2
+INWARD_MAX_M = 2.0    # how far a start that cannot rise clear is drawn in towards the slew axis
 
 
 def tip_clearance(top_z: float, s: Settings) -> float:
@@ -158,10 +159,33 @@ class MotionPlanner:
             try:
                 risen = as_vector(solve_grasp_ik((c[0], c[1], height), yaw, risen[4]).actuated())
             except UnreachableError:
+                if (inward := self.rise_inward(start, model)) is not None:
+                    return self.vertical(start, inward)
                 raise RefusedError(f"{what}: start is in collision: {'; '.join(model.violations(start))}; "
                                    f"no pose straight above it is clear up to {height - RISE_STEP_M:.2f} m"
                                    ) from None
         return self.vertical(start, risen)
+
+    def rise_inward(self, start, model: CollisionModel) -> np.ndarray | None:
+        """Far out, stretched over the bunk, the boom can be too low to clear it and cannot rise
+        there (yard seed 217: a log lifted 6.7 m out left the boom 3 cm over a stake, and every
+        motion was refused): the first clear pose as high as the crane reaches, drawn in towards
+        the slew axis RISE_STEP_M at a time (up to INWARD_MAX_M); None: none is clear."""
+        c = self.centre(start)
+        yaw = grapple_yaw(dict(zip(JOINTS, start)))
+        axis = np.array([desc.DH_TABLE[0].a, 0.0])
+        radial = c[:2] - axis
+        inward = -radial / max(float(np.linalg.norm(radial)), 1e-9)
+        top = max(c[2], self.settings.lift_height_m)
+        for pull in np.arange(RISE_STEP_M, INWARD_MAX_M + 1e-9, RISE_STEP_M):
+            xy = c[:2] + pull * inward
+            try:
+                pose = self.highest(xy, top, c[2], yaw, start[4], "inward rise")
+            except RefusedError:
+                continue
+            if model.is_valid(pose):
+                return pose
+        return None
 
     def free_path(self, start, goal, model: CollisionModel, what: str) -> TimedPath:
         """Planned path start -> goal; a start in collision (near the ground, a load beside the
