@@ -214,3 +214,18 @@ def test_a_log_leaning_off_the_bunk_is_not_loaded_but_one_tilted_on_top_of_the_l
     on_top = log_at(b.centre[0], b.centre[1], b.bed_height + 0.5, 0.5)     # tilted across a high layer
     level = log_at(b.centre[0] + 1.5, b.centre[1], b.bed_height + 0.1, 0.05)
     assert in_bunk(on_top) and in_bunk(level) and fallen_at_bunk(on_top) == ""
+
+
+def test_a_target_that_moved_out_of_reach_is_marked_as_moved_by_the_crane(fresh_map):
+    # yard seed 600: grasps at a pile near the end of the slewing range pushed two of its logs past
+    # it; a log lying out of reach from the start is the yard's, not marked
+    m = fresh_map()
+    near, beyond = at_bearing(0.0, 6.5), at_bearing(20.0, 7.6)
+    m.observe(view(1.0, [log(*near, math.pi / 2), log(*beyond, math.pi / 2)]), 0.0, 1.0)
+    assert len(m.targets()) == 1 and len(m.left()) == 1 and not m.left()[0].moved_out
+    pushed = at_bearing(0.0, 7.0)              # 0.5 m: the same log, moved
+    m.observe(view(2.0, [log(*pushed, math.pi / 2), log(*beyond, math.pi / 2)]), 0.0, 2.0)
+    assert m.targets() == []
+    moved = [e for e in m.left() if e.moved_out]
+    assert len(moved) == 1 and moved[0].log.pose.position.x == pytest.approx(pushed[0])
+    assert sum("dropped or pushed out of reach" in line for line in m.left_report()) == 1

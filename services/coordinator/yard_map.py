@@ -28,7 +28,7 @@ class MapLog:
     seen: int = 1
     misses: int = 0
     left_reason: str = ""       # set: left in the yard, no longer a target
-    moved_out: bool = False     # new out of reach on ground seen before a grasp: the crane put it there
+    moved_out: bool = False     # out of reach where the crane put it (a target moved, or new on seen ground)
 
     @property
     def xy(self) -> np.ndarray:
@@ -288,10 +288,13 @@ class YardMap:
                 self._changed(observed[i], before)
             e.log = self._with_id(observed[i], eid)
             e.seen, e.misses = e.seen + 1, 0
+            was_target = not e.left_reason
             if fallen := fallen_at_bunk(e.log):
                 e.left_reason = fallen
             elif not e.left_reason or e.left_reason.startswith(REACH_REASONS):   # it may have rolled
                 e.left_reason = reach_problem(e.point, e.log.yaw)
+            if was_target and dist > self.moved_m and e.left_reason.startswith(REACH_REASONS):
+                e.moved_out = True      # a target that moved out of reach (yard seed 600: pushed by grasps)
         for i in sorted(unmatched):
             e = self._add(observed[i], before)
             if fallen := fallen_at_bunk(e.log):
