@@ -229,3 +229,16 @@ def test_a_target_that_moved_out_of_reach_is_marked_as_moved_by_the_crane(fresh_
     moved = [e for e in m.left() if e.moved_out]
     assert len(moved) == 1 and moved[0].log.pose.position.x == pytest.approx(pushed[0])
     assert sum("dropped or pushed out of reach" in line for line in m.left_report()) == 1
+
+
+def test_a_log_reported_twice_in_one_view_is_mapped_once_and_a_stacked_pair_twice(fresh_map):
+    # yard seed 608: one log leaning on the bunk came twice in a view, 1 cm apart, and was taken
+    # off the inventory twice
+    m = fresh_map()
+    a, b = at_bearing(0.0), at_bearing(30.0)
+    twice = [log(*a, 0.3, i=0), log(a[0] + 0.01, a[1] - 0.01, 0.31, i=1)]
+    stacked = [log(*b, 0.3, z=0.13, i=2), log(*b, 0.3, z=0.38, i=3)]
+    m.observe(view(1.0, twice + stacked), 0.0, 1.0)
+    near_a = [e for e in m.entries.values() if math.dist(e.xy, a) < 0.1]
+    near_b = [e for e in m.entries.values() if math.dist(e.xy, b) < 0.1]
+    assert len(near_a) == 1 and len(near_b) == 2

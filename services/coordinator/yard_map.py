@@ -82,6 +82,20 @@ def _over_bunk(log) -> bool:
             and abs(p.y - b.centre[1]) <= 0.5 * b.width + 0.2 and p.z >= b.bed_height - 0.3)
 
 
+def one_per_log(logs: list) -> list:
+    """The logs of one view, a log seen twice kept once (the first): two centroids closer than
+    half the thinner diameter, along the same axis, are one log (yard seed 608: a log leaning on
+    the bunk came twice, 1 cm apart, and was taken off the inventory twice). Logs stacked one on
+    another lie a diameter apart."""
+    kept: list = []
+    for log in logs:
+        p = log.pose.position
+        if not any(math.dist((p.x, p.y, p.z), (q.pose.position.x, q.pose.position.y, q.pose.position.z))
+                   < 0.5 * min(log.diameter, q.diameter) and yaw_gap(log.yaw, q.yaw) < 0.3 for q in kept):
+            kept.append(log)
+    return kept
+
+
 def under_bunk(log) -> bool:
     """A log inside the bunk's footprint but below its bed: fallen through between the bolsters."""
     p = log.pose.position
@@ -267,7 +281,7 @@ class YardMap:
         # logs in the bunk are loaded, not mapped; one under its bed, fallen between the bolsters, is,
         # and so is one on the ground beside it (fallen off a load there: seed 202 said "area clear"
         # over a log lying against the bunk's side)
-        observed = [log for log in log_array.logs if not in_bunk(log)]
+        observed = one_per_log([log for log in log_array.logs if not in_bunk(log)])
         unmatched = set(range(len(observed)))
         live = [e for e in self.entries.values()]
         # greedy nearest matching, closest pairs first
