@@ -424,7 +424,7 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, 
     # four logs left with the grasp, counted 3: the top class of a 0..3 network ("3 or more"); for
     # a 0..4 one, 3 is read as "3 or more" too (count_saturates_at: yard seed 201, a 4-log load
     # counted 3 at 0.99), unless its counts are trusted up to its top class
-    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(2.0), at_bearing(3.0, 4.7), at_bearing(8.0)]
+    pile = [at_bearing(0.0), at_bearing(4.0, 4.3), at_bearing(-4.0), at_bearing(8.0, 4.7), at_bearing(14.0)]
     s = Script(yard=pile, count_saturates_at=saturates_at)
     s.scan()
     s.load(pile[0], held=3, classes=classes)
@@ -437,7 +437,7 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, 
 
 def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
     # two logs left with the grasp; the network said 3 at 0.55, 2 at 0.4: the map's 2 is likelier
-    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(8.0)]
+    pile = [at_bearing(0.0), at_bearing(4.0, 4.3), at_bearing(14.0)]
     s = Script(yard=pile)
     s.scan()
     s.load(pile[0], held=3, probabilities=[0.0, 0.02, 0.40, 0.55, 0.03])
@@ -451,7 +451,7 @@ def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
 def test_an_unsure_count_is_not_recounted_by_a_view_that_shows_no_log_gone():
     # yard seed 206: 2 logs held and counted 2 at 0.61, the next view matched the pile's entries
     # to its settled logs and saw none leave; the fusion took 1. No log gone is no evidence.
-    pile = [at_bearing(0.0), at_bearing(0.0, 4.3), at_bearing(8.0)]
+    pile = [at_bearing(0.0), at_bearing(4.0, 4.3), at_bearing(14.0)]
     s = Script(yard=pile)
     s.scan()
     s.load(pile[0], held=2, probabilities=[0.0, 0.38, 0.61, 0.01, 0.0])
@@ -526,7 +526,7 @@ def test_a_full_bunk_ends_the_job():
 
 
 def test_verification_by_re_perception_counts_the_logs_gone_from_the_pile():
-    pile = [at_bearing(0.0), at_bearing(1.0, 4.8), at_bearing(-2.0)]
+    pile = [at_bearing(0.0), at_bearing(4.0, 4.8), at_bearing(-4.0)]
     s = Script(yard=pile, verify_source="perception")
     s.scan()
     s.cluster()

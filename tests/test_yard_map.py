@@ -236,9 +236,10 @@ def test_a_log_reported_twice_in_one_view_is_mapped_once_and_a_stacked_pair_twic
     # off the inventory twice
     m = fresh_map()
     a, b = at_bearing(0.0), at_bearing(30.0)
-    twice = [log(*a, 0.3, i=0), log(a[0] + 0.01, a[1] - 0.01, 0.31, i=1)]
-    stacked = [log(*b, 0.3, z=0.13, i=2), log(*b, 0.3, z=0.38, i=3)]
-    m.observe(view(1.0, twice + stacked), 0.0, 1.0)
-    near_a = [e for e in m.entries.values() if math.dist(e.xy, a) < 0.1]
-    near_b = [e for e in m.entries.values() if math.dist(e.xy, b) < 0.1]
-    assert len(near_a) == 1 and len(near_b) == 2
+    u = np.array([math.cos(0.3), math.sin(0.3)])
+    twice = [log(*a, 0.3, i=0), log(a[0] + 0.01, a[1] - 0.01, 0.31, i=1),
+             log(*(np.asarray(a) + 0.8 * u), 0.3, i=2)]          # and a piece of it, further along
+    stacked = [log(*b, 0.3, z=0.13, i=3), log(*b, 0.3, z=0.38, i=4)]
+    end_to_end = [log(*c, 0.3, i=5) for c in (at_bearing(-30.0) - 1.35 * u, at_bearing(-30.0) + 1.35 * u)]
+    m.observe(view(1.0, twice + stacked + end_to_end), 0.0, 1.0)
+    assert len(m.entries) == 1 + 2 + 2

@@ -83,17 +83,28 @@ def _over_bunk(log) -> bool:
 
 
 def one_per_log(logs: list) -> list:
-    """The logs of one view, a log seen twice kept once (the first): two centroids closer than
-    half the thinner diameter, along the same axis, are one log (yard seed 608: a log leaning on
-    the bunk came twice, 1 cm apart, and was taken off the inventory twice). Logs stacked one on
-    another lie a diameter apart."""
+    """The logs of one view, a log seen twice kept once (the first): two cylinders along the same
+    line (axes within 0.3 rad, the centroids' offset across the axis and in height under half the
+    thinner diameter) that overlap along it are one log, seen whole or in pieces (yard seed 608:
+    a log leaning on the bunk came twice, 1 cm apart, and was taken off the inventory twice; 612:
+    one at the bunk's end was mapped twice). Stacked logs lie a diameter apart, logs end to end
+    do not overlap."""
     kept: list = []
     for log in logs:
-        p = log.pose.position
-        if not any(math.dist((p.x, p.y, p.z), (q.pose.position.x, q.pose.position.y, q.pose.position.z))
-                   < 0.5 * min(log.diameter, q.diameter) and yaw_gap(log.yaw, q.yaw) < 0.3 for q in kept):
+        if not any(_same_cylinder(log, other) for other in kept):
             kept.append(log)
     return kept
+
+
+def _same_cylinder(a, b) -> bool:
+    if yaw_gap(a.yaw, b.yaw) >= 0.3:
+        return False
+    pa, pb = a.pose.position, b.pose.position
+    d = np.array([pb.x - pa.x, pb.y - pa.y])
+    u = np.array([math.cos(a.yaw), math.sin(a.yaw)])
+    along, across = abs(float(d @ u)), abs(float(d[0] * u[1] - d[1] * u[0]))
+    thin = 0.5 * min(a.diameter, b.diameter)
+    return across < thin and abs(pb.z - pa.z) < thin and along < 0.5 * (a.length + b.length)
 
 
 def under_bunk(log) -> bool:
