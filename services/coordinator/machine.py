@@ -31,7 +31,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import FALLEN_AT_BUNK, MOVED_OUT, REACH_REASONS, YardMap, yaw_gap
+from .yard_map import FALLEN_AT_BUNK, REACH_REASONS, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -381,7 +381,7 @@ class CycleMachine:
         self._publish_map(now)
         left = m.left_report()
         within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
-        moved = [e for e in m.left() if e.moved_out and e.left_reason.startswith(REACH_REASONS)]
+        moved = [e for e in m.left() if e.put_out_of_reach]
         listing = f"; {len(left)} logs left: " + "; ".join(left) if left else ""
         if within or moved:   # logs it could reach but not load (missed, refused), or put out of reach
             what = "; ".join(part for part in (

@@ -31,6 +31,11 @@ class MapLog:
     moved_out: bool = False     # out of reach where the crane put it (a target moved, or new on seen ground)
 
     @property
+    def put_out_of_reach(self) -> bool:
+        """Left out of reach where the crane put it: the job's log, so the yard is not clear."""
+        return self.moved_out and self.left_reason.startswith(REACH_REASONS)
+
+    @property
     def xy(self) -> np.ndarray:
         p = self.log.pose.position
         return np.array([p.x, p.y])
@@ -404,5 +409,5 @@ class YardMap:
         for e in self.left():
             r = math.hypot(e.xy[0] - desc.DH_TABLE[0].a, e.xy[1])
             out.append(f"log {e.id} at ({e.xy[0]:.1f}, {e.xy[1]:.1f}), {r:.1f} m out: {e.left_reason}"
-                       + (f" ({MOVED_OUT})" if e.moved_out and e.left_reason.startswith(REACH_REASONS) else ""))
+                       + (f" ({MOVED_OUT})" if e.put_out_of_reach else ""))
         return out
