@@ -817,7 +817,43 @@ def test_a_log_fallen_at_the_bunk_is_reported_left_and_comes_off_the_inventory(w
     (left,) = s.last_map().left_reasons
     assert left.startswith(fallen) and s.m.inventory.logs_loaded == 0
     assert s.m.finish_reason.startswith("yard done, not clear")
-    assert [e for e in s.events("check") if f"fell from the load of cycle 1 ({fallen})" in e.reason]
+    assert [e for e in s.events("check") if f"fell from the load of cycle 1 ({fallen}, seen again)" in e.reason]
+
+
+def _seen_at_the_bunk_in_the_last_look(stays: bool):
+    """A load tallied; then a log under the bunk first seen in the last view of the bunk before
+    the job would have finished, and in the later views (`stays`) or never again."""
+    under = (desc.BUNK.centre[0] + 0.3, desc.BUNK.centre[1] + 0.2, 0.1)
+    a = at_bearing(10.0)
+    first_seen = None
+    for _ in range(2):
+        s = Script(yard=[a])
+        s.scan()
+        s.load(a)
+        s.yard, sees_bunk = [], []
+        while s.m.state == "look":
+            if len(sees_bunk) == first_seen:
+                s.yard = [under]
+            elif first_seen is not None and len(sees_bunk) > first_seen and not stays:
+                s.yard = []
+            s.look()
+            sees_bunk.append(bool(s.m.map.coverage.visible(np.array([[*under[:2], 0.0]]), s.m.slew)[0]))
+        first_seen = max(i for i, sees in enumerate(sees_bunk) if sees)
+    return s
+
+
+def test_a_log_seen_once_at_the_bunk_is_looked_at_again_before_it_comes_off_the_inventory():
+    # yard seeds 210 and 612: a load's log, still settling or seen low past a stake, mapped once
+    # under the bunk and taken off the inventory at once; the bunk's truth had it loaded
+    phantom = _seen_at_the_bunk_in_the_last_look(stays=False)
+    assert [e for e in phantom.events("transition") if "seen once at the bunk: looking again" in e.reason]
+    assert phantom.m.state == "done" and phantom.m.inventory.logs_loaded == 1
+    assert not [e for e in phantom.events("check") if "fell from" in e.reason]
+    assert phantom.m.finish_reason.startswith("area clear")
+    real = _seen_at_the_bunk_in_the_last_look(stays=True)
+    assert real.m.state == "done" and real.m.inventory.logs_loaded == 0
+    assert [e for e in real.events("check") if "(under the bunk, seen again)" in e.reason]
+    assert real.m.finish_reason.startswith("yard done, not clear")
 
 
 def test_looks_refused_again_and_again_end_the_job_instead_of_looping():

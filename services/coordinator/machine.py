@@ -198,6 +198,7 @@ class CycleMachine:
         self.failed_spots = self.inventory.failed_grasps   # (failure, x, y): where grasps failed
         self.failed_targets: dict[int, int] = {}     # failed grasps per mapped log aimed at
         self.swept = False                  # the last sweep before "area clear" is done
+        self.bunk_looks = 0                 # looks again at logs seen once at the bunk, before the finish
         self.map_stamp = -math.inf
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
@@ -378,6 +379,14 @@ class CycleMachine:
             self._emit("transition", "decide", "nothing left to load: a last sweep of the whole yard")
             self._decide(now)
             return
+        unsure = [e for eid in self.fallen_pending if (e := m.entries.get(eid)) and e.left_reason in FALLEN_AT_BUNK]
+        if unsure and self.bunk_looks < self.settings.map_miss_limit:
+            self.bunk_looks += 1
+            self._look(now, m.look_for_sector(m.sectors.of(unsure[0].xy), self.slew),
+                       f"log {unsure[0].id} seen once at the bunk: looking again before it comes off the inventory")
+            return
+        for e in unsure:     # not seen again, nor missed where the camera looked: only a load puts a log there
+            self._fell(e.id, f"{FALLEN_AT_BUNK[e.left_reason]}, seen once")
         self._publish_map(now)
         left = m.left_report()
         within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
@@ -405,7 +414,9 @@ class CycleMachine:
         """New logs that fell from a tallied load come off the inventory (they were counted with
         it; picked up again, they are counted again) once confirmed: seen a second time, or
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
-        mapped elsewhere) that the next view does not find."""
+        mapped elsewhere) that the next view does not find; at the bunk, a log of a load still
+        settling, or seen low past a stake (yard seeds 210 and 612 took such phantoms off the
+        inventory at once): the finish looks there again first (`_decide`)."""
         for e in new_entries:
             if e.left_reason.startswith(REACH_REASONS) and self._put_there_by_a_grasp(e.xy, seen_before):
                 e.moved_out = True
@@ -413,14 +424,13 @@ class CycleMachine:
             carry = self._fallen_from(e.xy, seen_before, at_bunk)
             if carry is not None:
                 self.fallen_pending[e.id] = carry
-                if at_bunk:    # no log lies there but one that fell from a load
-                    self._fell(e.id, FALLEN_AT_BUNK[e.left_reason])
         for eid, carry in list(self.fallen_pending.items()):
             entry = self.map.entries.get(eid)
             if entry is None:
                 del self.fallen_pending[eid]      # gone again: not a log
             elif entry.seen >= 2:
-                self._fell(eid, "seen again")
+                at_bunk = FALLEN_AT_BUNK.get(entry.left_reason)
+                self._fell(eid, f"{at_bunk}, seen again" if at_bunk else "seen again")
 
     def _put_there_by_a_grasp(self, xy, seen_before) -> bool:
         """A new log where the ground had been seen before the latest grasp, and where no mapped
