@@ -85,6 +85,11 @@ def test_a_case_whose_last_names_no_output_is_refused(tmp_path):
                                         'last = ["joint_states"]\n')
     with pytest.raises(ConfigError, match=r"last \['joint_states'\] are not outputs"):
         load_case(tmp_path)
+    (tmp_path / "case.toml").write_text('service = "services.can_bridge"\nrecording = "x.mcap"\n'
+                                        'inputs = ["joint_setpoints"]\noutputs = ["crane_faults"]\n'
+                                        'mode = "paced"\nspeed = 0.0\n')
+    with pytest.raises(ConfigError, match=r"case.toml: speed 0.0 must be > 0"):
+        load_case(tmp_path)
     # CAN frames: a masked counter byte and an unmasked change
     frames = [{"320": "0000020141", "191": "0102"}]
     assert compare_frames(frames, [{"320": "00000201ff", "191": "0102"}], {"320": "ffffffff00"}) == []

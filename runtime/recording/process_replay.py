@@ -10,6 +10,7 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
     outputs = ["cycle_events"]         # key names captured and compared, per key in order
     mode = "response"                  # response: one input at a time, wait for its outputs
                                        # paced: inputs at recorded timing, outputs collected
+    speed = 1.0                        # paced: that timing compressed (services on the sim clock)
     ignore = ["header.stamp"]          # field paths not compared (fnmatch, list items as .N.)
     rtol = 1e-6                        # float tolerances (numpy isclose, NaN == NaN)
     atol = 1e-9
@@ -78,6 +79,10 @@ class Case:
     # replaced it in the service's latest-only queue (every output one off)
     timeout_s: float = 40.0
     quiet_s: float = 0.3        # how long to listen for outputs nobody expected
+    # with the outputs known (a replay, not make-case): how long an input that answers nothing
+    # gets before the next one, to be taken in (perception's joint states before its next frame)
+    settle_s: float = 0.3
+    speed: float = 1.0          # paced: inputs this many times faster than recorded
     config: str = ""
     # settings changed in the generated wall-clock config (section -> {key: value}), when no
     # `config` is named: the rest stays config/sim.toml's
@@ -114,6 +119,8 @@ def load_case(path: str | os.PathLike) -> Case:
         keys.lookup(name)
     if case.config and case.settings:
         raise cfg.ConfigError(f"{path}: name a config or change settings, not both")
+    if not case.speed > 0:
+        raise cfg.ConfigError(f"{path}: speed {case.speed} must be > 0")
     if not set(case.last) <= set(case.outputs):
         raise cfg.ConfigError(f"{path}: last {sorted(set(case.last) - set(case.outputs))} are not outputs")
     return dataclasses.replace(case, directory=path.parent)
@@ -334,12 +341,15 @@ def expected_counts(case: Case, inputs: list[Recorded], expected: list[Recorded]
     return [sum(1 for o in expected if times[i] <= o.log_time < times[i + 1]) for i in range(len(inputs))]
 
 
-def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: Path | None = None) -> Run:
+def run_service(case: Case, inputs: list[Recorded], counts: list[int] | None, config: Path | None = None) -> Run:
     """Start the case's service in a fresh namespace, feed it `inputs`, capture its outputs.
 
     counts: outputs expected after each input (response mode waits for them, up to timeout_s, or
-    listens quiet_s when none is expected); paced mode waits for their sum after the last input.
+    gives the input settle_s when none is expected); paced mode waits for their sum after the last
+    input. None (make-case: not known yet): listen quiet_s after each input.
     """
+    listen_s = case.quiet_s if counts is None else case.settle_s
+    counts = [0] * len(inputs) if counts is None else counts
     namespace = f"replay-{uuid.uuid4().hex[:10]}"
     config_path = _config_file(case, config)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", LOADER_ZENOH_NAMESPACE=namespace,
@@ -401,7 +411,7 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
                         pubs[m.topic].put(m.data)
                     wait_count(due, max(deadline - time.monotonic(), 0.0))
                 else:
-                    time.sleep(case.quiet_s)
+                    time.sleep(listen_s)
                 with arrived:
                     new = captured[before:]
                 # place each output just after its input so that a regenerated case groups alike
@@ -417,7 +427,7 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
             first = inputs[0].log_time if inputs else 0
             started = time.monotonic_ns()
             for m in inputs:
-                delay = (started + m.log_time - first - time.monotonic_ns()) / 1e9
+                delay = (started + (m.log_time - first) / case.speed - time.monotonic_ns()) / 1e9
                 if delay > 0:
                     time.sleep(delay)
                 marks.append(time.monotonic_ns())
@@ -425,8 +435,8 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int], config: P
             wait_count(sum(counts), case.timeout_s)
             time.sleep(case.quiet_s)
             with arrived:
-                produced = [Recorded(t, keys.by_expr(t).msgtype, first + at - started, first + at - started, d)
-                            for t, d, at in captured]
+                produced = [Recorded(t, keys.by_expr(t).msgtype, stamp := first + int((at - started) * case.speed),
+                                     stamp, d) for t, d, at in captured]
         for sub in subs:
             sub.undeclare()
     finally:
@@ -487,7 +497,7 @@ def write_case(case: Case, source: str | os.PathLike, directory: str | os.PathLi
     case = dataclasses.replace(case, directory=directory)
     # nothing is expected yet: after each input (response) or after the last (paced) the harness
     # listens quiet_s, so quiet_s must exceed the service's response time
-    run = run_service(case, inputs, [0] * len(inputs))
+    run = run_service(case, inputs, None)
     if run.returncode not in (0, None):
         raise RuntimeError(f"{case.service} exited with {run.returncode}:\n{run.service_output[-2000:]}")
     target = directory / case.recording
