@@ -817,7 +817,7 @@ def test_a_log_fallen_at_the_bunk_is_reported_left_and_comes_off_the_inventory(w
     (left,) = s.last_map().left_reasons
     assert left.startswith(fallen) and s.m.inventory.logs_loaded == 0
     assert s.m.finish_reason.startswith("yard done, not clear")
-    assert [e for e in s.events("check") if f"fell from the load of cycle 1 ({fallen}, seen again)" in e.reason]
+    assert [e for e in s.events("check") if f"fell from the load of cycle 1 ({fallen}" in e.reason]
 
 
 def _seen_at_the_bunk_in_the_last_look(stays: bool):
@@ -846,7 +846,7 @@ def test_a_log_seen_once_at_the_bunk_is_looked_at_again_before_it_comes_off_the_
     # yard seeds 210 and 612: a load's log, still settling or seen low past a stake, mapped once
     # under the bunk and taken off the inventory at once; the bunk's truth had it loaded
     phantom = _seen_at_the_bunk_in_the_last_look(stays=False)
-    assert [e for e in phantom.events("transition") if "seen once at the bunk: looking again" in e.reason]
+    assert [e for e in phantom.events("transition") if "seen once under the bunk: looking again" in e.reason]
     assert phantom.m.state == "done" and phantom.m.inventory.logs_loaded == 1
     assert not [e for e in phantom.events("check") if "fell from" in e.reason]
     assert phantom.m.finish_reason.startswith("area clear")

@@ -31,7 +31,7 @@ from schemas import codec
 
 from .bunk import next_drop
 from .settings import Settings
-from .yard_map import FALLEN_AT_BUNK, REACH_REASONS, YardMap, yaw_gap
+from .yard_map import FALLEN_AT_BUNK, LEANING_ON_BUNK, REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
 
 WAITING_STATES = ("home", "look", "perceive", "cluster", "render", "grasp", "execute", "verify", "unload",
                   "release")
@@ -198,7 +198,7 @@ class CycleMachine:
         self.failed_spots = self.inventory.failed_grasps   # (failure, x, y): where grasps failed
         self.failed_targets: dict[int, int] = {}     # failed grasps per mapped log aimed at
         self.swept = False                  # the last sweep before "area clear" is done
-        self.bunk_looks = 0                 # looks again at logs seen once at the bunk, before the finish
+        self.bunk_looks = 0                 # looks again at logs seen once under the bunk, before the finish
         self.map_stamp = -math.inf
         self.target = None          # LogCluster being loaded
         self.grasp = None           # Grasp being executed
@@ -379,14 +379,14 @@ class CycleMachine:
             self._emit("transition", "decide", "nothing left to load: a last sweep of the whole yard")
             self._decide(now)
             return
-        unsure = [e for eid in self.fallen_pending if (e := m.entries.get(eid)) and e.left_reason in FALLEN_AT_BUNK]
+        unsure = [e for eid in self.fallen_pending if (e := m.entries.get(eid)) and e.left_reason == UNDER_BUNK]
         if unsure and self.bunk_looks < self.settings.map_miss_limit:
             self.bunk_looks += 1
             self._look(now, m.look_for_sector(m.sectors.of(unsure[0].xy), self.slew),
-                       f"log {unsure[0].id} seen once at the bunk: looking again before it comes off the inventory")
+                       f"log {unsure[0].id} seen once under the bunk: looking again before it comes off the inventory")
             return
         for e in unsure:     # not seen again, nor missed where the camera looked: only a load puts a log there
-            self._fell(e.id, f"{FALLEN_AT_BUNK[e.left_reason]}, seen once")
+            self._fell(e.id, "under the bunk, seen once")
         self._publish_map(now)
         left = m.left_report()
         within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
@@ -414,9 +414,11 @@ class CycleMachine:
         """New logs that fell from a tallied load come off the inventory (they were counted with
         it; picked up again, they are counted again) once confirmed: seen a second time, or
         grasped. A log seen once at the edge of a view can be a phantom (a partial view of a log
-        mapped elsewhere) that the next view does not find; at the bunk, a log of a load still
-        settling, or seen low past a stake (yard seeds 210 and 612 took such phantoms off the
-        inventory at once): the finish looks there again first (`_decide`)."""
+        mapped elsewhere) that the next view does not find. A log leaning on the bunk comes off at
+        once (nothing else puts one there, and later loads hide it: yard seed 200 lost one from
+        view and kept it on the inventory); one under the bunk only when seen again, as two such
+        were phantoms of a load still settling (yard seeds 210 and 612), or, not seen again, when
+        the finish's looks there did not find it gone (`_decide`)."""
         for e in new_entries:
             if e.left_reason.startswith(REACH_REASONS) and self._put_there_by_a_grasp(e.xy, seen_before):
                 e.moved_out = True
@@ -424,6 +426,8 @@ class CycleMachine:
             carry = self._fallen_from(e.xy, seen_before, at_bunk)
             if carry is not None:
                 self.fallen_pending[e.id] = carry
+                if e.left_reason == LEANING_ON_BUNK:    # nothing but a load puts a log there
+                    self._fell(e.id, FALLEN_AT_BUNK[e.left_reason])
         for eid, carry in list(self.fallen_pending.items()):
             entry = self.map.entries.get(eid)
             if entry is None:
