@@ -2,6 +2,7 @@
 Zenoh namespace and CAN bus, the verifier its weights allow, and the bunk's truth."""
 from __future__ import annotations
 
+import math
 import signal
 import tomllib
 from pathlib import Path
@@ -83,12 +84,36 @@ def verification_plan(doc: dict) -> tuple[dict, list[str], str]:
             f"counting weights {', '.join(missing)} not in {weights}: verifying by re-perception")
 
 
-def in_bunk(position) -> bool:
-    """Truth: a log centroid between the bunk's stakes, above its bed."""
+# A log whose lowest point is this close to the ground has an end on it: not loaded, though its
+# centroid may be over the bed (the plant leaves a log tipped over a bolster at 33-39 deg with its
+# centroid at 0.84-0.92 m, which the centroid alone counted as loaded: yard seeds 205 and 206).
+ON_THE_GROUND_M = 0.15
+
+
+def in_bunk(position, lowest_z: float) -> bool:
+    """Truth: a log centroid between the bunk's stakes, above its bed, and no end on the ground
+    (`lowest_z`: the log's lowest point)."""
     b = desc.BUNK
     x, y, z = position
     return (abs(x - b.centre[0]) <= 0.5 * b.length + 0.5 and abs(y - b.centre[1]) <= 0.5 * b.width
-            and z >= b.bed_height - 0.05)
+            and z >= b.bed_height - 0.05 and lowest_z > ON_THE_GROUND_M)
+
+
+def lowest_z(z: float, axis_z: float, length: float, diameter: float) -> float:
+    """The lowest point of a cylinder with its centroid at height z and its axis' vertical
+    component axis_z (the sine of its pitch)."""
+    return z - 0.5 * length * abs(axis_z) - 0.5 * diameter * math.sqrt(max(0.0, 1.0 - axis_z ** 2))
+
+
+def truth_in_bunk(log) -> bool:
+    """A truth Log message's log in the bunk."""
+    p = log.pose.position
+    return in_bunk((p.x, p.y, p.z), lowest_z(p.z, math.sin(log.pitch), log.length, log.diameter))
+
+
+def plant_log_in_bunk(log) -> bool:
+    """A plant log (sim.plant.plant.LogState) in the bunk."""
+    return in_bunk(log.position, lowest_z(log.position[2], log.rotation[2, 0], log.length, log.diameter))
 
 
 def stop_on_sigterm() -> None:

@@ -38,7 +38,7 @@ from runtime.launcher import Stack
 from schemas import codec, keys
 from sim.cycle_phases import (cycle_phases, load_losses, log_volume_m3, phase_at, phase_statistics,
                               running_phases, swing_amplitudes, swing_statistics)
-from sim.deployment import (in_bunk, merge, namespace_env, parse_overrides, run_config, stop_on_sigterm,
+from sim.deployment import (merge, namespace_env, parse_overrides, run_config, stop_on_sigterm, truth_in_bunk,
                             verification_plan)
 from sim.grapple_harvest import Harvest
 from sim.scenes import Scene, scene_to_json
@@ -179,7 +179,7 @@ def bunk_losses(truths: list, statuses: list) -> list[dict]:
         t = codec.seconds(truth.header.stamp)
         for log in truth.logs:
             p = (log.pose.position.x, log.pose.position.y, log.pose.position.z)
-            if in_bunk(p) and p[2] <= top:
+            if truth_in_bunk(log) and p[2] <= top:
                 was[log.id] = p
             elif log.id in was:
                 action, phase = phase_at(phases, t)
@@ -189,7 +189,7 @@ def bunk_losses(truths: list, statuses: list) -> list[dict]:
 
 
 def bunk_count(truth) -> int:
-    return sum(in_bunk(p) for p, _ in truth_positions(truth)) if truth else -1
+    return sum(truth_in_bunk(log) for log in truth.logs) if truth else -1
 
 
 def verify_summary(verdicts: list[dict]) -> dict:
@@ -217,7 +217,7 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
     ids = [l.id for l in truth.logs] if truth else []
     start = ({l.id: (reachable(*pose), pose[0]) for l, pose in zip(initial.logs, truth_positions(initial))}
              if initial is not None else {})
-    bunk = [in_bunk(p) for p, _ in logs]
+    bunk = [truth_in_bunk(log) for log in truth.logs] if truth else []
     volume = sum(log_volume_m3(l.length, l.diameter) for l, b in zip(truth.logs, bunk) if b) if truth else 0.0
     reach_now = [reachable(p, yaw) for p, yaw in logs]
     reach = [b or start.get(i, (False,))[0] or r for i, b, r in zip(ids, bunk, reach_now)]
@@ -267,6 +267,12 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
         "left": left,
         "left_reported": [f"{l.pose.position.x:.1f}, {l.pose.position.y:.1f}: {why}"
                           for l, why in zip(yard_map.left, yard_map.left_reasons)] if yard_map else [],
+        # where every log ended, so that a run can be scored again under another rule
+        "final_truth": [{"id": int(l.id), "xyz": [round(l.pose.position.x, 3), round(l.pose.position.y, 3),
+                                                  round(l.pose.position.z, 3)],
+                         "pitch": round(float(l.pitch), 3), "length": round(float(l.length), 3),
+                         "diameter": round(float(l.diameter), 3), "in_bunk": bool(b)}
+                        for l, b in zip(truth.logs, bunk)] if truth else [],
     }
 
 

@@ -27,7 +27,7 @@ from crane import description as desc
 from services.coordinator.bunk import next_drop
 from services.trajectory.motions import MotionPlanner, RefusedError
 from services.trajectory.settings import Settings
-from sim.deployment import in_bunk
+from sim.deployment import plant_log_in_bunk
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.probe_grasp_holds import hold_schedule
@@ -105,7 +105,7 @@ def main(argv=None) -> None:
             current = execute(plant, planner, planner.plan("release", last), last, holding)
             plant.step(int(2.0 / plant.dt))
             counted += held
-            in_the_bunk = sum(in_bunk(log.position) for log in plant.logs())
+            in_the_bunk = sum(plant_log_in_bunk(log) for log in plant.logs())
             print(f"load {k}: grasped {shift:+.2f} m off its middle, held {held}, over the bunk {arrived}, "
                   f"counted {counted}, in the bunk {in_the_bunk}", flush=True)
     finally:

@@ -22,7 +22,7 @@ from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
 from services.coordinator.bunk import next_drop
 from services.coordinator.settings import Settings as CoordinatorSettings
-from sim.deployment import in_bunk, parse_overrides, unknown_overrides
+from sim.deployment import plant_log_in_bunk, parse_overrides, unknown_overrides
 from sim.plant.plant import Plant
 from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import table43_scene
@@ -58,7 +58,7 @@ def replay(plant: Plant, planner: MotionPlanner, config: int, attempt: int, gras
     counts["transfer"] = plant.grapple_truth().count
     execute(plant, planner, planner.plan("release", last), last)
     plant.step(int(2.0 / plant.dt))
-    counts["bunk"] = sum(in_bunk(log.position) for log in plant.logs())
+    counts["bunk"] = sum(plant_log_in_bunk(log) for log in plant.logs())
     return with_flung(plant, counts)
 
 

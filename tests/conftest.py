@@ -1,8 +1,11 @@
+import os
+import pickle
 import sys
 import uuid
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
@@ -46,3 +49,25 @@ def _rank(item) -> int:
 
 def pytest_collection_modifyitems(config, items):
     items.sort(key=_rank)   # stable: the rest keep their order
+
+
+
+@pytest.fixture(scope="session")
+def once_per_run(tmp_path_factory):
+    """once_per_run(name, compute): compute() once for the whole run, its value shared by the
+    xdist workers (pickled in the run's common temp folder): a module fixture is otherwise built
+    again by every worker that runs one of its tests (50 yards, or every service started with a
+    bad setting, took 10-14 s each)."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+
+    def once(name: str, compute):
+        path = root / f"{name}.pickle"
+        with FileLock(f"{path}.lock"):
+            if path.exists():
+                return pickle.loads(path.read_bytes())
+            value = compute()
+            path.write_bytes(pickle.dumps(value))
+            return value
+    return once

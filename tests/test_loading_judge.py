@@ -86,7 +86,26 @@ def test_table_411_classes():
 def test_helpers():
     assert parse_range("1-3,7") == [1, 2, 3, 7]
     assert "[a]\nx = 1\n\n[a.b]\ny = [1, 2]\n" in dump_toml({"a": {"x": 1, "b": {"y": [1, 2]}}})
-    assert in_bunk((0.6, -3.6, 1.2)) and not in_bunk((4.0, 0.0, 0.15))
+    assert in_bunk((0.6, -3.6, 1.2), 1.08) and not in_bunk((4.0, 0.0, 0.15), 0.03)
+
+
+def test_a_log_tipped_over_a_bolster_with_an_end_on_the_ground_is_not_in_the_bunk():
+    import math
+    from crane import description as desc
+    from sim.deployment import lowest_z, truth_in_bunk
+    from schemas import codec
+    b = desc.BUNK
+    def log(z, pitch_deg, length=2.8, diameter=0.2):
+        return codec.msgtype("loader_msgs/msg/Log")(
+            id=0, pose=codec.pose((float(b.centre[0]), float(b.centre[1]), z), (0.0, 0.0, 0.0, 1.0)), roll=0.0,
+            pitch=math.radians(pitch_deg), yaw=0.0, length=length, diameter=diameter, confidence=1.0,
+            visible_fraction=1.0)
+    assert truth_in_bunk(log(b.bed_height + 0.1, 0.0))          # on the bed
+    assert truth_in_bunk(log(b.bed_height + 0.3, 15.0))         # tilted over the load under it
+    # as the plant leaves one whose centre of mass went past a bolster: 36 deg, centroid 0.88 m
+    assert not truth_in_bunk(log(0.88, 36.0))
+    assert lowest_z(0.88, math.sin(math.radians(36.0)), 2.8, 0.2) < 0.15
+    assert lowest_z(1.0, 0.0, 2.8, 0.2) == 0.9
     scene = job_scene(5, 3)
     assert 1 <= len(scene.logs) <= 3
     assert len(table43_scene(4, 2, 0).logs) >= 2

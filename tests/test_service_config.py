@@ -44,8 +44,12 @@ EXIT_WITHIN_S = 60.0   # a refusal takes a second or two of CPU (the imports); t
 
 
 @pytest.fixture(scope="module")
-def refusals(tmp_path_factory):
+def refusals(tmp_path_factory, once_per_run):
     """Start every case's process at once; case id -> (exit code, output, seconds, config path)."""
+    return once_per_run("refusals", lambda: _start_with_bad_settings(tmp_path_factory))
+
+
+def _start_with_bad_settings(tmp_path_factory):
     folder = tmp_path_factory.mktemp("bad_config")
     env = dict(os.environ, PYTHONPATH=str(procs.ROOT), PYTHONUNBUFFERED="1",
                # a process that did start must not meet anyone else's

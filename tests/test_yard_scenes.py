@@ -17,8 +17,8 @@ SEEDS = range(50)
 
 
 @pytest.fixture(scope="module")
-def yards():
-    return {seed: random_yard(seed) for seed in SEEDS}
+def yards(once_per_run):
+    return once_per_run("yards", lambda: {seed: random_yard(seed) for seed in SEEDS})
 
 
 @pytest.fixture(scope="module")
