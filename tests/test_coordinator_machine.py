@@ -904,6 +904,21 @@ def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
     assert any("tongs stand open" in e.reason for e in s.events("check"))
 
 
+def test_a_count_of_nothing_is_not_overruled_by_the_opening_after_the_bridge_restarted_in_the_grasp():
+    # yard seed 204 under --chaos: the CAN bridge killed in the lift, the tongs empty and open
+    a = at_bearing(5.0)
+    s = Script(yard=[a], verify_frames=3)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    s.feed(s.m.on_service_back("can_bridge", s.t))
+    if s.last_motion().action == "face":           # the step retried: the load turned again
+        s.finish_motion()
+    for opening in (9.0, 12.0, -65.0):
+        s.count(0, opening=opening)
+    assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
+
+
 def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
     s = counted_nothing((-60.0, 10.0, -70.0))   # one stray frame does not decide
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())

@@ -190,6 +190,7 @@ class CycleMachine:
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
         self.grasp_sent_at = math.inf       # when the latest grasp motion was sent (it may push logs)
+        self.bridge_back_at = -math.inf     # when the CAN bridge last came back (restarted)
         self.dropped_at = (0.0, 0.0)        # where the last unload was sent
         self.looks: list[float] = []    # slews still to look from before the next decision
         self.look_slew = 0.0
@@ -828,7 +829,11 @@ class CycleMachine:
                 opening = float(np.median(self.openings))
                 if len(self.probabilities) == len(self.counts) and len({len(v) for v in self.probabilities}) == 1:
                     self.held_probabilities = np.mean(self.probabilities, axis=0)
-                if held == 0 and s.mode == "load" and opening > s.held_open_min_cm:
+                # tongs held open by a log the network missed; not after the bridge restarted during
+                # the grasp: then the tongs stand where the restart left them (yard seed 204 under
+                # --chaos took two empty grasps for loads of one)
+                if (held == 0 and s.mode == "load" and opening > s.held_open_min_cm
+                        and self.bridge_back_at < self.grasp_sent_at):
                     held = 1
                     self.held_probabilities = None   # overruled: the network's no longer the count
                     self._emit("check", self.state, f"counted 0, but the tongs stand open ({opening:.0f} cm "
@@ -840,6 +845,8 @@ class CycleMachine:
 
     def on_service_back(self, service: str, now: float) -> list:
         """A service this step depends on came back (restarted): retry the step at once."""
+        if service == "can_bridge":
+            self.bridge_back_at = now
         if self.state in WAITING_STATES and service in self.depends_on():
             self._retry(now, f"{service} restarted")
         return self._flush()
