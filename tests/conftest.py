@@ -51,7 +51,6 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=_rank)   # stable: the rest keep their order
 
 
-
 @pytest.fixture(scope="session")
 def once_per_run(tmp_path_factory):
     """once_per_run(name, compute): compute() once for the whole run, its value shared by the

@@ -12,6 +12,7 @@ from sim.plant.settings import CameraSettings, PlantSettings
 from sim.scenes import random_yard, reachable, reachable_logs
 from sim.scenes.layout import clear_of_bunk
 from sim.scenes.yard import SLEW_AXIS_X
+from sim.deployment import lowest_z
 
 SEEDS = range(50)
 
@@ -114,6 +115,5 @@ def test_yards_settle_in_the_plant(plant, seed):
     for log in plant.logs():
         assert np.linalg.norm(log.position - start[log.id]) < 0.5, f"log {log.id} moved"
         axis = log.rotation[:, 0]
-        lowest = log.position[2] - 0.5 * log.length * abs(axis[2]) \
-            - 0.5 * log.diameter * math.sqrt(max(0.0, 1.0 - axis[2] ** 2))
+        lowest = lowest_z(log.position[2], axis[2], log.length, log.diameter)
         assert lowest > -0.01, f"log {log.id} below the ground"
