@@ -216,6 +216,25 @@ def test_a_log_leaning_off_the_bunk_is_not_loaded_but_one_tilted_on_top_of_the_l
     assert in_bunk(on_top) and in_bunk(level) and fallen_at_bunk(on_top) == ""
 
 
+def test_a_log_fallen_at_the_bunk_stays_left_when_later_views_miss_it(fresh_map):
+    # yard seeds 216 and 219: a log leaning on the bunk, hidden by the loads put there after it,
+    # was dropped from the map as gone, and the job ended "area clear" with it still there
+    from services.coordinator.yard_map import LEANING_ON_BUNK, UNDER_BUNK
+    m = fresh_map()
+    b = desc.BUNK
+    leaning = log(b.bolster_x[0] - 0.3, b.centre[1] - 0.5, z=0.88)
+    leaning.pitch = -0.6
+    under_once = log(b.centre[0] + 0.3, b.centre[1] + 0.2, z=0.1)
+    bunk_view = -math.pi / 2
+    assert sees(m, (b.centre[0], b.centre[1]), bunk_view)
+    m.observe(view(1.0, [leaning, under_once]), bunk_view, 1.0)
+    assert sorted(e.left_reason for e in m.left()) == sorted([LEANING_ON_BUNK, UNDER_BUNK])
+    for t in (2.0, 3.0, 4.0):
+        m.observe(view(t, []), bunk_view, t)
+    (kept,) = m.left()
+    assert kept.left_reason == LEANING_ON_BUNK and m.targets() == []
+
+
 def test_a_target_that_moved_out_of_reach_is_marked_as_moved_by_the_crane(fresh_map):
     # yard seed 600: grasps at a pile near the end of the slewing range pushed two of its logs past
     # it; a log lying out of reach from the start is the yard's, not marked

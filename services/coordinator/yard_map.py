@@ -334,7 +334,7 @@ class YardMap:
         if live:
             should_see = self.coverage.visible(np.array([[*e.xy, 0.0] for e in live]), slew)
             for e, visible in zip(live, should_see):
-                if not visible or e.id in matched_entries:
+                if not visible or e.id in matched_entries or self._stays_fallen(e):
                     continue
                 e.misses += 1
                 if e.misses >= (1 if e.id in self.just_grasped else self.miss_limit):
@@ -347,6 +347,14 @@ class YardMap:
         s.point_seen[in_view] = now
         self.watch_seen[self.coverage.visible(self.watch_points, slew)] = now
         return notes
+
+    @staticmethod
+    def _stays_fallen(e: MapLog) -> bool:
+        """A log fallen at the bunk that came off the inventory stays mapped, left, when a view
+        misses it: later loads hide it, and nothing takes it away (the crane does not grasp there).
+        Yard seeds 216 and 219 lost one leaning on the bunk from view, dropped it as gone and ended
+        "area clear" over it. One seen once under the bunk may be a phantom and goes as before."""
+        return e.left_reason == LEANING_ON_BUNK or (e.left_reason == UNDER_BUNK and e.seen >= 2)
 
     def seen_times(self) -> tuple[np.ndarray, np.ndarray]:
         """A copy of when each ground point (the area's, then the bunk's surroundings) was last seen."""
