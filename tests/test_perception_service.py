@@ -54,8 +54,36 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
                 assert np.hypot(nearest.pose.position.x - centre[0], nearest.pose.position.y - centre[1]) < 0.03
                 assert abs(nearest.diameter - logs.diameters[i]) < 0.015
             assert found.empty()
+            def in_motion(h):
+                return int(h.detail.split("in_motion=")[1])
+            moving = in_motion(procs.query_health(z, "perception"))
+            for k in range(6):                                # the crane slews: a frame then is dropped
+                send_joints(joint_state(10.1 + 0.1 * k, 0.04 * k))
+            procs.health_when(z, "perception", lambda h: h.messages_in >= arrived + 15)
+            send_frame(rgbd_message(depth, t=10.6))
+            procs.health_when(z, "perception", lambda h: in_motion(h) > moving)
+            for k in range(4):                                # at rest again
+                send_joints(joint_state(10.7 + 0.1 * k, 0.2))
+            procs.health_when(z, "perception", lambda h: h.messages_in >= arrived + 20)
+            send_frame(rgbd_message(depth, t=11.0))
+            assert found.get(timeout=20).header.stamp.sec == 11 and found.empty()
             health = procs.query_health(z, "perception")
             assert health.malformed == 3 and health.errors == 0 and proc.poll() is None
         assert "depth has no valid pixel" in proc.output
     finally:
         z.close()
+
+
+def test_joint_history_tells_a_crane_at_rest_from_one_moving():
+    from services.perception.camera_pose import JointHistory
+    history = JointHistory()
+    assert not history.still(1.0, 0.3, 0.005)                     # nothing known
+    history.add(joint_state(1.0, 0.0))
+    assert history.still(1.0, 0.3, 0.005)                         # one reading: nothing moved
+    for k in range(1, 6):
+        history.add(joint_state(1.0 + 0.1 * k, 0.05 * k))            # slewing 0.5 rad/s
+    assert not history.still(1.5, 0.3, 0.005)
+    for k in range(1, 5):
+        history.add(joint_state(1.5 + 0.1 * k, 0.25 + 0.001 * k))    # settling, within the tolerance
+    assert not history.still(1.7, 0.3, 0.005)                     # 1.4 (0.20 rad) is in the window
+    assert history.still(1.9, 0.3, 0.005)

@@ -56,6 +56,19 @@ class JointHistory:
                 return {}
             return dict(self._joints[self._nearest(t)])
 
+    def still(self, t: float, window_s: float, tolerance: float) -> bool:
+        """No joint moved more than `tolerance` (rad, or m for the telescope) over the `window_s`
+        before t, judged from the readings in that window and the last one before it (one reading
+        alone: nothing says it moved)."""
+        with self._lock:
+            lo = bisect.bisect_left(self._times, t - window_s)
+            hi = bisect.bisect_right(self._times, t + 1e-6)
+            span = self._joints[max(lo - 1, 0):hi]
+            if not span:
+                return False
+            return all(max(r[n] for r in span) - min(r[n] for r in span) <= tolerance
+                       for n in span[-1] if all(n in r for r in span))
+
     def slew_at(self, t: float, max_gap_s: float) -> float | None:
         """Slew interpolated at time t; None when no reading lies within max_gap_s of t."""
         with self._lock:

@@ -1,6 +1,8 @@
 """Perception service: crane camera RGB-D frames + encoder joint states -> logs in the base frame."""
 from __future__ import annotations
 
+from collections import Counter
+
 from crane.kinematics import CraneModel
 from runtime import MalformedMessage, Service
 from schemas import codec
@@ -18,6 +20,8 @@ def main(argv=None):
     body = CraneBody(crane) if svc.settings.mask_crane_body else None
     history = JointHistory()
     out = svc.publisher("logs")
+    skipped = Counter()     # frames left unprocessed: taken while the crane moved
+    svc.detail = lambda: f"dropped={svc.counters.dropped} in_motion={skipped['in_motion']}"
 
     def on_joints(msg):
         try:
@@ -31,6 +35,10 @@ def main(argv=None):
         if slew is None:
             raise MalformedMessage(f"no slew encoder reading within {svc.settings.max_joint_gap_s} s "
                                    f"of the frame at t={stamp:.3f}: camera pose unknown")
+        window = svc.settings.still_window_s
+        if window > 0 and not history.still(stamp, window, svc.settings.still_tolerance):
+            skipped["in_motion"] += 1
+            return
         position, rotation = camera_pose(crane, slew)
         not_logs = None
         if body is not None:

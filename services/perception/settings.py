@@ -68,6 +68,12 @@ class Settings:
     full_support_points: int = 150
     # A frame is matched with slew encoder readings at most this far from its stamp (s).
     max_joint_gap_s: float = 0.5
+    # Frames are processed only when no joint moved more than still_tolerance (rad, m) over the
+    # still_window_s before them (0: every frame). The coordinator maps only views at rest, and a
+    # moving stereo camera's frames blur; in a yard run perception spent a third of a core on
+    # frames taken in motion, on a 2-core host that runs the plant as fast as the stack keeps up.
+    still_window_s: float = 0.3
+    still_tolerance: float = 0.005
     # Publish logs of at least this confidence (0: every plausible log, however little was seen).
     min_confidence: float = 0.0
 
@@ -85,6 +91,9 @@ class Settings:
             raise ValueError(f"min_log_length must be in [0, 12] m (0: off), got {self.min_log_length}")
         if not self.disparity_sigma_px >= 0:
             raise ValueError(f"disparity_sigma_px must not be negative (0: exact depth), got {self.disparity_sigma_px}")
+        if not (self.still_window_s >= 0 and self.still_tolerance > 0):
+            raise ValueError(f"still_window_s must not be negative and still_tolerance must be positive, "
+                             f"got {self.still_window_s}, {self.still_tolerance}")
         if not self.stereo_baseline_m > 0:
             raise ValueError(f"stereo_baseline_m must be positive, got {self.stereo_baseline_m}")
         if not self.noise_k > 0:
