@@ -648,6 +648,24 @@ def test_a_log_dropped_unannounced_is_found_by_the_last_sweep():
     assert s.m.inventory.logs_loaded == 1
 
 
+def test_a_log_rolled_off_the_pile_just_grasped_is_not_taken_for_one_fallen_from_an_earlier_load():
+    # yard seed 900: a log rolled off the pile just grasped onto ground an earlier load from
+    # another pile had been carried over; it was taken off the inventory as fallen from that load
+    a, b = at_bearing(90.0), at_bearing(-30.0, 5.0)
+    rolled = at_bearing(-36.0, 4.4)                  # 0.8 m from b, on the way from a to the bunk,
+    # in ground the look again at a after its load does not see
+    s = Script(yard=[a, b])
+    s.scan()
+    s.load(a)
+    s.looks_until("cluster")
+    s.load(b)
+    s.yard = [rolled]
+    s.looks_until("cluster")
+    assert len(s.last_map().logs) == 1 and not s.m.fallen_pending
+    s.load(rolled)
+    assert s.m.inventory.logs_loaded == 3 and not [e for e in s.events("check") if "fell" in e.reason]
+
+
 def test_a_phantom_seen_once_on_the_loads_way_does_not_change_the_inventory():
     a, phantom = at_bearing(10.0), at_bearing(-60.0, 5.0)
     s = Script(yard=[a])

@@ -467,11 +467,12 @@ class CycleMachine:
         if self.map.was_mapped_near(xy):
             return None               # a log mapped there before, lost from view and seen again
         beside_bunk = bool(in_bunk_area(np.array([[*xy, 0.0]]), s.fallen_bunk_margin_m)[0])
+        if not (at_bunk or beside_bunk) and self._near_a_grasped_pile(xy):
+            return None
         last_seen = self.map.last_seen(xy, seen_before)
         for carry in reversed(self.carries):
             pending = sum(1 for c in self.fallen_pending.values() if c is carry)
-            if (carry.counted - pending <= 0
-                    or float(np.linalg.norm(xy - np.asarray(carry.start))) < s.fallen_pile_clearance_m):
+            if carry.counted - pending <= 0:
                 continue
             seen_empty = at_bunk or (math.isfinite(last_seen) and last_seen < carry.tallied_at)
             if seen_empty and beside_bunk:
@@ -479,6 +480,17 @@ class CycleMachine:
             if seen_empty and _polar_gap(xy, carry.start, carry.end) <= s.fallen_corridor_m:
                 return carry
         return None
+
+    def _near_a_grasped_pile(self, xy) -> bool:
+        """Within fallen_pile_clearance_m of a grasp: the latest one or where a tallied load came
+        from. A pile's own logs roll when grasped; one that rolls onto ground seen empty is not a
+        load's (yard seed 900: a log rolled off the pile just grasped, onto the way an earlier load
+        from another pile had slewed over it, and came off the inventory as fallen from that load)."""
+        spots = [c.start for c in self.carries]
+        if self.grasp is not None:
+            spots.append((self.grasp.position.x, self.grasp.position.y))
+        return any(float(np.linalg.norm(np.asarray(xy, float)[:2] - np.asarray(spot, float)))
+                   < self.settings.fallen_pile_clearance_m for spot in spots)
 
     def _check_last_load(self) -> None:
         """Perception's second opinion of the last load: logs of its pile gone from the map."""
