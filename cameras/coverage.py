@@ -63,6 +63,20 @@ def _segment_distance(points: np.ndarray, origin: np.ndarray, a: np.ndarray, b: 
     return np.linalg.norm(rays - closest, axis=2).min(axis=1)
 
 
+def behind_box(points: np.ndarray, origin: np.ndarray, lo, hi) -> np.ndarray:
+    """Bool per (N, 3) point: the sight line from `origin` passes through the axis-aligned box
+    [lo, hi] before it reaches the point (slab test; a point inside the box is not behind it)."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    origin, lo, hi = (np.asarray(v, float) for v in (origin, lo, hi))
+    d = pts - origin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - origin) / d, (hi - origin) / d
+    inside_slab = (origin >= lo) & (origin <= hi)          # a sight line parallel to a slab
+    t_in = np.where(d == 0, np.where(inside_slab, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=1)
+    t_out = np.where(d == 0, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
+    return (t_out >= np.maximum(t_in, 0.0)) & (t_in < 1.0 - 1e-9) & (t_out < 1.0 - 1e-9)
+
+
 class CraneCameraCoverage:
     """Visibility of ground points from the crane camera (crane description: mount, field of view,
     range) with the boom parked at `parked` (actuated joints; the slew is the view's)."""
@@ -76,6 +90,10 @@ class CraneCameraCoverage:
         self.max_range = min(max_range_m, spec.far)
         self.margin = edge_margin_px
         self.parked = dict(parked)
+
+    def origin(self, slew: float) -> np.ndarray:
+        """The camera's optical centre at `slew`, base frame."""
+        return self.crane.camera_pose({**self.parked, "slew": float(slew)})[:3, 3].copy()
 
     def visible(self, points: np.ndarray, slew: float) -> np.ndarray:
         """Bool per (N, 3) base-frame point: in the image, in range and not behind the boom."""

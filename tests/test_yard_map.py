@@ -235,6 +235,35 @@ def test_a_log_fallen_at_the_bunk_stays_left_when_later_views_miss_it(fresh_map)
     assert kept.left_reason == LEANING_ON_BUNK and m.targets() == []
 
 
+def test_a_sight_line_through_a_box_is_hidden_behind_it():
+    from cameras.coverage import behind_box
+    eye, lo, hi = (0.0, 0.0, 3.0), (0.0, -4.6, 1.0), (1.2, -2.6, 1.5)
+    points = [(0.6, -6.0, 0.1), (0.6, -8.0, 0.0), (0.6, -3.0, 1.2), (0.6, -2.0, 0.0), (3.0, 3.0, 0.0)]
+    assert behind_box(np.array(points), eye, lo, hi).tolist() == [True, True, False, False, False]
+
+
+def test_a_pile_behind_the_loaded_bunk_is_kept_while_no_look_can_see_it(fresh_map):
+    # yard seed 903: three logs 6.1 m out behind the bunk, mapped in the scan, went "gone" once
+    # loads in the bunk hid them, and the job said "area clear" over them
+    m = fresh_map()
+    b = desc.BUNK
+    behind = (b.centre[0] + 0.5, -6.1)
+    bunk_view = float(m.look_slews[np.argmax([sees(m, behind, sl) for sl in m.look_slews])])
+    m.observe(view(1.0, [log(*behind, math.pi / 2)]), bunk_view, 1.0)
+    (entry,) = m.targets()
+    m.set_bunk_load(b.bed_height + 0.5)              # two layers of logs: the ground behind is hidden
+    assert m.hidden_from_every_look(behind)
+    for t in (2.0, 3.0, 4.0):
+        m.observe(view(t, []), bunk_view, t)
+    assert [e.id for e in m.targets()] == [entry.id]
+    hidden = m.sectors.hidden
+    assert hidden.any() and not m.sectors.stale_points()[hidden].any()
+    m.grasped_at(behind, [entry.id], 5.0, held=1)     # grasped and counted: no view will miss it
+    assert m.targets() == []
+    m.set_bunk_load(None)
+    assert not m.sectors.hidden.any()
+
+
 def test_a_target_that_moved_out_of_reach_is_marked_as_moved_by_the_crane(fresh_map):
     # yard seed 600: grasps at a pile near the end of the slewing range pushed two of its logs past
     # it; a log lying out of reach from the start is the yard's, not marked

@@ -29,7 +29,7 @@ from cameras.coverage import bearing_of, in_bunk_area
 from crane.kinematics import grapple_yaw, rotator_for, wrap_angle
 from schemas import codec
 
-from .bunk import next_drop
+from .bunk import fill_height, next_drop
 from .settings import Settings
 from .yard_map import FALLEN_AT_BUNK, LEANING_ON_BUNK, REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
 
@@ -406,6 +406,7 @@ class CycleMachine:
 
     def _observe(self, msg, now: float) -> None:
         first_new, seen_before = self.map.next_id, self.map.seen_times()
+        self.map.set_bunk_load(self._bunk_top())
         notes = self.map.observe(msg, self.slew, now)
         if notes:
             self._emit("transition", self.state, "map: " + "; ".join(notes[:6])
@@ -629,6 +630,15 @@ class CycleMachine:
         """The target pile's median log diameter (bunk_log_diameter_m when none is known), m."""
         logs = self.target.logs if self.target is not None else []
         return float(np.median([log.diameter for log in logs])) if logs else self.settings.bunk_log_diameter_m
+
+    def _bunk_top(self) -> float | None:
+        """The top of the load in the bunk by the inventory (a log above its layers, as loads lie
+        unevenly), m; None when empty."""
+        n = self.inventory.logs_loaded
+        if n <= 0:
+            return None
+        d = float(np.median(self.loaded_diameters)) if self.loaded_diameters else self.settings.bunk_log_diameter_m
+        return desc.BUNK.bed_height + fill_height(n, d) + d
 
     def _drop(self):
         s = self.settings
@@ -940,7 +950,7 @@ class CycleMachine:
             pile = [log.id for log in self.target.logs]
             for eid in [i for i in pile if i in self.fallen_pending]:
                 self._fell(eid, "grasped again")
-            self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now)
+            self.map.grasped_at((self.grasp.position.x, self.grasp.position.y), pile, now, self.held)
             self.last_load = (pile, self.held, self.held_probabilities)
             self.carries.append(Carry(self.cycle, (self.grasp.position.x, self.grasp.position.y),
                                       self.dropped_at, self.held, now))

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cameras.coverage import CraneCameraCoverage, YardArea, bearing_of, in_bunk_area
+from cameras.coverage import CraneCameraCoverage, YardArea, bearing_of, behind_box, in_bunk_area
 from crane import description as desc
 from crane.kinematics import UnreachableError, solve_grasp_ik
 from schemas import codec, frames
@@ -153,23 +153,25 @@ class Sectors:
     point_sector: np.ndarray
     point_seen: np.ndarray = field(init=False)
     changed: np.ndarray = field(init=False)
+    hidden: np.ndarray = field(init=False)     # points no look pose sees now (behind the loaded bunk)
 
     def __post_init__(self):
         self.point_seen = np.full(len(self.point_sector), -math.inf)
         self.changed = np.zeros(len(self.edges) - 1)
+        self.hidden = np.zeros(len(self.point_sector), bool)
 
     @property
     def count(self) -> int:
         return len(self.changed)
 
     def stale_points(self) -> np.ndarray:
-        """Points not seen since their sector last changed."""
-        return self.point_seen <= self.changed[self.point_sector]
+        """Points not seen since their sector last changed (of those a look can see now)."""
+        return (self.point_seen <= self.changed[self.point_sector]) & ~self.hidden
 
     def seen(self) -> np.ndarray:
         """When every point of each sector had been seen (-inf: not yet)."""
         out = np.full(self.count, math.inf)
-        np.minimum.at(out, self.point_sector, self.point_seen)
+        np.minimum.at(out, self.point_sector, np.where(self.hidden, math.inf, self.point_seen))
         return out
 
     @property
@@ -226,6 +228,39 @@ class YardMap:
         self.sectors.changed[:] = 0.0
         self.watch_seen = np.full(len(self.watch_points), -math.inf)
         self.gone_xy: list[np.ndarray] = []     # where logs left the map unseen (not grasped there)
+        self.bunk_top = None                    # top of the load in the bunk (None: empty), m
+        self.seen_masks = self.look_masks       # what each look pose sees past the load
+        self.sectors.hidden[:] = False
+
+    # --- what the loaded bunk hides
+    def set_bunk_load(self, top_z: float | None) -> None:
+        """The load in the bunk reaches `top_z` (None: empty). Loaded logs hide the ground behind
+        the bunk from the crane camera on the column (yard seed 903: a pile 6.1 m out behind it,
+        seen in the scan, went "gone" from the map once the bunk was loaded, and the job said
+        "area clear" with its three logs there): that ground is not stale, and logs mapped there
+        are not missed, while no look pose sees it."""
+        if top_z == self.bunk_top:
+            return
+        self.bunk_top = top_z
+        self.seen_masks = np.array([mask & ~self._behind_load(self.points, float(slew))
+                                    for slew, mask in zip(self.look_slews, self.look_masks)])
+        self.sectors.hidden = ~self.seen_masks.any(axis=0)
+
+    def _behind_load(self, points: np.ndarray, slew: float) -> np.ndarray:
+        if self.bunk_top is None:
+            return np.zeros(len(points), bool)
+        b = desc.BUNK
+        lo = (b.centre[0] - 0.5 * b.length, b.centre[1] - 0.5 * b.width, b.bed_height)
+        hi = (b.centre[0] + 0.5 * b.length, b.centre[1] + 0.5 * b.width, self.bunk_top)
+        return behind_box(points, self.coverage.origin(slew), lo, hi)
+
+    def _sees(self, points: np.ndarray, slew: float) -> np.ndarray:
+        """What a view from `slew` sees of `points`: in the frustum, not behind the boom or the load."""
+        return self.coverage.visible(points, slew) & ~self._behind_load(points, slew)
+
+    def hidden_from_every_look(self, xy) -> bool:
+        point = np.array([[xy[0], xy[1], 0.0]])
+        return not any(bool(self._sees(point, float(slew))[0]) for slew in self.look_slews)
 
     # --- where to look
     def scan_plan(self, slew: float) -> list[float]:
@@ -251,7 +286,7 @@ class YardMap:
         return self._best_look(self.sectors.stale_points(), slew)
 
     def _best_look(self, wanted: np.ndarray, slew: float) -> float:
-        gains = (self.look_masks & wanted).sum(axis=1)
+        gains = (self.seen_masks & wanted).sum(axis=1)
         best = np.flatnonzero(gains == gains.max())
         return float(self.look_slews[best[np.argmin(np.abs(self.look_slews[best] - slew))]])
 
@@ -292,7 +327,7 @@ class YardMap:
         """Fuse one view taken at `slew` (crane at rest); returns what changed, as text."""
         notes: list[str] = []
         s = self.sectors
-        in_view = self.coverage.visible(self.points, slew)
+        in_view = self._sees(self.points, slew)
         before = now - 1e-3    # what this view shows changed before it was taken
         # logs in the bunk are loaded, not mapped; one under its bed, fallen between the bolsters, is,
         # and so is one on the ground beside it (fallen off a load there: seed 202 said "area clear"
@@ -332,7 +367,7 @@ class YardMap:
             notes.append(f"log {e.id} new at ({e.xy[0]:.2f}, {e.xy[1]:.2f})"
                          + (f", {e.left_reason}" if e.left_reason else ""))
         if live:
-            should_see = self.coverage.visible(np.array([[*e.xy, 0.0] for e in live]), slew)
+            should_see = self._sees(np.array([[*e.xy, 0.0] for e in live]), slew)
             for e, visible in zip(live, should_see):
                 if not visible or e.id in matched_entries or self._stays_fallen(e):
                     continue
@@ -345,7 +380,7 @@ class YardMap:
                     notes.append(f"log {e.id} gone")
         self.just_grasped -= {eid for eid in self.just_grasped if eid not in self.entries or eid in matched_entries}
         s.point_seen[in_view] = now
-        self.watch_seen[self.coverage.visible(self.watch_points, slew)] = now
+        self.watch_seen[self._sees(self.watch_points, slew)] = now
         return notes
 
     @staticmethod
@@ -373,10 +408,17 @@ class YardMap:
         is most likely the same log)."""
         return any(float(np.linalg.norm(g - np.asarray(xy, float)[:2])) <= self.match_m for g in self.gone_xy)
 
-    def grasped_at(self, xy, pile_ids: list[int], now: float) -> None:
-        """A grasp was made at xy: that sector changed, and the pile's logs must be seen again."""
+    def grasped_at(self, xy, pile_ids: list[int], now: float, held: int = 0) -> None:
+        """A grasp was made at xy that took `held` logs: that sector changed, and the pile's logs
+        must be seen again. Where no look can see them (behind the loaded bunk), the `held` nearest
+        the grasp leave the map now: no view would ever miss them."""
         self._changed(xy, now)
         self.just_grasped = {i for i in pile_ids if i in self.entries}
+        unseen = sorted((e for i in self.just_grasped if self.hidden_from_every_look((e := self.entries[i]).xy)),
+                        key=lambda e: float(np.linalg.norm(e.xy - np.asarray(xy, float)[:2])))
+        for e in unseen[:held]:
+            del self.entries[e.id]
+            self.just_grasped.discard(e.id)
 
     def leave(self, entry: MapLog, reason: str) -> None:
         entry.left_reason = reason
