@@ -472,18 +472,16 @@ def test_fused_count_keeps_a_sure_count_and_reads_the_top_class_as_or_more():
     # a tallied load is never recounted to nothing (yard seed 204: counted 3 of 2, map saw 0 leave)
     assert fused_count([0.20, 0.22, 0.21, 0.33, 0.04], 0, 0.75) == 1
     assert fused_count([0.20, 0.22, 0.21, 0.33, 0.04], 0, 0.75, least=0) == 0
-    # yard seed 216: a load of one read as 2 at 0.92, the map's 1 right; softened, the map wins,
-    # while a sure count still holds against it
-    assert fused_count([0.0, 0.08, 0.92, 0.0, 0.0], 1, 0.75) == 2
-    assert fused_count([0.0, 0.08, 0.92, 0.0, 0.0], 1, 0.75, temperature=1.5) == 1
-    assert fused_count([0.0, 0.01, 0.99, 0.0, 0.0], 1, 0.75, temperature=1.5) == 2
+    # the default 0.5: the map's count wins against a network below about 0.7 (yard seed 912: a
+    # right 2 at 0.82 lost to the map's 3 at 0.75; seed 213: a wrong 2 at 0.60 mended to the map's 1)
+    assert fused_count([0.0, 0.0, 0.82, 0.18, 0.0], 3, 0.75) == 3
+    assert fused_count([0.0, 0.0, 0.82, 0.18, 0.0], 3, Settings().map_count_right) == 2
+    assert fused_count([0.01, 0.39, 0.60, 0.0, 0.0], 1, Settings().map_count_right) == 1
 
 
 def test_the_fusion_and_request_id_settings_refuse_bad_values():
     with pytest.raises(ValueError, match="map_count_right"):
         Settings(map_count_right=1.5)
-    with pytest.raises(ValueError, match="count_temperature"):
-        Settings(count_temperature=0.0)
     with pytest.raises(ValueError, match="first_request_id"):
         Settings(first_request_id=-1)
     with pytest.raises(ValueError, match="count_saturates_at must be at least 1, got 0"):

@@ -140,16 +140,13 @@ def _segment_gap(xy, entry) -> float:
     return float(np.linalg.norm(d - t * u))
 
 
-def fused_count(probabilities, gone: int, map_right: float, least: int = 1, temperature: float = 1.0) -> int:
+def fused_count(probabilities, gone: int, map_right: float, least: int = 1) -> int:
     """The likelier load given the counting network's class probabilities (classes 0..top, the
     top one "top or more") and the map's count of logs gone from the pile, the map being right
     with probability `map_right`, one off (either way) with most of the rest. At least `least`:
     a load that went to the bunk held a log at the verify (a yard run recounted a 2-log load as
-    0 when the map had not seen the pile change and the network was unsure). The probabilities
-    are softened by `temperature` (p ** (1 / T), renormalised) first: the network is
-    overconfident on the yard's loads."""
-    p = np.asarray(probabilities, float) ** (1.0 / temperature)
-    p = p / p.sum() if p.sum() > 0 else p
+    0 when the map had not seen the pile change and the network was unsure)."""
+    p = np.asarray(probabilities, float)
     top = len(p) - 1
     off = (1.0 - map_right) * 0.45
     far = (1.0 - map_right) * 0.1
@@ -508,8 +505,7 @@ class CycleMachine:
                                             f"has left the map yet")
             return
         top = self.count_top
-        fused = counted if probabilities is None else fused_count(probabilities, gone, self.settings.map_count_right,
-                                                                        temperature=self.settings.count_temperature)
+        fused = counted if probabilities is None else fused_count(probabilities, gone, self.settings.map_count_right)
         if counted >= min(top, self.settings.count_saturates_at) and gone > counted:   # the count saturates
             what = "the top class" if counted >= top else f"read as {counted} or more"
             self._correct(gone - counted, f"{counted} counted is {what}, {gone} logs left the pile")

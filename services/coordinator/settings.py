@@ -57,16 +57,14 @@ class Settings:
     # The yard map's second opinion, as a sensor: the logs gone from a pile equal the load with
     # this probability, and are otherwise one off (either way) or, rarely, further. Fused with
     # the counting network's class probabilities (mean over the verify frames): the inventory
-    # takes the likelier count. (In the 20-yard run at 3e445d6 the map's count equalled the truth
-    # in about 77 % of loads; the network's wrong counts were mostly 2 <-> 3, at probabilities
-    # near 0.5, where the map then held the right one.)
-    map_count_right: float = 0.75
-    # The network's mean class probabilities are taken to this temperature before the fusion:
-    # in the 20-yard run at 2c0ef35 the count was right in 6 of the 9 loads it read at 0.85-0.95
-    # (93.6 % per frame held out), and two of the three wrong ones (0.87, 0.92) had the map's
-    # count right; 1.5 lets the map's count win below about 0.95, as none of the right counts
-    # there lost to a wrong map count. (Fitted on that run: a later run is its test.)
-    count_temperature: float = 1.5
+    # takes the likelier count. The map's count equals the load in 86 % of loads where it is not 0
+    # (two 20-yard runs, 2c0ef35 on seeds 200-219 and 8868dc3 on 900-919), but mostly where the
+    # network agrees: in the 40 loads where they disagreed the map was right in 8, the network in
+    # 30. By the network's probability: below 0.7 the map was right 5 of 5, from 0.7 to 0.9 the
+    # network 3 of 5 (the map 1), above 0.9 the network 26 of 30. At 0.5 the map's count wins
+    # when the network is below about 0.7 (at 0.75 below about 0.87: seed 912 lost a right 2 read
+    # at 0.82 to the map's 3).
+    map_count_right: float = 0.5
     # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
     # on Table 5.1's scale (-72.8 closed): something holds them open, so the load is taken as one
     # log, not opened over the pile. Empty tongs read -58..-72 at the count pose; a held thin log
@@ -129,8 +127,6 @@ class Settings:
     def __post_init__(self):
         if self.count_saturates_at < 1:
             raise ValueError(f"count_saturates_at must be at least 1, got {self.count_saturates_at}")
-        if not self.count_temperature > 0:
-            raise ValueError(f"count_temperature must be positive, got {self.count_temperature}")
         if not 0 < self.map_count_right < 1:
             raise ValueError(f"map_count_right must be in (0, 1), got {self.map_count_right}")
         if self.first_request_id < 0:
