@@ -662,6 +662,18 @@ def test_a_log_rolled_off_the_pile_just_grasped_is_not_taken_for_one_fallen_from
     assert len(s.last_map().logs) == 1 and not s.m.fallen_pending
     s.load(rolled)
     assert s.m.inventory.logs_loaded == 3 and not [e for e in s.events("check") if "fell" in e.reason]
+    # and at a pile beside the bunk (seed 910: 1.2 m off its corner), where a log fallen off the
+    # bunk would come off the inventory
+    b = desc.BUNK
+    beside = (b.centre[0] + 0.5 * b.length + 1.2, b.centre[1] - 0.5 * b.width - 0.7)
+    s = Script(yard=[at_bearing(10.0), beside])
+    s.scan()
+    s.load(at_bearing(10.0))
+    s.looks_until("cluster")
+    s.load(beside)
+    s.yard = [(beside[0] - 0.8, beside[1] + 0.2)]      # a log of the pile, rolled off it
+    s.looks_until("cluster")
+    assert not s.m.fallen_pending and not [e for e in s.events("check") if "fell" in e.reason]
 
 
 def test_a_phantom_seen_once_on_the_loads_way_does_not_change_the_inventory():

@@ -465,8 +465,8 @@ class CycleMachine:
         if self.map.was_mapped_near(xy):
             return None               # a log mapped there before, lost from view and seen again
         beside_bunk = bool(in_bunk_area(np.array([[*xy, 0.0]]), s.fallen_bunk_margin_m)[0])
-        if not (at_bunk or beside_bunk) and self._near_a_grasped_pile(xy):
-            return None
+        if not at_bunk and self._near_a_grasped_pile(xy):
+            return None     # beside the bunk too: yard seed 910 had a pile 1.2 m off its corner
         last_seen = self.map.last_seen(xy, seen_before)
         for carry in reversed(self.carries):
             pending = sum(1 for c in self.fallen_pending.values() if c is carry)
