@@ -74,7 +74,7 @@ def behind_box(points: np.ndarray, origin: np.ndarray, lo, hi) -> np.ndarray:
     inside_slab = (origin >= lo) & (origin <= hi)          # a sight line parallel to a slab
     t_in = np.where(d == 0, np.where(inside_slab, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=1)
     t_out = np.where(d == 0, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
-    return (t_out >= np.maximum(t_in, 0.0)) & (t_in < 1.0 - 1e-9) & (t_out < 1.0 - 1e-9)
+    return (t_out >= np.maximum(t_in, 0.0)) & (t_out < 1.0 - 1e-9)     # left the box before the point
 
 
 class CraneCameraCoverage:

@@ -74,6 +74,13 @@ def test_perception_service_finds_logs_with_the_encoder_pose(zenoh_ns, wall_conf
         z.close()
 
 
+@pytest.mark.parametrize("field, value", [("still_window_s", -0.1), ("still_tolerance", 0.0)])
+def test_a_bad_still_setting_is_refused_by_name(field, value):
+    from services.perception.settings import Settings
+    with pytest.raises(ValueError, match="still_window_s must not be negative and still_tolerance must be positive"):
+        Settings(**{field: value})
+
+
 def test_joint_history_tells_a_crane_at_rest_from_one_moving():
     from services.perception.camera_pose import JointHistory
     history = JointHistory()

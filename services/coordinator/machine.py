@@ -633,17 +633,19 @@ class CycleMachine:
         n = self.inventory.logs_loaded
         if n <= 0:
             return None
-        d = float(np.median(self.loaded_diameters)) if self.loaded_diameters else self.settings.bunk_log_diameter_m
+        d = self._fill_diameter(self.settings.bunk_log_diameter_m)
         return desc.BUNK.bed_height + fill_height(n, d) + d
+
+    def _fill_diameter(self, default: float) -> float:
+        """The diameter the logs already loaded fill the bunk by (theirs, not the next pile's: a
+        pile seen as one thick log once made a bunk of 6 logs look full)."""
+        return float(np.median(self.loaded_diameters)) if self.loaded_diameters else default
 
     def _drop(self):
         s = self.settings
         diameter = self._pile_diameter()
-        # the logs already loaded fill the bunk by their own diameters, not this pile's (a pile seen
-        # as one thick log once made a bunk of 6 logs look full)
-        fill = float(np.median(self.loaded_diameters)) if self.loaded_diameters else diameter
         return next_drop(self.inventory.logs_loaded, self.inventory.grasps_succeeded, diameter,
-                         max(self.held, 1), s.bunk_drop_clearance_m, fill)
+                         max(self.held, 1), s.bunk_drop_clearance_m, self._fill_diameter(diameter))
 
     # --- operator ------------------------------------------------------------------------------
     def start(self, now: float) -> list:
