@@ -59,6 +59,14 @@ def plumb_passive(joints: Joints) -> dict[str, float]:
             "grapple_roll": 0.0}
 
 
+def plumb_grasp_centre(joints: Joints) -> np.ndarray:
+    """Where a held log's axis sits with the grapple hanging plumb (encoder joints only; numpy
+    only, CraneModel.grapple_centre's value): grasp_depth straight below the rotator frame."""
+    encoded = {k: float(joints.get(k, 0.0)) for k in desc.ACTUATED_JOINTS}
+    pivot = dh_forward({**encoded, **plumb_passive(encoded)})[-1][:3, 3]
+    return pivot - np.array([0.0, 0.0, desc.GRAPPLE.grasp_depth])
+
+
 def grapple_yaw(joints: Joints) -> float:
     """Yaw of the tong hinge axis (x7) about base z with the grapple plumb, in [-pi, pi)."""
     return wrap_angle(float(joints["slew"]) - float(joints["rotator"]) + math.pi / 2)

@@ -617,6 +617,9 @@ def test_settings_are_checked():
         Settings(drop_end_margin_m=1.5)
     with pytest.raises(ValueError, match="held_lateral_m"):
         Settings(held_lateral_m=0.0)
+    for bad in ({"held_below_m": 0.0}, {"held_above_m": -0.1}, {"held_window_m": 2.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            Settings(**bad)
     with pytest.raises(ValueError, match="fallen_corridor_m"):
         Settings(fallen_corridor_m=-1.0)
     with pytest.raises(ValueError, match="held_open_min_cm"):
@@ -729,11 +732,39 @@ def test_a_log_held_off_its_centre_is_placed_by_its_centre():
         assert [e for e in s.events("check") if "off its centre" in e.reason]
 
 
-def test_a_load_of_two_logs_side_by_side_half_a_length_apart_is_centred_between_them():
+def test_a_load_is_placed_by_its_logs_as_perception_saw_them_in_the_tongs_not_as_mapped():
+    from crane.kinematics import grapple_yaw, plumb_grasp_centre
+    target = at_bearing(0.0)                         # its axis along base x (yaw 0)
+    joints = {"slew": 0.0, "main_boom": 1.0, "outer_boom": -0.4, "telescope": 0.5, "rotator": np.pi / 2}
+    centre, hinge = plumb_grasp_centre(joints), grapple_yaw(joints)
+    axis = np.array([np.cos(hinge), np.sin(hinge)])
+    at = lambda along, dz=0.0: (*(centre[:2] + along * axis), centre[2] + dz)
+    for held, offset in ((1, 0.25), (2, 0.55)):
+        s = Script(yard=[target], balance_grasps=False)
+        s.scan()
+        s.aim((target[0] + 0.6, target[1]))          # mapped: the log's centre 0.6 m behind the grasp
+        s.m.on_slew(0.0, np.pi / 2)
+        s.finish_motion()                            # lifted
+        s.m.on_slew(0.0, np.pi / 2, joints)
+        s.finish_motion()                            # faced the camera: frames from now count
+        s.t += 1.0                                   # the aimed log 0.25 m ahead of the grasp centre, a
+        s.feed(s.m.on_logs(logs_msg(s.t, [at(0.25), at(0.85, -0.6), at(0.0, 0.4)]), s.t))   # second
+        s.count(held)                                # caught by its end under it, the tongs' arm over it
+        unload = s.last_motion()
+        assert unload.action == "unload"
+        assert s.m.load_offset == pytest.approx(offset, abs=1e-6), held
+        placed = np.array(unload.point[:2]) + offset * np.array([np.cos(unload.yaw), np.sin(unload.yaw)])
+        assert placed == pytest.approx(desc.BUNK.centre, abs=1e-6)
+        assert [e for e in s.events("check") if "seen" in e.reason and "off its centre" in e.reason]
+
+
+def test_a_load_of_two_logs_side_by_side_is_centred_between_them_as_far_as_the_aimed_one_allows():
     target = at_bearing(0.0)                         # both axes along base x (yaw 0)
-    partner = (target[0] + 1.2, target[1] + 0.25)    # beside it, shifted half its 2.5 m length
     far = (target[0] - 0.4, target[1] - 1.2)         # another log of the pile, not in the tongs
-    for held, offset in ((1, 0.0), (2, 0.6)):
+    # (shift of the partner along the logs, logs held, the load's centre, each log's gap to the bed's middle)
+    for shift, held, offset, gaps in ((1.2, 1, 0.0, [0.0]), (0.5, 2, 0.25, [0.25, 0.25]),
+                                      (1.2, 2, 0.3, [0.3, 0.9])):   # half a length: the aimed log kept
+        partner = (target[0] + shift, target[1] + 0.25)
         s = Script(yard=[target, partner, far], balance_grasps=False)
         s.scan()
         s.aim(target)
@@ -743,12 +774,10 @@ def test_a_load_of_two_logs_side_by_side_half_a_length_apart_is_centred_between_
         s.count(held)
         unload = s.last_motion()
         assert unload.action == "unload"
-        assert abs(s.m.load_offset) == pytest.approx(offset, abs=1e-6), held
-        # each held log's centre as far inside the bolsters as the other's
+        assert abs(s.m.load_offset) == pytest.approx(offset, abs=1e-6), (shift, held)
         ends = [np.array(unload.point[:2]) + o * np.array([np.cos(unload.yaw), np.sin(unload.yaw)])
                 for o in s.m.held_offsets[:held]]
-        gaps = [abs(e[0] - desc.BUNK.centre[0]) for e in ends]
-        assert max(gaps) == pytest.approx(offset, abs=1e-6)
+        assert [abs(e[0] - desc.BUNK.centre[0]) for e in ends] == pytest.approx(gaps, abs=1e-6), (shift, held)
 
 
 def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_first():

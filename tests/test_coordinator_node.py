@@ -74,3 +74,18 @@ def test_each_action_goes_out_as_its_keys_message():
         assert codec.decode(codec.encode(msg), keys.lookup(key_name).msgtype) is not None   # the key's type
     with pytest.raises(TypeError, match="not a coordinator action"):
         message_of("nonsense", 0.0)
+
+
+def test_joint_states_give_the_machine_the_slew_the_rotator_and_every_joint():
+    c = node()
+    names = ["slew", "main_boom", "outer_boom", "telescope", "rotator"]
+    state = codec.msgtype("sensor_msgs/msg/JointState")(
+        header=codec.header(1.0, frames.BASE), name=names, position=[0.3, 1.0, -0.4, 0.5, 1.2],
+        velocity=[0.0] * 5, effort=[])
+    assert c.joint_states(state, 1.0) == []
+    assert (c.machine.slew, c.machine.rotator) == (0.3, 1.2)
+    assert c.machine.joints == dict(zip(names, [0.3, 1.0, -0.4, 0.5, 1.2]))
+    partial = codec.msgtype("sensor_msgs/msg/JointState")(
+        header=codec.header(2.0, frames.BASE), name=["slew"], position=[0.1], velocity=[0.0], effort=[])
+    c.joint_states(partial, 2.0)          # a slew alone: the joints known before stay
+    assert c.machine.slew == 0.1 and c.machine.joints["slew"] == 0.3

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from crane import description as desc
-from crane.kinematics import (CraneModel, UnreachableError, dh_forward, grapple_yaw, solve_grasp_ik,
-                              solve_ik, wrap_angle)
+from crane.kinematics import (CraneModel, UnreachableError, dh_forward, grapple_yaw, plumb_grasp_centre,
+                              solve_grasp_ik, solve_ik, wrap_angle)
 from crane.urdf import URDF_PATH, build_urdf
 
 
@@ -44,6 +44,13 @@ def test_pinocchio_fk_equals_direct_dh_over_1000_configurations(model):
         for frame, link in zip(dh_forward(joints), links):
             worst = max(worst, float(np.abs(poses[link] - frame).max()))
     assert worst < 1e-9
+
+
+def test_the_plumb_grasp_centre_without_pinocchio_is_the_models(model):
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        joints = random_joints(rng)    # the passive joints are ignored: the grapple taken plumb
+        assert plumb_grasp_centre(joints) == pytest.approx(model.grapple_centre(joints), abs=1e-9)
 
 
 def test_pybullet_loads_the_urdf_with_the_same_kinematics():

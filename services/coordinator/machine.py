@@ -26,10 +26,11 @@ import numpy as np
 
 from crane import description as desc
 from cameras.coverage import bearing_of, in_bunk_area
-from crane.kinematics import grapple_yaw, rotator_for, wrap_angle
+from crane.kinematics import grapple_yaw, plumb_grasp_centre, rotator_for, wrap_angle
 from schemas import codec
 
 from .bunk import fill_height, next_drop
+from .held_load import load_centre, load_offset_seen, logs_in_tongs
 from .settings import Settings
 from .yard_map import FALLEN_AT_BUNK, LEANING_ON_BUNK, REACH_REASONS, UNDER_BUNK, YardMap, yaw_gap
 
@@ -186,6 +187,8 @@ class CycleMachine:
         # the mapped logs in the tongs: their centres from the grasp centre along the hinge axis, m
         # (the one aimed at first); the load's, for its place in the bunk, from those held
         self.held_offsets: list[float] = []
+        self.held_views: list[list[float]] = []   # and as perception saw them at the count pose, per frame
+        self.joints: dict[str, float] | None = None   # the latest measured joints (encoders)
         self.load_offset = 0.0
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
@@ -595,12 +598,16 @@ class CycleMachine:
                 rows.append((e is not entry, lateral, float(np.clip(along, -half, half))))
         return [along for *_, along in sorted(rows)]
 
-    def _load_offset(self) -> float:
-        """The load's centre from the grasp centre along the hinge axis: halfway between the
-        extreme centres of the `held` mapped logs nearest the tongs, so that each lies as far
-        inside the bolsters as it can (0 when none is known)."""
-        offsets = self.held_offsets[:max(self.held, 1)]
-        return 0.5 * (min(offsets) + max(offsets)) if offsets else 0.0
+    def _load_offset(self) -> tuple[float, str]:
+        """The load's centre from the grasp centre along the hinge axis, and how it is known:
+        held_load.load_centre of the `held` logs, as perception saw them in the tongs at the count
+        pose, else as they were mapped before the grasp (0 when neither is known)."""
+        count, window = max(self.held, 1), self.settings.held_window_m
+        seen = load_offset_seen(self.held_views, count, window) if self.settings.held_from_view else None
+        if seen is not None:
+            return seen, "seen"
+        offsets = self.held_offsets[:count]
+        return (load_centre(offsets, window), "mapped") if offsets else (0.0, "")
 
     def _placed(self, drop) -> tuple[tuple[float, float, float], float]:
         """The drop point and directed hinge yaw that put the held log's centre, not the grasp
@@ -611,13 +618,13 @@ class CycleMachine:
         ways = (wrap_angle(drop.yaw), wrap_angle(drop.yaw + math.pi))
         yaw = min(ways, key=lambda w: abs(rotator_for(bearing, w) - self.rotator))
         limit = 0.5 * b.length - self.settings.drop_end_margin_m
-        self.load_offset = self._load_offset()
+        self.load_offset, known = self._load_offset()
         x = drop.point[0] - self.load_offset * math.cos(yaw)
         y = drop.point[1] - self.load_offset * math.sin(yaw)
         x = float(np.clip(x, b.centre[0] - limit, b.centre[0] + limit))
         if abs(self.load_offset) >= 0.05:
-            held = len(self.held_offsets[:max(self.held, 1)])
-            what = "log held" if held <= 1 else f"load of {held} mapped logs held"
+            held = max(self.held, 1) if known == "seen" else len(self.held_offsets[:max(self.held, 1)])
+            what = f"log held ({known})" if held <= 1 else f"load of {held} {known} logs held"
             self._emit("check", self.state, f"{what} {self.load_offset:+.2f} m off its centre: dropped at "
                                             f"x {x:.2f} instead of {drop.point[0]:.2f}")
         return (x, y, drop.point[2]), yaw
@@ -695,10 +702,13 @@ class CycleMachine:
         return self._flush()
 
     # --- inputs --------------------------------------------------------------------------------
-    def on_slew(self, slew: float, rotator: float | None = None) -> None:
+    def on_slew(self, slew: float, rotator: float | None = None, joints: dict[str, float] | None = None) -> None:
+        """The measured slew and rotator; `joints`: every encoder's (for the grasp centre)."""
         self.slew = float(slew)
         if rotator is not None:
             self.rotator = float(rotator)
+        if joints is not None:
+            self.joints = dict(joints)
 
     def on_logs(self, msg, now: float) -> list:
         fresh = stamp_of(msg) >= self.entered + self.settings.perceive_settle_s
@@ -716,6 +726,10 @@ class CycleMachine:
         elif self.state == "verify" and fresh and self.settings.verify_source == "perception":
             remaining = self._logs_left_in_pile(msg)
             self._verified(now, len(self.target.logs) - remaining, "perception")
+        elif self.state == "verify" and stamp_of(msg) >= self.counting_from and self.joints is not None:
+            s = self.settings   # the load hangs still facing the camera: where its logs lie in the tongs
+            self.held_views.append(logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
+                                                 s.held_lateral_m, s.held_below_m, s.held_above_m))
         return self._flush()
 
     def _empty_view(self, now: float) -> None:
@@ -799,7 +813,7 @@ class CycleMachine:
                 if self.settings.mode == "pick":
                     self._finish(now, "picked: grasp executed and load lifted")
                 else:
-                    self.held_offsets = self._held_offsets()
+                    self.held_offsets, self.held_views = self._held_offsets(), []
                     self._go("verify", now, "grasp executed and lifted")
             elif self.state == "unload":
                 self._go("release", now, "load lowered over the bunk")

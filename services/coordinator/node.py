@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from crane import description as desc
 from runtime import MalformedMessage
 from schemas import codec, frames
 
@@ -91,9 +92,10 @@ class Coordinator:
 
     def joint_states(self, msg, now: float) -> list:
         """The measured slew and rotator (which view a frame was taken from, which way the tongs
-        point); no actions."""
+        point) and every joint (where the grasp centre is); no actions."""
         if "slew" in msg.name and len(msg.position) == len(msg.name):
             names = list(msg.name)
-            rotator = float(msg.position[names.index("rotator")]) if "rotator" in names else None
-            self.machine.on_slew(float(msg.position[names.index("slew")]), rotator)
+            joints = dict(zip(names, map(float, msg.position)))
+            self.machine.on_slew(joints["slew"], joints.get("rotator"),
+                                 joints if set(desc.ACTUATED_JOINTS) <= set(joints) else None)
         return []

@@ -108,6 +108,16 @@ class Settings:
     # centre, within this distance of it across the axis and in height, m; the load is centred
     # between the extreme ones.
     held_lateral_m: float = 0.45
+    # Better: the logs perception fits in the tongs at the count pose (the load hangs still in the
+    # crane camera's view), within held_lateral_m of the hinge axis and from held_below_m under
+    # the grasp centre (a log caught by an end hangs pitched) to held_above_m over it (the tongs'
+    # arms), m; the mapped logs only when none was seen.
+    held_from_view: bool = True
+    held_below_m: float = 1.3
+    held_above_m: float = 0.15
+    # ... no farther than this from the log held best (the aimed one), m: a 2.5 m log centred
+    # within 0.43 m of the 2.4 m bed's middle reaches both bolsters.
+    held_window_m: float = 0.3
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
@@ -150,6 +160,9 @@ class Settings:
                              "sector_deg, look_step_deg and camera_range_m positive")
         if not 0 < self.held_lateral_m <= 1.5:
             raise ValueError(f"held_lateral_m must be in (0, 1.5] m, got {self.held_lateral_m}")
+        if not (0 < self.held_below_m <= 3.0 and 0 <= self.held_above_m <= 1.0 and 0 <= self.held_window_m <= 1.2):
+            raise ValueError(f"held_below_m must be in (0, 3] m, held_above_m in [0, 1] m and held_window_m "
+                             f"in [0, 1.2] m, got {self.held_below_m}, {self.held_above_m}, {self.held_window_m}")
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
