@@ -15,13 +15,16 @@ import numpy as np
 
 
 def logs_in_tongs(logs, centre, hinge_yaw: float, lateral_m: float, below_m: float,
-                  above_m: float) -> list[float]:
+                  above_m: float, centre_dz_m: float) -> list[float]:
     """The along-axis offsets (m, from `centre` along `hinge_yaw`) of the perceived logs held in
     the tongs: within `lateral_m` of the hinge axis across it, from `below_m` under the grasp
     centre (a log caught by an end hangs pitched, its centroid low) to `above_m` over it (above
     are the tongs' own arms, which the body mask misses while the grapple swings), and no farther
-    along than half their length; nearest the grasp centre first (height and lateral gap), as pieces
-    of the tongs come after the logs held. `logs`: Log messages in the base frame."""
+    along than half their length; nearest the grasp centre first (height and lateral gap). Empty
+    unless the first lies within `centre_dz_m` of the grasp centre's height, where the tongs hold
+    the log they closed on: in loads of one log perception also fitted something about 0.5 m under
+    it, 0.2-0.3 m along (seed 914's recording; no log held there), which must not stand in for it
+    in a frame that misses it. `logs`: Log messages in the base frame."""
     axis = np.array([math.cos(hinge_yaw), math.sin(hinge_yaw)])
     cx, cy, cz = (float(v) for v in centre)
     rows = []
@@ -32,8 +35,11 @@ def logs_in_tongs(logs, centre, hinge_yaw: float, lateral_m: float, below_m: flo
         lateral = float(np.linalg.norm(d - along * axis))
         dz = p.z - cz
         if lateral <= lateral_m and -below_m <= dz <= above_m and abs(along) <= 0.5 * log.length:
-            rows.append((abs(dz) + lateral, along))
-    return [along for _, along in sorted(rows)]
+            rows.append((abs(dz) + lateral, dz, along))
+    rows.sort()
+    if not rows or abs(rows[0][1]) > centre_dz_m:
+        return []
+    return [along for *_, along in rows]
 
 
 def load_centre(offsets: list[float], window_m: float) -> float:

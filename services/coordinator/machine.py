@@ -605,7 +605,7 @@ class CycleMachine:
         count, window = max(self.held, 1), self.settings.held_window_m
         seen = load_offset_seen(self.held_views, count, window) if self.settings.held_from_view else None
         if seen is not None:
-            return seen, "seen"
+            return seen, f"seen in {sum(1 for v in self.held_views if v)} of {len(self.held_views)} frames"
         offsets = self.held_offsets[:count]
         return (load_centre(offsets, window), "mapped") if offsets else (0.0, "")
 
@@ -623,8 +623,8 @@ class CycleMachine:
         y = drop.point[1] - self.load_offset * math.sin(yaw)
         x = float(np.clip(x, b.centre[0] - limit, b.centre[0] + limit))
         if abs(self.load_offset) >= 0.05:
-            held = max(self.held, 1) if known == "seen" else len(self.held_offsets[:max(self.held, 1)])
-            what = f"log held ({known})" if held <= 1 else f"load of {held} {known} logs held"
+            held = max(self.held, 1) if known.startswith("seen") else len(self.held_offsets[:max(self.held, 1)])
+            what = f"log held ({known})" if held <= 1 else f"load of {held} logs held ({known})"
             self._emit("check", self.state, f"{what} {self.load_offset:+.2f} m off its centre: dropped at "
                                             f"x {x:.2f} instead of {drop.point[0]:.2f}")
         return (x, y, drop.point[2]), yaw
@@ -729,7 +729,7 @@ class CycleMachine:
         elif self.state == "verify" and stamp_of(msg) >= self.counting_from and self.joints is not None:
             s = self.settings   # the load hangs still facing the camera: where its logs lie in the tongs
             self.held_views.append(logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
-                                                 s.held_lateral_m, s.held_below_m, s.held_above_m))
+                                                 s.held_lateral_m, s.held_below_m, s.held_above_m, s.held_centre_dz_m))
         return self._flush()
 
     def _empty_view(self, now: float) -> None:
