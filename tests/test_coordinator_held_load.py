@@ -23,7 +23,8 @@ def held(along, lateral=0.0, dz=0.0, length=2.6):
 
 
 def seen(*logs):
-    return logs_in_tongs(list(logs), CENTRE, HINGE, lateral_m=0.45, below_m=1.3, above_m=0.15, centre_dz_m=0.15)
+    return logs_in_tongs(list(logs), CENTRE, HINGE, lateral_m=0.45, below_m=1.3, above_m=0.15, centre_dz_m=0.15,
+                         min_length_m=2.0)
 
 
 def test_the_logs_in_the_tongs_are_told_from_the_tongs_arms_the_ground_and_other_logs():
@@ -34,6 +35,9 @@ def test_the_logs_in_the_tongs_are_told_from_the_tongs_arms_the_ground_and_other
     beside = held(0.0, lateral=0.8)                          # a log of the pile beside the load
     past_its_length = held(1.5, length=2.6)                  # its centre 1.5 m off: not through the tongs
     assert seen(arm, beside, caught_by_an_end, on_the_ground, aimed, past_its_length) == pytest.approx([0.2, 0.9])
+    # a piece of the log (the tongs hide its middle) has its own centroid: no stand-in for the log's
+    assert seen(held(-0.9, length=1.1), caught_by_an_end) == []
+    assert seen(held(-0.9, length=1.1), aimed) == pytest.approx([0.2])
     # a frame that misses the log the tongs closed on says nothing (what lies under it is no stand-in)
     assert seen(arm, caught_by_an_end, held(-0.25, lateral=0.05, dz=-0.5)) == []
 

@@ -617,7 +617,8 @@ def test_settings_are_checked():
         Settings(drop_end_margin_m=1.5)
     with pytest.raises(ValueError, match="held_lateral_m"):
         Settings(held_lateral_m=0.0)
-    for bad in ({"held_below_m": 0.0}, {"held_above_m": -0.1}, {"held_window_m": 2.0}, {"held_centre_dz_m": 0.0}):
+    for bad in ({"held_below_m": 0.0}, {"held_above_m": -0.1}, {"held_window_m": 2.0}, {"held_centre_dz_m": 0.0},
+                {"held_min_length_share": 1.5}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             Settings(**bad)
     with pytest.raises(ValueError, match="fallen_corridor_m"):

@@ -15,12 +15,14 @@ import numpy as np
 
 
 def logs_in_tongs(logs, centre, hinge_yaw: float, lateral_m: float, below_m: float,
-                  above_m: float, centre_dz_m: float) -> list[float]:
+                  above_m: float, centre_dz_m: float, min_length_m: float) -> list[float]:
     """The along-axis offsets (m, from `centre` along `hinge_yaw`) of the perceived logs held in
     the tongs: within `lateral_m` of the hinge axis across it, from `below_m` under the grasp
     centre (a log caught by an end hangs pitched, its centroid low) to `above_m` over it (above
     are the tongs' own arms, which the body mask misses while the grapple swings), and no farther
-    along than half their length; nearest the grasp centre first (height and lateral gap). Empty
+    along than half their length, and whole: at least `min_length_m` long (a piece of a log, as the
+    tongs hide its middle, has its own centroid, not the log's: yard seed 909 placed a log by a
+    centre 0.91 m off that lay 0.17 m off); nearest the grasp centre first (height and lateral gap). Empty
     unless the first lies within `centre_dz_m` of the grasp centre's height, where the tongs hold
     the log they closed on: in loads of one log perception also fitted something about 0.5 m under
     it, 0.2-0.3 m along (seed 914's recording; no log held there), which must not stand in for it
@@ -34,7 +36,8 @@ def logs_in_tongs(logs, centre, hinge_yaw: float, lateral_m: float, below_m: flo
         along = float(d @ axis)
         lateral = float(np.linalg.norm(d - along * axis))
         dz = p.z - cz
-        if lateral <= lateral_m and -below_m <= dz <= above_m and abs(along) <= 0.5 * log.length:
+        if (lateral <= lateral_m and -below_m <= dz <= above_m and abs(along) <= 0.5 * log.length
+                and log.length >= min_length_m):
             rows.append((abs(dz) + lateral, dz, along))
     rows.sort()
     if not rows or abs(rows[0][1]) > centre_dz_m:

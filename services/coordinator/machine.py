@@ -728,8 +728,11 @@ class CycleMachine:
             self._verified(now, len(self.target.logs) - remaining, "perception")
         elif self.state == "verify" and stamp_of(msg) >= self.counting_from and self.joints is not None:
             s = self.settings   # the load hangs still facing the camera: where its logs lie in the tongs
+            lengths = [log.length for log in self.target.logs] if self.target is not None else []
+            whole = s.held_min_length_share * float(np.median(lengths)) if lengths else 0.0
             self.held_views.append(logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
-                                                 s.held_lateral_m, s.held_below_m, s.held_above_m, s.held_centre_dz_m))
+                                                 s.held_lateral_m, s.held_below_m, s.held_above_m, s.held_centre_dz_m,
+                                                 whole))
         return self._flush()
 
     def _empty_view(self, now: float) -> None:

@@ -118,6 +118,8 @@ class Settings:
     # A frame counts only if the log nearest the grasp centre lies within this of its height (the
     # log the tongs closed on; in loads of one log a phantom was fitted 0.5 m under it), m.
     held_centre_dz_m: float = 0.15
+    # ... and only logs seen whole: at least this share of the target pile's median mapped length.
+    held_min_length_share: float = 0.8
     # ... no farther than this from the log held best (the aimed one), m: a 2.5 m log centred
     # within 0.43 m of the 2.4 m bed's middle reaches both bolsters.
     held_window_m: float = 0.3
@@ -164,10 +166,11 @@ class Settings:
         if not 0 < self.held_lateral_m <= 1.5:
             raise ValueError(f"held_lateral_m must be in (0, 1.5] m, got {self.held_lateral_m}")
         if not (0 < self.held_below_m <= 3.0 and 0 <= self.held_above_m <= 1.0 and 0 <= self.held_window_m <= 1.2
-                and 0 < self.held_centre_dz_m <= 0.5):
-            raise ValueError(f"held_below_m must be in (0, 3] m, held_above_m in [0, 1] m, held_window_m in [0, 1.2] m "
-                             f"and held_centre_dz_m in (0, 0.5] m, got {self.held_below_m}, {self.held_above_m}, "
-                             f"{self.held_window_m}, {self.held_centre_dz_m}")
+                and 0 < self.held_centre_dz_m <= 0.5 and 0 <= self.held_min_length_share <= 1):
+            raise ValueError(f"held_below_m must be in (0, 3] m, held_above_m in [0, 1] m, held_window_m in [0, 1.2] m, "
+                             f"held_centre_dz_m in (0, 0.5] m and held_min_length_share in [0, 1], got "
+                             f"{self.held_below_m}, {self.held_above_m}, {self.held_window_m}, {self.held_centre_dz_m}, "
+                             f"{self.held_min_length_share}")
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
