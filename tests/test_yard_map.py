@@ -258,10 +258,16 @@ def test_a_pile_behind_the_loaded_bunk_is_kept_while_no_look_can_see_it(fresh_ma
     assert [e.id for e in m.targets()] == [entry.id]
     hidden = m.sectors.hidden
     assert hidden.any() and not m.sectors.stale_points()[hidden].any()
+    assert m.grasps_unseen_since() == []
     m.grasped_at(behind, [entry.id], 5.0, held=1)     # grasped and counted: no view will miss it
     assert m.targets() == []
+    # but no view can tell what the grasp left there either (yard seed 911: a thin log never mapped)
+    assert [tuple(xy) for xy in m.grasps_unseen_since()] == [behind]
     m.set_bunk_load(None)
-    assert not m.sectors.hidden.any()
+    assert not m.sectors.hidden.any() and m.grasps_unseen_since() == []
+    m.observe(view(6.0, []), bunk_view, 6.0)        # seen again (the load gone): nothing left unseen
+    m.set_bunk_load(b.bed_height + 0.5)
+    assert m.grasps_unseen_since() == []
 
 
 def test_a_target_that_moved_out_of_reach_is_marked_as_moved_by_the_crane(fresh_map):

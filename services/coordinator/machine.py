@@ -396,11 +396,15 @@ class CycleMachine:
         within = [e for e in m.left() if not e.left_reason.startswith(REACH_REASONS)]
         moved = [e for e in m.left() if e.put_out_of_reach]
         listing = f"; {len(left)} logs left: " + "; ".join(left) if left else ""
-        if within or moved:   # logs it could reach but not load (missed, refused), or put out of reach
+        unseen = m.grasps_unseen_since()
+        if within or moved or unseen:   # logs it could reach but not load (missed, refused), or put out of reach
             what = "; ".join(part for part in (
                 f"{len(within)} log(s) within reach left that the crane could not load" if within else "",
-                f"{len(moved)} log(s) moved out of reach by the crane" if moved else "") if part)
-            self._finish(now, f"yard done, not clear: {what}; every sector seen since it last changed" + listing)
+                f"{len(moved)} log(s) moved out of reach by the crane" if moved else "",
+                f"the ground of {len(unseen)} grasp(s) behind the loaded bunk unseen since (at "
+                + ", ".join(f"({x:.1f}, {y:.1f})" for x, y in unseen) + ")" if unseen else "") if part)
+            self._finish(now, f"yard done, not clear: {what}; every {'other ' if unseen else ''}sector seen "
+                              f"since it last changed" + listing)
         else:
             self._finish(now, "area clear: every sector seen empty since it last changed" + listing)
 

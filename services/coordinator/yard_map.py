@@ -228,6 +228,7 @@ class YardMap:
         self.sectors.changed[:] = 0.0
         self.watch_seen = np.full(len(self.watch_points), -math.inf)
         self.gone_xy: list[np.ndarray] = []     # where logs left the map unseen (not grasped there)
+        self.grasps: list[tuple[np.ndarray, float]] = []   # where and when the crane grasped
         self.bunk_top = None                    # top of the load in the bunk (None: empty), m
         self.seen_masks = self.look_masks       # what each look pose sees past the load
         self.sectors.hidden[:] = False
@@ -413,12 +414,25 @@ class YardMap:
         must be seen again. Where no look can see them (behind the loaded bunk), the `held` nearest
         the grasp leave the map now: no view would ever miss them."""
         self._changed(xy, now)
+        self.grasps.append((np.asarray(xy, float)[:2], now))
         self.just_grasped = {i for i in pile_ids if i in self.entries}
         unseen = sorted((e for i in self.just_grasped if self.hidden_from_every_look((e := self.entries[i]).xy)),
                         key=lambda e: float(np.linalg.norm(e.xy - np.asarray(xy, float)[:2])))
         for e in unseen[:held]:
             del self.entries[e.id]
             self.just_grasped.discard(e.id)
+
+    def grasps_unseen_since(self) -> list[np.ndarray]:
+        """Where the crane grasped ground that no look has seen since and none can see now (behind
+        the loaded bunk): what lies there is not known. Yard seed 911: a thin log under a pile
+        behind the bunk was never mapped; the pile went in one load, the loaded bunk hid its
+        ground, and the job said "area clear" over the log."""
+        out = []
+        for xy, t in self.grasps:
+            i = int(np.argmin(np.linalg.norm(self.points[:, :2] - xy, axis=1)))
+            if self.sectors.hidden[i] and self.sectors.point_seen[i] <= t:
+                out.append(xy)
+        return out
 
     def leave(self, entry: MapLog, reason: str) -> None:
         entry.left_reason = reason
