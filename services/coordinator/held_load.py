@@ -3,7 +3,7 @@
 A load is placed in the bunk by its logs' centres, not by the grasp centre: a log whose centre
 lands over the gap between the bolsters tips into it. The map says where the logs lay before the
 grasp, but the second and third logs of a load are caught wherever the tongs met them (yard seed
-914: one held 0.96 m off the grasp centre where the map put the load's middle 0.3 m off). At
+914: one held 0.96 m off the grasp centre, pitched 0.6 rad, where the map saw no offset). At
 the count pose the load hangs still in the crane camera's view, and perception fits the held
 logs as it fits logs on the ground: their centres along the hinge axis are measured there.
 """
@@ -20,13 +20,12 @@ def logs_in_tongs(logs, centre, hinge_yaw: float, lateral_m: float, below_m: flo
     the tongs: within `lateral_m` of the hinge axis across it, from `below_m` under the grasp
     centre (a log caught by an end hangs pitched, its centroid low) to `above_m` over it (above
     are the tongs' own arms, which the body mask misses while the grapple swings), and no farther
-    along than half their length, and whole: at least `min_length_m` long (a piece of a log, as the
-    tongs hide its middle, has its own centroid, not the log's: yard seed 909 placed a log by a
-    centre 0.91 m off that lay 0.17 m off); nearest the grasp centre first (height and lateral gap). Empty
-    unless the first lies within `centre_dz_m` of the grasp centre's height, where the tongs hold
-    the log they closed on: in loads of one log perception also fitted something about 0.5 m under
-    it, 0.2-0.3 m along (seed 914's recording; no log held there), which must not stand in for it
-    in a frame that misses it. `logs`: Log messages in the base frame."""
+    along than half their length, and seen whole: at least `min_length_m` long (a piece of a log,
+    its middle hidden by the tongs, has a centroid of its own: yard seed 909 placed a log by one
+    0.91 m off); nearest the grasp centre first (height and lateral gap). Empty unless the first
+    lies within `centre_dz_m` of the grasp centre's height, where the tongs hold the log they
+    closed on: under single logs perception also fitted something 0.5 m down (seed 914's
+    recording), which must not stand in for a log a frame misses. `logs`: Log messages, base frame."""
     axis = np.array([math.cos(hinge_yaw), math.sin(hinge_yaw)])
     cx, cy, cz = (float(v) for v in centre)
     rows = []
