@@ -602,16 +602,17 @@ class CycleMachine:
                 rows.append((e is not entry, lateral, float(np.clip(along, -half, half))))
         return [along for *_, along in sorted(rows)]
 
-    def _load_offset(self) -> tuple[float, str]:
-        """The load's centre from the grasp centre along the hinge axis, and how it is known:
-        held_load.load_centre of the `held` logs, as perception saw them in the tongs at the count
-        pose, else as they were mapped before the grasp (0 when neither is known)."""
+    def _load_offset(self) -> tuple[float, int, str]:
+        """The load's centre from the grasp centre along the hinge axis, how many logs it was
+        taken from and how they are known: held_load.load_centre of the `held` logs, as perception
+        saw them in the tongs at the count pose, else as they were mapped before the grasp (0 from
+        no log when neither is known)."""
         count, window = max(self.held, 1), self.settings.held_window_m
         seen = load_offset_seen(self.held_views, count, window) if self.settings.held_from_view else None
         if seen is not None:
-            return seen, f"seen in {sum(1 for v in self.held_views if v)} of {len(self.held_views)} frames"
+            return seen, count, f"seen in {sum(1 for v in self.held_views if v)} of {len(self.held_views)} frames"
         offsets = self.held_offsets[:count]
-        return (load_centre(offsets, window), "mapped") if offsets else (0.0, "")
+        return (load_centre(offsets, window), len(offsets), "mapped") if offsets else (0.0, 0, "")
 
     def _placed(self, drop) -> tuple[tuple[float, float, float], float]:
         """The drop point and directed hinge yaw that put the held log's centre, not the grasp
@@ -622,13 +623,12 @@ class CycleMachine:
         ways = (wrap_angle(drop.yaw), wrap_angle(drop.yaw + math.pi))
         yaw = min(ways, key=lambda w: abs(rotator_for(bearing, w) - self.rotator))
         limit = 0.5 * b.length - self.settings.drop_end_margin_m
-        self.load_offset, known = self._load_offset()
+        self.load_offset, logs, known = self._load_offset()
         x = drop.point[0] - self.load_offset * math.cos(yaw)
         y = drop.point[1] - self.load_offset * math.sin(yaw)
         x = float(np.clip(x, b.centre[0] - limit, b.centre[0] + limit))
         if abs(self.load_offset) >= 0.05:
-            held = max(self.held, 1) if known.startswith("seen") else len(self.held_offsets[:max(self.held, 1)])
-            what = f"log held ({known})" if held <= 1 else f"load of {held} logs held ({known})"
+            what = f"log held ({known})" if logs <= 1 else f"load of {logs} logs held ({known})"
             self._emit("check", self.state, f"{what} {self.load_offset:+.2f} m off its centre: dropped at "
                                             f"x {x:.2f} instead of {drop.point[0]:.2f}")
         return (x, y, drop.point[2]), yaw
@@ -712,7 +712,7 @@ class CycleMachine:
         if rotator is not None:
             self.rotator = float(rotator)
         if joints is not None:
-            self.joints = dict(joints)
+            self.joints = joints
 
     def on_logs(self, msg, now: float) -> list:
         fresh = stamp_of(msg) >= self.entered + self.settings.perceive_settle_s

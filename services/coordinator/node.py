@@ -13,6 +13,8 @@ from .machine import (CycleCommandOut, CycleMachine, Event, Inventory, MapUpdate
                       RenderCommand)
 from .settings import Settings
 
+ACTUATED = frozenset(desc.ACTUATED_JOINTS)
+
 T = codec.msgtype
 
 
@@ -97,5 +99,5 @@ class Coordinator:
             names = list(msg.name)
             joints = dict(zip(names, map(float, msg.position)))
             self.machine.on_slew(joints["slew"], joints.get("rotator"),
-                                 joints if set(desc.ACTUATED_JOINTS) <= set(joints) else None)
+                                 joints if ACTUATED <= joints.keys() else None)
         return []
