@@ -51,6 +51,33 @@ def test_friction_grasp_lifts_the_log(single_log_plant):
     assert (view.segmentation == HELD_LOG_CLASS).sum() > 50
 
 
+def test_a_log_riding_on_the_held_log_is_held_and_one_on_the_ground_is_not():
+    """A log on top of a load, touching only the held log, is carried with it: held. Of two logs
+    apart, one is lifted and the other put across it (then back on the ground)."""
+    scene = Scene("rider", (LogSpec(0, 2.6, 0.24, (4.5, 0.0, 0.122), (0.0, 0.0, 0.3)),
+                            LogSpec(1, 2.6, 0.24, (3.0, -3.5, 0.122), (0.0, 0.0, 0.0))), "two logs apart", "test")
+    plant = Plant(PlantSettings(), CAMERAS, scene)
+    try:
+        carried, rider = plant.logs()
+        grasp_and_lift(plant, carried.position, carried.rpy[2])
+        assert plant.grapple_truth().held_ids == [carried.id]
+        carried = plant.logs()[0]
+        yaw = carried.rpy[2]   # on top of the carried log, 0.8 m from the tongs along it
+        top = carried.position + (0.8 * math.cos(yaw), 0.8 * math.sin(yaw),
+                                  0.5 * (carried.diameter + rider.diameter) - 0.003)
+        across = p.getQuaternionFromEuler((0.0, 0.5 * math.pi, yaw + 0.5 * math.pi))
+        p.resetBasePositionAndOrientation(plant.log_body(rider.id), top.tolist(), across,
+                                          physicsClientId=plant.client)
+        plant.step(1)
+        assert plant.grapple_truth().held_ids == sorted([carried.id, rider.id])
+        p.resetBasePositionAndOrientation(plant.log_body(rider.id), (3.0, -3.0, 0.5 * rider.diameter), across,
+                                          physicsClientId=plant.client)
+        plant.step(1)
+        assert plant.grapple_truth().held_ids == [carried.id]
+    finally:
+        plant.close()
+
+
 def test_each_log_contact_has_the_pair_friction_of_the_settings():
     from sim.plant.plant import body_frictions
     s = PlantSettings(log_friction=0.6, ground_friction=0.7, tong_friction=1.0, bunk_friction=0.5,

@@ -344,16 +344,30 @@ class Plant:
         raise KeyError(f"no log {log_id} in the plant")
 
     def grapple_truth(self) -> GrappleTruth:
-        """True tong opening and the logs held: touching the grapple and clear of the ground."""
+        """True tong opening and the logs held: clear of the ground, and touching the grapple or
+        riding on a held log (higher than it and touching nothing of the crane): a log on top of a
+        load, clear of the tongs, is carried too (yard seed 914 had a load of three judged two
+        while all three arrived in the bunk)."""
         tongs = self.joint_positions(desc.TONG_JOINTS)
         opening = 100.0 * sum(desc.GRAPPLE.tip_across(a) for a in tongs.values())
+        grounded = {c[2] for c in self._call(p.getContactPoints, self.ground)}
         held = []
-        for body, (log_id, _) in self._logs.items():
-            touching = any(c[3] in self._grapple_links for c in
-                           self._call(p.getContactPoints, self.crane, body))
-            if touching and not self._call(p.getContactPoints, self.ground, body):
-                held.append(log_id)
-        return GrappleTruth(opening, sorted(held))
+        for body in self._logs:
+            if body not in grounded and any(c[3] in self._grapple_links for c in
+                                            self._call(p.getContactPoints, self.crane, body)):
+                held.append(body)
+        frontier = list(held)
+        while frontier:
+            below = frontier.pop()
+            z = self._call(p.getBasePositionAndOrientation, below)[0][2]
+            for c in self._call(p.getContactPoints, below):
+                rider = c[2]
+                if (rider in self._logs and rider not in held and rider not in grounded
+                        and self._call(p.getBasePositionAndOrientation, rider)[0][2] > z
+                        and not self._call(p.getContactPoints, self.crane, rider)):
+                    held.append(rider)
+                    frontier.append(rider)
+        return GrappleTruth(opening, sorted(self._logs[body][0] for body in held))
 
     def min_separation(self) -> float:
         """Smallest signed distance (m) between any two logs or a log and the ground
