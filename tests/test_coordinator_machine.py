@@ -1006,3 +1006,21 @@ def test_a_log_the_crane_put_out_of_reach_keeps_the_yard_from_being_clear(from_t
     else:
         assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")
         assert "not there before the crane's grasps: dropped or pushed out of reach" in left
+
+
+@pytest.mark.parametrize("from_the_start", [True, False])
+def test_a_log_dropped_past_the_slewing_range_keeps_the_yard_from_being_clear(from_the_start):
+    # yard seed 1003: a log dropped in a carry from a pile at the end of the slewing range lay past
+    # it (slew 1.856 rad needed), beyond the area grid, and the job said "area clear" over it
+    target, out = at_bearing(90.0), at_bearing(110.0, 5.1)   # 1.8 m apart
+    s = Script(yard=[target, out] if from_the_start else [target])
+    s.scan()
+    s.load(target)
+    s.yard = [out]
+    s.looks_until("done")
+    (left,) = s.m.map.left_report()
+    assert "out of reach" in left
+    if from_the_start:
+        assert s.m.finish_reason.startswith("area clear")
+    else:
+        assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")

@@ -429,7 +429,8 @@ class CycleMachine:
         were phantoms of a load still settling (yard seeds 210 and 612), or, not seen again, when
         the finish's looks there did not find it gone (`_decide`)."""
         for e in new_entries:
-            if e.left_reason.startswith(REACH_REASONS) and self._put_there_by_a_grasp(e.xy, seen_before):
+            if e.left_reason.startswith(REACH_REASONS) and (self._put_there_by_a_grasp(e.xy, seen_before)
+                                                              or self._on_a_load_way(e.xy)):
                 e.moved_out = True
             at_bunk = e.left_reason in FALLEN_AT_BUNK
             carry = self._fallen_from(e.xy, seen_before, at_bunk)
@@ -452,6 +453,19 @@ class CycleMachine:
         last_seen = self.map.last_seen(xy, seen_before, within=0.25)
         return (math.isfinite(last_seen) and last_seen < self.grasp_sent_at
                 and not self.map.was_mapped_near(xy))
+
+    def _on_a_load_way(self, xy) -> bool:
+        """Within fallen_pile_clearance_m of a grasp (where the logs roll) or fallen_corridor_m of
+        the way a load swung from there to the bunk, where no log was mapped: the crane put it
+        there. For ground past the area grid's edge, which `_put_there_by_a_grasp` cannot judge
+        (yard seed 1003: a log dropped in a carry from a pile at the end of the slewing range lay
+        past it, and the job said "area clear" over it). A log that lay there unseen from the
+        start is taken for the crane's too: the job then says "not clear" over a clear yard."""
+        if self.map.was_mapped_near(xy):
+            return False
+        s = self.settings
+        return self._near_a_grasped_pile(xy) or any(
+            _polar_gap(xy, c.start, c.end) <= s.fallen_corridor_m for c in self.carries)
 
     def _fell(self, eid: int, confirmed: str) -> None:
         carry = self.fallen_pending.pop(eid)
