@@ -118,6 +118,29 @@ class Subscription:
             self._worker.join(timeout)
 
 
+def _settings_or_exit(name: str, settings_type: type, config_file):
+    """The deployment file's document and the sections a service reads; a bad one ends the
+    process with exit 2 and a message naming the setting and the file."""
+    source = str(config_file)
+    try:
+        document = cfg.load_file(config_file)
+        return (document, cfg.section(document, name, settings_type, source),
+                cfg.section(document, "logging", cfg.LoggingSettings, source),
+                cfg.zenoh_settings(document, source), cfg.section(document, "clock", cfg.ClockSettings, source))
+    except cfg.ConfigError as exc:
+        sys.stderr.write(f"{name}: refusing to start: {exc}\n")
+        raise SystemExit(2) from None
+
+
+def refuse_bad_settings(name: str, settings_type: type, argv: list[str] | None = None) -> None:
+    """What Service does with a bad setting (exit 2, the setting and the file named), done before
+    a service imports torch or scikit-learn: those take 3-4 s of CPU, spent on every refusal."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--config")
+    args, _ = parser.parse_known_args(argv)
+    _settings_or_exit(name, settings_type, cfg.config_path(args.config))
+
+
 class Service:
     """One process of the stack.
 
@@ -143,16 +166,8 @@ class Service:
         self.args = parser.parse_args(argv)
         self.name = name
         self.config_file = cfg.config_path(self.args.config)
-        source = str(self.config_file)
-        try:
-            self.document = cfg.load_file(self.config_file)
-            self.settings: S = cfg.section(self.document, name, settings_type, source)
-            logging_settings = cfg.section(self.document, "logging", cfg.LoggingSettings, source)
-            self.zenoh_settings = cfg.zenoh_settings(self.document, source)
-            clock_settings = cfg.section(self.document, "clock", cfg.ClockSettings, source)
-        except cfg.ConfigError as exc:
-            sys.stderr.write(f"{name}: refusing to start: {exc}\n")
-            raise SystemExit(2) from None
+        self.document, self.settings, logging_settings, self.zenoh_settings, clock_settings = \
+            _settings_or_exit(name, settings_type, self.config_file)
         self.log = get_logger(name, self.args.log_level or logging_settings.level, logging_settings.format)
 
         self.counters = Counters()
