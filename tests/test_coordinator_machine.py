@@ -49,7 +49,7 @@ def status_msg(t, request_id, state, phase="done", reason=""):
                                              action="", phase=phase, state=state, reason=reason)
 
 
-def grapple_msg(t, count, confidence=0.9, opening=-60.0, classes=5, probabilities=None):
+def grapple_msg(t, count, confidence=0.98, opening=-60.0, classes=5, probabilities=None):
     """A counting network of `classes` classes (0 .. classes-1 logs) sure of `count` (or with these
     class probabilities)."""
     if probabilities is None:
@@ -392,7 +392,7 @@ def test_a_turn_to_the_camera_that_never_ends_times_out_on_its_own_limit():
 
 def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
     target = at_bearing(0.0)
-    s = Script(yard=[target], verify_frames=5)
+    s = Script(yard=[target], verify_frames=5, second_view_below=0.0)
     s.scan()
     s.aim(target)
     s.finish_motion()                                # lifted; now turning to the camera
@@ -406,6 +406,39 @@ def test_counting_takes_the_median_of_frames_of_the_load_facing_the_camera():
         assert s.m.state == "verify"
         s.count(n)
     assert s.m.state == "unload" and s.m.held == 2
+
+
+def test_an_unsure_count_is_taken_again_from_a_second_view_and_both_decide():
+    # yard seed 905: one log held, counted 2 at 0.55 (1 at 0.45); a view turned 0.35 rad says 1
+    target = at_bearing(0.0)
+    s = Script(yard=[target], verify_frames=2)
+    s.scan()
+    s.aim(target)
+    s.finish_motion()                                # lifted
+    s.finish_motion()                                # facing the camera
+    for _ in range(2):
+        s.count(2, probabilities=[0.0, 0.45, 0.55, 0.0, 0.0])
+    turn = s.last_motion()
+    assert s.m.state == "verify" and turn.action == "face" and turn.yaw == pytest.approx(0.35)
+    s.count(2, probabilities=[0.0, 0.0, 1.0, 0.0, 0.0])   # while it turns: not used
+    s.finish_motion()
+    for _ in range(2):
+        s.count(1, probabilities=[0.0, 0.8, 0.2, 0.0, 0.0])
+    assert s.m.state == "unload" and s.m.held == 1
+    assert any(e.reason.startswith("second view") and e.reason.endswith(": 1 log(s)") for e in s.events("check"))
+
+
+def test_a_sure_count_takes_no_second_view():
+    target = at_bearing(0.0)
+    s = Script(yard=[target], verify_frames=2)
+    s.scan()
+    s.aim(target)
+    s.finish_motion()
+    s.finish_motion()
+    for _ in range(2):
+        s.count(2, probabilities=[0.0, 0.01, 0.98, 0.01, 0.0])
+    assert s.m.state == "unload" and s.m.held == 2
+    assert sum(1 for m in s.motions() if m.action == "face") == 1
 
 
 def test_the_release_goes_on_to_the_look_pose_of_the_pile_just_grasped():
@@ -438,7 +471,7 @@ def test_a_saturated_count_is_corrected_by_the_logs_gone_from_the_pile(classes, 
 def test_an_unsure_count_is_fused_with_the_logs_gone_from_the_pile():
     # two logs left with the grasp; the network said 3 at 0.55, 2 at 0.4: the map's 2 is likelier
     pile = [at_bearing(0.0), at_bearing(4.0, 4.3), at_bearing(14.0)]
-    s = Script(yard=pile)
+    s = Script(yard=pile, second_view_below=0.0)
     s.scan()
     s.load(pile[0], held=3, probabilities=[0.0, 0.02, 0.40, 0.55, 0.03])
     s.yard = pile[2:]
@@ -452,7 +485,7 @@ def test_an_unsure_count_is_not_recounted_by_a_view_that_shows_no_log_gone():
     # yard seed 206: 2 logs held and counted 2 at 0.61, the next view matched the pile's entries
     # to its settled logs and saw none leave; the fusion took 1. No log gone is no evidence.
     pile = [at_bearing(0.0), at_bearing(4.0, 4.3), at_bearing(14.0)]
-    s = Script(yard=pile)
+    s = Script(yard=pile, second_view_below=0.0)
     s.scan()
     s.load(pile[0], held=2, probabilities=[0.0, 0.38, 0.61, 0.01, 0.0])
     s.yard = pile                                    # a log settled where each taken one lay

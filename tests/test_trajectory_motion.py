@@ -378,3 +378,12 @@ def test_bridge_holds_follow_each_faults_code_and_subject():
     assert holds.reason() == "heartbeat_lost rotator"
     holds.update("heartbeat_lost", "rotator", False)
     assert holds.reason() == ""
+
+
+def test_face_turns_the_hinge_axis_to_the_camera_and_past_it_by_the_requested_turn(planner):
+    # the count pose, and a second view of an unsure count 0.35 rad past it (the coordinator's)
+    lifted = np.array([0.3, 1.0, -0.5, 0.4, 0.2])
+    facing, turned = (phase(planner.plan("face", lifted, yaw=turn), "face").end for turn in (0.0, 0.35))
+    gap = grapple_yaw(joints(turned)) - grapple_yaw(joints(facing))
+    assert math.remainder(gap - 0.35, math.pi) == pytest.approx(0.0, abs=1e-3)   # tongs are symmetric
+    assert np.allclose(facing[:4], turned[:4], atol=1e-3)    # only the rotator turns

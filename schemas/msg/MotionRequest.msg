@@ -14,7 +14,8 @@ uint64 request_id
 # look: slew to grasp.yaw with the boom at its home pose, for the crane camera (rad, clamped into
 #   Table 4.2; the tongs keep what they do).
 # face: turn the held load where it hangs so that the tongs' opening faces the crane camera (to
-#   count it); grasp is not read.
+#   count it), and grasp.yaw rad past that (0: facing; a second view of an unsure count); the
+#   rest of grasp is not read.
 # home: return to the home pose. stop: stop the motion in progress.
 # A refusal's reason says "unreachable" when the crane cannot reach a pose, "collision" when the
 # collision model or the path planner blocks it.

@@ -159,6 +159,16 @@ def fused_count(probabilities, gone: int, map_right: float, least: int = 1) -> i
     return least + int(np.argmax([p[k] * likelihood(k) for k in range(least, top + 1)]))
 
 
+def second_view_count(first, second) -> int:
+    """The count of two views of a load: the class likeliest in both (their probabilities
+    multiplied, as independent looks)."""
+    return int(np.argmax(np.asarray(first, float) * np.asarray(second, float)))
+
+
+def _probabilities(p) -> str:
+    return " ".join(f"{v:.2f}" for v in p)
+
+
 def median_count(counts: list[int]) -> int:
     """The held count from several frames: the median, rounded down (a vote between two)."""
     return int(math.floor(float(np.median(counts)))) if counts else 0
@@ -213,6 +223,7 @@ class CycleMachine:
         self.openings: list[float] = []     # and the tongs' opening in the same frames, cm
         self.probabilities: list = []       # and the network's class probabilities in them
         self.held_probabilities = None      # their mean, for the load held (None: no network's)
+        self.first_view = None              # the mean of the first view's, when a second is taken
         self.loaded_diameters: list[float] = []   # a diameter per log tallied (its pile's median)
         self.counting_from = math.inf       # frames stamped from then on count (the load faces the camera)
         self.last_load: tuple | None = None   # (pile ids, counted, class probabilities) to check on the next view
@@ -267,7 +278,7 @@ class CycleMachine:
             self._out.append(MotionCommand(self._next_id(), "release", return_slew=back))
         elif s == "verify":
             self.counts, self.openings, self.probabilities, self.counting_from = [], [], [], math.inf
-            self.held_probabilities = None
+            self.held_probabilities = self.first_view = None
             if self.settings.verify_source == "none":
                 self.held = 1
                 self._go("unload", now, "verification off: one log assumed")
@@ -888,6 +899,15 @@ class CycleMachine:
                 opening = float(np.median(self.openings))
                 if len(self.probabilities) == len(self.counts) and len({len(v) for v in self.probabilities}) == 1:
                     self.held_probabilities = np.mean(self.probabilities, axis=0)
+                p = self.held_probabilities
+                if p is not None and self.first_view is None and float(np.max(p)) < s.second_view_below:
+                    self._second_view(p)
+                    return self._flush()
+                if p is not None and self.first_view is not None and len(self.first_view) == len(p):
+                    held, first = second_view_count(self.first_view, p), self.first_view
+                    self.held_probabilities = p = first * p / max(float(np.sum(first * p)), 1e-12)
+                    self._emit("check", self.state, f"second view: class probabilities {_probabilities(p)} "
+                                                    f"(first {_probabilities(first)}): {held} log(s)")
                 # tongs held open by a log the network missed; not after the bridge restarted during
                 # the grasp: then the tongs stand where the restart left them (yard seed 204 under
                 # --chaos took two empty grasps for loads of one)
@@ -899,8 +919,19 @@ class CycleMachine:
                                                     f"> {s.held_open_min_cm:.0f} cm): taken as 1 log held")
                 p = self.held_probabilities
                 self._verified(now, held, "grapple_state", "" if p is None else
-                               f", class probabilities {' '.join(f'{v:.2f}' for v in p)}")
+                               f", class probabilities {_probabilities(p)}")
         return self._flush()
+
+    def _second_view(self, probabilities) -> None:
+        """An unsure count is taken again with the load turned about the vertical: frames from one
+        pose agree with each other, right or wrong (two 20-yard runs: every count the network gave
+        at 0.97 or more was right, 125 of 125 on seeds 900-919; below it 16 of 26)."""
+        self.first_view = probabilities
+        self.counts, self.openings, self.probabilities, self.counting_from = [], [], [], math.inf
+        turn = self.settings.second_view_turn_rad
+        self._emit("check", self.state, f"count unsure (class probabilities {_probabilities(probabilities)}): "
+                                        f"counting again with the load turned {turn:.2f} rad")
+        self._out.append(MotionCommand(self._next_id(), "face", yaw=turn))
 
     def on_service_back(self, service: str, now: float) -> list:
         """A service this step depends on came back (restarted): retry the step at once."""

@@ -65,6 +65,12 @@ class Settings:
     # when the network is below about 0.7 (at 0.75 below about 0.87: seed 912 lost a right 2 read
     # at 0.82 to the map's 3).
     map_count_right: float = 0.5
+    # A count whose mean class probability is below this is taken again, with the load turned
+    # second_view_turn_rad about the vertical from facing the camera (0 turns it never): the two
+    # views' probabilities multiplied decide. Every count at 0.97 or more was right (125 of 125,
+    # seeds 900-919); below, 16 of 26, and the truth was the second class in each miss.
+    second_view_below: float = 0.97
+    second_view_turn_rad: float = 0.35
     # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
     # on Table 5.1's scale (-72.8 closed): something holds them open, so the load is taken as one
     # log, not opened over the pile. Empty tongs read -58..-72 at the count pose; a held thin log
@@ -144,6 +150,9 @@ class Settings:
             raise ValueError(f"count_saturates_at must be at least 1, got {self.count_saturates_at}")
         if not 0 < self.map_count_right < 1:
             raise ValueError(f"map_count_right must be in (0, 1), got {self.map_count_right}")
+        if not (0 <= self.second_view_below <= 1 and abs(self.second_view_turn_rad) <= 1.0):
+            raise ValueError(f"second_view_below must be in [0, 1] and second_view_turn_rad within +-1 rad, got "
+                             f"{self.second_view_below}, {self.second_view_turn_rad}")
         if self.first_request_id < 0:
             raise ValueError(f"first_request_id must be 0 (from the wall clock) or positive, got {self.first_request_id}")
         missing = sorted(set(_default_timeouts()) - set(self.timeouts_s))

@@ -301,16 +301,17 @@ class MotionPlanner:
         goal[JOINTS.index("slew")] = desc.clamp_to_limits("slew", slew)
         return goal
 
-    def face(self, current) -> list[Step]:
+    def face(self, current, turn: float = 0.0) -> list[Step]:
         """Turn the held load where it hangs so that the tongs' opening faces the crane camera
-        (the hinge axis along the line of sight), for the counting service to see it side-on as
-        Table 5.2 counts. Done over the pile: a log that slips out falls back where it came from."""
+        (the hinge axis along the line of sight, and `turn` rad past it for a second view), for
+        the counting service to see it side-on as Table 5.2 counts. Done over the pile: a log that
+        slips out falls back where it came from."""
         s = self.settings
         current = np.asarray(current, float)
         centre = self.centre(current)
         camera = self.crane.camera_pose({"slew": float(current[0])})[:3, 3]
         sight = math.atan2(centre[1] - camera[1], centre[0] - camera[0])
-        facing = self.ik(centre, sight, current[4], "count pose")
+        facing = self.ik(centre, sight + turn, current[4], "count pose")
         return [Step("face", self.timed([current, facing], loaded=True), wait_s=s.carry_settle_s)]
 
     def look(self, current, slew: float) -> list[Step]:
@@ -337,7 +338,7 @@ class MotionPlanner:
         if action == "look":
             return self.look(current, yaw)
         if action == "face":
-            return self.face(current)
+            return self.face(current, yaw)
         if action == "home":
             return self.home(current)
         raise RefusedError(f"unknown action {action!r} ({' | '.join(ACTIONS)})")
