@@ -26,11 +26,13 @@ def ground_log(i, bearing_deg, r, yaw, diameter=0.24):
 def test_the_stack_clears_a_small_yard_and_counts_it(tmp_path):
     scene = Scene("yard_test", (ground_log(0, 5.0, 4.2, 0.4), ground_log(1, 62.0, 4.4, -0.7),
                                 ground_log(2, 30.0, 7.8, 0.0)), "two logs in reach, one beyond", "test")
-    # no recorder (its MCAP is the recorder tests' business) and the crane camera at 320x180 (as the
-    # loading-restart test): this test alone kept both cores busy (161 CPU-s in 88 s; 125 in 79 so);
-    # at the benchmark's speed 3, not the main job's 2: the stack runs on the plant's clock
+    # no recorder (its MCAP is the recorder tests' business), the crane camera at 320x180 (as the
+    # loading-restart test) and the grapple camera at 2.5 frames a second (the counting service
+    # ran its networks on 5 a second: 12 of the test's 90 CPU-s): this test alone kept both cores
+    # busy (161 CPU-s in 88 s; 125 in 79 so); at the benchmark's speed 3, not the main job's 2: the
+    # stack runs on the plant's clock
     record = run_yard(scene, tmp_path / "yard", seed=1, speed=3.0, timeout_s=420.0, record=False, echo=lambda *_: None,
-                      overrides={"cameras": {"width": 320, "height": 180}}, harvest=True)
+                      overrides={"cameras": {"width": 320, "height": 180, "grapple_rate_hz": 2.5}}, harvest=True)
     assert record["finished"], (tmp_path / "yard" / "events.txt").read_text()[-3000:]
     # Both logs in the bunk is what the yard benchmark measures (a grasp misses now and then, more
     # on a loaded host); what the loop guarantees is that "area clear" is never said over a
