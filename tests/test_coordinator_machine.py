@@ -1022,38 +1022,23 @@ def test_a_count_of_nothing_with_the_tongs_closed_opens_them_over_the_pile():
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
 
 
+# yard seed 213: a grasp knocked a log out to 7.2 m, and the job said "area clear" over it; 1003: a
+# log dropped in a carry from a pile at the end of the slewing range lay past it (slew 1.856 rad
+# needed), beyond the area grid, and the same. One lying there from the start is the yard's, not
+# the job's: that yard is clear.
 @pytest.mark.parametrize("from_the_start", [True, False])
-def test_a_log_the_crane_put_out_of_reach_keeps_the_yard_from_being_clear(from_the_start):
-    # yard seed 213: a grasp knocked a log out to 7.2 m; the job said "area clear" over it. One
-    # lying there from the start is the yard's, not the job's: that yard is clear.
-    target, out = at_bearing(10.0), at_bearing(-40.0, 7.1)
+@pytest.mark.parametrize("target, out, why", [(at_bearing(10.0), at_bearing(-40.0, 7.1), "beyond reach"),
+                                              (at_bearing(90.0), at_bearing(110.0, 5.1), "out of reach: slew")])
+def test_a_log_the_crane_put_out_of_reach_keeps_the_yard_from_being_clear(from_the_start, target, out, why):
     s = Script(yard=[target, out] if from_the_start else [target])
     s.scan()
     s.load(target)
     s.yard = [out]
     s.looks_until("done")
     (left,) = s.m.map.left_report()
-    assert "beyond reach" in left
+    assert why in left
     if from_the_start:
         assert s.m.finish_reason.startswith("area clear") and "dropped or pushed" not in left
     else:
         assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")
         assert "not there before the crane's grasps: dropped or pushed out of reach" in left
-
-
-@pytest.mark.parametrize("from_the_start", [True, False])
-def test_a_log_dropped_past_the_slewing_range_keeps_the_yard_from_being_clear(from_the_start):
-    # yard seed 1003: a log dropped in a carry from a pile at the end of the slewing range lay past
-    # it (slew 1.856 rad needed), beyond the area grid, and the job said "area clear" over it
-    target, out = at_bearing(90.0), at_bearing(110.0, 5.1)   # 1.8 m apart
-    s = Script(yard=[target, out] if from_the_start else [target])
-    s.scan()
-    s.load(target)
-    s.yard = [out]
-    s.looks_until("done")
-    (left,) = s.m.map.left_report()
-    assert "out of reach" in left
-    if from_the_start:
-        assert s.m.finish_reason.startswith("area clear")
-    else:
-        assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")
