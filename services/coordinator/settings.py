@@ -68,7 +68,8 @@ class Settings:
     # A count whose mean class probability is below this is taken again, with the load turned
     # second_view_turn_rad about the vertical from facing the camera (0 turns it never): the two
     # views' probabilities multiplied decide. Every count at 0.97 or more was right (125 of 125,
-    # seeds 900-919); below, 16 of 26, and the truth was the second class in each miss.
+    # seeds 900-919); below, 16 of 26, and the truth was the second class in each miss. On seeds
+    # 1010-1029 (26513fc) 22 loads got a second view: the first alone was right in 11, both in 15.
     second_view_below: float = 0.97
     second_view_turn_rad: float = 0.35
     # A count of 0 with the tongs estimated open wider than this (median of the same frames), cm
