@@ -519,6 +519,10 @@ def test_the_fusion_and_request_id_settings_refuse_bad_values():
         Settings(first_request_id=-1)
     with pytest.raises(ValueError, match="count_saturates_at must be at least 1, got 0"):
         Settings(count_saturates_at=0)
+    with pytest.raises(ValueError, match="second_view_below must be in"):
+        Settings(second_view_below=1.5)
+    with pytest.raises(ValueError, match="second_view_turn_rad within"):
+        Settings(second_view_turn_rad=2.0)
 
 
 def test_a_restarted_trajectory_service_resumes_the_grasp():

@@ -387,3 +387,8 @@ def test_face_turns_the_hinge_axis_to_the_camera_and_past_it_by_the_requested_tu
     gap = grapple_yaw(joints(turned)) - grapple_yaw(joints(facing))
     assert math.remainder(gap - 0.35, math.pi) == pytest.approx(0.0, abs=1e-3)   # tongs are symmetric
     assert np.allclose(facing[:4], turned[:4], atol=1e-3)    # only the rotator turns
+
+
+def test_a_face_turn_that_is_not_finite_is_refused(planner):
+    with pytest.raises(RefusedError, match="face turn is not finite"):
+        planner.plan("face", np.array([0.3, 1.0, -0.5, 0.4, 0.2]), yaw=math.nan)

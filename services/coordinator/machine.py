@@ -159,12 +159,6 @@ def fused_count(probabilities, gone: int, map_right: float, least: int = 1) -> i
     return least + int(np.argmax([p[k] * likelihood(k) for k in range(least, top + 1)]))
 
 
-def second_view_count(first, second) -> int:
-    """The count of two views of a load: the class likeliest in both (their probabilities
-    multiplied, as independent looks)."""
-    return int(np.argmax(np.asarray(first, float) * np.asarray(second, float)))
-
-
 def _probabilities(p) -> str:
     return " ".join(f"{v:.2f}" for v in p)
 
@@ -904,8 +898,9 @@ class CycleMachine:
                     self._second_view(p)
                     return self._flush()
                 if p is not None and self.first_view is not None and len(self.first_view) == len(p):
-                    held, first = second_view_count(self.first_view, p), self.first_view
+                    first = self.first_view   # independent looks: the class likeliest in both
                     self.held_probabilities = p = first * p / max(float(np.sum(first * p)), 1e-12)
+                    held = int(np.argmax(p))
                     self._emit("check", self.state, f"second view: class probabilities {_probabilities(p)} "
                                                     f"(first {_probabilities(first)}): {held} log(s)")
                 # tongs held open by a log the network missed; not after the bridge restarted during

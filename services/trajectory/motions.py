@@ -306,6 +306,8 @@ class MotionPlanner:
         (the hinge axis along the line of sight, and `turn` rad past it for a second view), for
         the counting service to see it side-on as Table 5.2 counts. Done over the pile: a log that
         slips out falls back where it came from."""
+        if not math.isfinite(turn):
+            raise RefusedError(f"face turn is not finite: {turn}")
         s = self.settings
         current = np.asarray(current, float)
         centre = self.centre(current)
