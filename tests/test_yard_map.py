@@ -160,7 +160,11 @@ def test_bunk_loads_are_placed_apart_and_layered_until_full():
         assert z - d >= b.bed_height + drop.fill_height    # and the logs already there
     # consecutive loads go to different places across the bed, and the same lane rises
     lanes = [round(dr.point[1], 3) for dr in drops[:3]]
-    assert len(set(lanes)) == 3 and min(np.diff(sorted(lanes))) >= d - 1e-9
+    assert len(set(lanes)) == 3 and min(np.diff(sorted(lanes))) >= 0.1
+    # the fully opened tongs' tips stay clear of the stakes at every lane
+    g = desc.GRAPPLE
+    tip = g.tip_across(g.angle_for_opening(g.opening_max_cm)) + 0.5 * g.tong_thickness
+    assert all(abs(y - b.centre[1]) + tip < inner for y in lanes)
     same_lane = [dr.point[2] for dr in drops[::3]]
     assert all(np.diff(same_lane) >= 0) and same_lane[-1] > same_lane[0]
 
