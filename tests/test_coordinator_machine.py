@@ -687,6 +687,22 @@ def test_a_log_dropped_unannounced_is_found_by_the_last_sweep():
     assert s.m.inventory.logs_loaded == 1
 
 
+@pytest.mark.parametrize("clearance, fallen", [(None, False), (2.0, True)])
+def test_a_log_of_the_pile_pushed_on_the_loads_way_is_not_taken_for_one_fallen_from_it(clearance, fallen):
+    # yard seeds 1019 and 1020: a log of the pile grasped, pushed 2.3 and 2.1 m, lay on the way
+    # the load swung to the bunk, on ground seen empty; it came off the inventory as fallen
+    a = at_bearing(10.0)
+    pushed = at_bearing(-21.8)                       # 2.5 m from the grasp, on the arc to the bunk
+    s = Script(yard=[a], **({} if clearance is None else {"fallen_pile_clearance_m": clearance}))
+    s.scan()
+    s.load(a)
+    s.yard = [pushed]
+    s.looks_until("cluster")
+    assert bool(s.m.fallen_pending) == fallen
+    s.load(pushed)
+    assert s.m.inventory.logs_loaded == (1 if fallen else 2)
+
+
 def test_a_log_rolled_off_the_pile_just_grasped_is_not_taken_for_one_fallen_from_an_earlier_load():
     # yard seed 900: a log rolled off the pile just grasped onto ground an earlier load from
     # another pile had been carried over; it was taken off the inventory as fallen from that load
@@ -1018,6 +1034,23 @@ def test_a_count_of_nothing_is_not_overruled_by_the_opening_after_the_bridge_res
         s.finish_motion()
     for opening in (9.0, 12.0, -65.0):
         s.count(0, opening=opening)
+    assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
+
+
+def test_two_views_that_agree_on_nothing_are_not_overruled_by_the_opening():
+    # yard seed 1010: the log fell in the first turn; the first view said 1 at 0.80, the second 0
+    # at 1.00, and an opening misread at -11 cm took the empty tongs for a load of one
+    a = at_bearing(5.0)
+    s = Script(yard=[a], verify_frames=2)
+    s.scan()
+    s.cluster()
+    s.lift_and_face(a)
+    for _ in range(2):
+        s.count(1, opening=-11.0, probabilities=[0.2, 0.8, 0.0, 0.0, 0.0])
+    assert s.m.state == "verify" and s.last_motion().action == "face"
+    s.finish_motion()
+    for _ in range(2):
+        s.count(0, opening=-11.0, probabilities=[1.0, 0.0, 0.0, 0.0, 0.0])
     assert s.m.state == "release" and not any("tongs stand open" in e.reason for e in s.events())
 
 

@@ -905,8 +905,11 @@ class CycleMachine:
                                                     f"(first {_probabilities(first)}): {held} log(s)")
                 # tongs held open by a log the network missed; not after the bridge restarted during
                 # the grasp: then the tongs stand where the restart left them (yard seed 204 under
-                # --chaos took two empty grasps for loads of one)
-                if (held == 0 and s.mode == "load" and opening > s.held_open_min_cm
+                # --chaos took two empty grasps for loads of one); nor when two views agree on
+                # nothing (yard seed 1010: the log fell in the first turn, both views said 0 and an
+                # opening misread at -11 cm took the empty tongs for a load of one)
+                two_views_say_empty = self.first_view is not None and p is not None and p[0] >= s.second_view_below
+                if (held == 0 and s.mode == "load" and opening > s.held_open_min_cm and not two_views_say_empty
                         and self.bridge_back_at < self.grasp_sent_at):
                     held = 1
                     self.held_probabilities = None   # overruled: the network's no longer the count

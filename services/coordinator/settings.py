@@ -133,9 +133,12 @@ class Settings:
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
-    # pile's own logs roll when grasped), or within fallen_bunk_margin_m of the bunk, m.
+    # pile's own logs roll when grasped), or within fallen_bunk_margin_m of the bunk, m. A log of
+    # the pile, pushed or rolled by a grasp, came to rest 2.3 m (yard seed 1019) and 2.1 m (1020)
+    # from it, where a mapped log went missing, and came off the inventory as fallen; no log fell
+    # from a load in a carry in those 20 yards: 3 m, about a log's length and a roll.
     fallen_corridor_m: float = 1.2
-    fallen_pile_clearance_m: float = 2.0
+    fallen_pile_clearance_m: float = 3.0
     fallen_bunk_margin_m: float = 1.5
     # Assumed log diameter for the bunk's fill when the map has none, m.
     bunk_log_diameter_m: float = 0.22
