@@ -241,6 +241,20 @@ def test_a_release_far_out_rises_as_high_as_the_crane_reaches(planner):
     assert planner.centre(far)[2] - 1e-6 <= risen[2] < desc.BUNK.bed_height + planner.settings.bunk_transfer_height_m
 
 
+def test_a_release_at_the_edge_of_reach_with_nothing_in_reach_above_opens_and_returns(planner):
+    # yard seed 1027: after a miss 6.6 m out, the measured pose sagged a hair outward and no point
+    # straight above it was in reach: the release was refused and the tongs stayed shut
+    far = planner.grasp(planner.home_joints, (1.46, -6.41, 0.24), -0.39)[-1].end
+    sagged = far.copy()
+    sagged[JOINTS.index("main_boom")] -= 0.01
+    x, y, z = planner.centre(sagged)
+    with pytest.raises(RefusedError, match="unreachable"):      # no height above it in reach
+        planner.highest((x, y), 3.4, z, grapple_yaw(dict(zip(JOINTS, sagged))), sagged[4], "rise")
+    steps = planner.plan("release", sagged, return_slew=-1.4)
+    assert [s.phase for s in steps] == ["open", "return"] and steps[0].grapple == OPEN
+    np.testing.assert_allclose(steps[-1].end, planner.look_pose(-1.4))
+
+
 def test_release_can_return_to_a_look_pose_instead_of_home(planner):
     lowered = planner.plan("unload", lifted(planner), (1.2, -4.0, 1.6), 0.0)[-1].end
     steps = planner.plan("release", lowered, return_slew=0.6)
