@@ -306,6 +306,36 @@ def test_executor_fails_when_the_crane_does_not_follow(planner):
     assert t < steps[0].path.duration
 
 
+def follow_with_the_rotator_twisted(planner, twisted_phases, twist=0.4):
+    """Run a grasp on a follower that tracks every joint, but with the rotator `twist` rad off
+    its setpoint in `twisted_phases` (a log closed on at an angle); the last tick."""
+    steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
+    ex = Executor(steps, 0.0, planner.home_joints, 0.05, 1.0, lag_slow=0.08, lag_stop=0.2)
+    rotator = JOINTS.index("rotator")
+    t, last, tick = 0.0, planner.home_joints, None
+    while t < 200:
+        tick = ex.tick(t, last)
+        if tick.done or tick.failure:
+            break
+        last = tick.position.copy()
+        if ex.phase in twisted_phases:
+            last[rotator] += twist
+        t += 0.02
+    return tick
+
+
+def test_the_load_may_turn_the_rotator_while_the_tongs_close_on_it_and_lift_it(planner):
+    # yard seed 1045: "creep: joints did not reach the setpoint within 8.0 s (error 0.062 rotator)"
+    # three times, and the grasp was given up
+    tick = follow_with_the_rotator_twisted(planner, ("press", "creep", "lift"))
+    assert tick.done and not tick.failure
+    # anywhere else the rotator off its path is a stall, as any joint
+    tick = follow_with_the_rotator_twisted(planner, ("descend",))
+    assert "lags the setpoint" in tick.failure and "rotator" in tick.failure
+    steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
+    assert {s.phase for s in steps if s.yielding} == {"press", "creep", "lift"}
+
+
 def test_executor_neither_runs_ahead_of_a_held_crane_nor_jumps_after_a_stall(planner):
     steps = planner.grasp(planner.home_joints, (4.0, 0.5, 0.15), 0.3)
     ex = Executor(steps, 0.0, planner.home_joints, 0.05, 5.0, max_advance_s=0.06)

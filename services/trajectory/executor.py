@@ -1,7 +1,8 @@
 """Runs a planned motion on the control clock: one tick -> one setpoint (pure, no I/O).
 
 Each step follows its path, then waits until the measured joints reach the path's end (or fails
-after the tracking timeout), then waits its extra time. Phase changes and grapple commands come
+after the tracking timeout), then waits its extra time; the joints a step lets the load turn
+(Step.yielding: the rotator while the tongs close on and lift a load) are not waited for. Phase changes and grapple commands come
 out of `tick` for the service to publish.
 
 The motion runs on its own clock, which never runs ahead of the crane: it advances with the
@@ -68,7 +69,7 @@ class Executor:
         if holding:
             scale, why = 0.0, f"the CAN bridge holds the crane ({holding})"
         elif moving and measured is not None:
-            lag = np.abs(measured - self._setpoint)
+            lag = np.abs(measured - self._setpoint) * self._tracked(step)
             worst = int(np.argmax(lag))
             scale = float(np.clip((self.lag_stop - lag[worst]) / (self.lag_stop - self.lag_slow), 0.0, 1.0))
             if scale <= STALLED_SCALE:   # the clock creeps towards lag_stop, never quite stops
@@ -122,11 +123,12 @@ class Executor:
                 tick.position = self.hold.copy()
                 tick.velocity = np.zeros_like(self.hold)
                 if self._reached_at is None:
-                    error = np.inf if measured is None else float(np.max(np.abs(measured - self.hold)))
+                    errors = None if measured is None else np.abs(measured - self.hold) * self._tracked(step)
+                    error = np.inf if errors is None else float(np.max(errors))
                     if step.track and error > self.tolerance:
                         if elapsed - step.path.duration > self.tracking_timeout_s:
                             self.finished = True
-                            worst = "" if measured is None else JOINTS[int(np.argmax(np.abs(measured - self.hold)))]
+                            worst = "" if errors is None else JOINTS[int(np.argmax(errors))]
                             tick.failure = (f"{step.phase}: joints did not reach the setpoint within "
                                             f"{self.tracking_timeout_s:.1f} s (error {error:.3f} {worst})")
                             return tick
@@ -142,6 +144,11 @@ class Executor:
                 tick.done = True
                 return tick
             self._enter(self.index + 1, now, tick)
+
+    @staticmethod
+    def _tracked(step: Step | None) -> np.ndarray:
+        """1 for each joint the step tracks, 0 for the ones it lets the load turn (Step.yielding)."""
+        return np.array([0.0 if step is not None and j in step.yielding else 1.0 for j in JOINTS])
 
     @property
     def setpoint(self) -> np.ndarray:

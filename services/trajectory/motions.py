@@ -56,6 +56,9 @@ class RefusedError(ValueError):
     """A motion the crane will not make; the message is the reason sent back."""
 
 
+LOAD_TURNS = ("rotator",)     # Step.yielding of the steps where the tongs close on and lift a load
+
+
 @dataclass
 class Step:
     phase: str
@@ -63,6 +66,11 @@ class Step:
     grapple: int | None = None         # send this GrappleCommand when the step starts
     wait_s: float = 0.0                # then wait this long
     track: bool = True                 # and wait until the measured joints reach the path's end
+    # joints the load in the closing tongs may turn off their path here, not a stall: a log
+    # closed on at an angle twists the rotator as the tongs align with it, and in 46 yards of
+    # three runs creeps failed 19 times on "the crane lags the setpoint by 0.20-0.47 (rotator)", 4 aborting
+    # the grasp after two retries (seed 1045 then left a pile of three as failed there twice)
+    yielding: tuple[str, ...] = ()
 
     @property
     def end(self) -> np.ndarray | None:
@@ -220,11 +228,12 @@ class MotionPlanner:
             closed = self.ik((x, y, float(self.centre(at)[2]) - s.press_m), yaw, at[4], "press point",
                              tip_clearance(z, s) - s.press_m)
             press = [Step("press", self.timed([at] + self.vertical(at, closed), limits=self.creep_limits),
-                          wait_s=s.press_wait_s)]
+                          wait_s=s.press_wait_s, yielding=LOAD_TURNS)]
         crept, creep = closed, []
         if s.creep_m > 0:   # the slow first creep_m of the lift, the tongs still closing
             crept = self.ik((x, y, float(self.centre(closed)[2]) + s.creep_m), yaw, at[4], "creep point")
-            creep = [Step("creep", self.timed([closed] + self.vertical(closed, crept), limits=self.creep_limits))]
+            creep = [Step("creep", self.timed([closed] + self.vertical(closed, crept), limits=self.creep_limits),
+                          yielding=LOAD_TURNS)]
         return [
             *self.open_for_grasp(Step("above_target", self.free_path(current, above, self.free, "above target"),
                                       wait_s=s.settle_s)),
@@ -233,7 +242,7 @@ class MotionPlanner:
             *press,
             *creep,
             Step("lift", self.timed([crept] + self.vertical(crept, lifted), limits=self.lift_limits),
-                 wait_s=s.carry_settle_s),
+                 wait_s=s.carry_settle_s, yielding=LOAD_TURNS),
         ]
 
     def open_for_grasp(self, approach: Step) -> list[Step]:
