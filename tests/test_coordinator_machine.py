@@ -1004,13 +1004,19 @@ def test_a_fallen_log_lost_from_view_and_seen_again_is_not_taken_off_twice():
     assert not s.m.fallen_pending
 
 
-def counted_nothing(openings):
-    """A load lifted and faced, then counted 0 in each frame with these openings (cm)."""
+def faced_load(verify_frames):
+    """A load lifted and turned to the camera, to be counted in `verify_frames` frames."""
     a = at_bearing(5.0)
-    s = Script(yard=[a], verify_frames=len(openings))
+    s = Script(yard=[a], verify_frames=verify_frames)
     s.scan()
     s.cluster()
     s.lift_and_face(a)
+    return s
+
+
+def counted_nothing(openings):
+    """A load lifted and faced, then counted 0 in each frame with these openings (cm)."""
+    s = faced_load(len(openings))
     for opening in openings:
         s.count(0, opening=opening)
     return s
@@ -1024,11 +1030,7 @@ def test_a_count_of_nothing_with_the_tongs_held_open_is_taken_as_one_log():
 
 def test_a_count_of_nothing_is_not_overruled_by_the_opening_after_the_bridge_restarted_in_the_grasp():
     # yard seed 204 under --chaos: the CAN bridge killed in the lift, the tongs empty and open
-    a = at_bearing(5.0)
-    s = Script(yard=[a], verify_frames=3)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
+    s = faced_load(3)
     s.feed(s.m.on_service_back("can_bridge", s.t))
     if s.last_motion().action == "face":           # the step retried: the load turned again
         s.finish_motion()
@@ -1040,11 +1042,7 @@ def test_a_count_of_nothing_is_not_overruled_by_the_opening_after_the_bridge_res
 def test_two_views_that_agree_on_nothing_are_not_overruled_by_the_opening():
     # yard seed 1010: the log fell in the first turn; the first view said 1 at 0.80, the second 0
     # at 1.00, and an opening misread at -11 cm took the empty tongs for a load of one
-    a = at_bearing(5.0)
-    s = Script(yard=[a], verify_frames=2)
-    s.scan()
-    s.cluster()
-    s.lift_and_face(a)
+    s = faced_load(2)
     for _ in range(2):
         s.count(1, opening=-11.0, probabilities=[0.2, 0.8, 0.0, 0.0, 0.0])
     assert s.m.state == "verify" and s.last_motion().action == "face"
