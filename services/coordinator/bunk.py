@@ -13,13 +13,12 @@ from dataclasses import dataclass
 from crane import description as desc
 
 # Across the bed, from its middle: where successive loads are dropped, m. The tongs open fully
-# across the bed, and their tips must stay clear of the stakes: at +-0.3 m a tip reached 1.03 m
-# out, past a stake's inner face at 0.9 m, and in yard seeds 1018, 1023, 1025 and 1027 a single
-# log pushed along an opening tong was pinched against the stake and lifted out with the tongs
-# (one fell leaning on the bunk, out of the tongs' reach).
+# across the bed, and their tips (opening_max_cm apart) must stay clear of the stakes: at +-0.3 m
+# a tip reached 1.03 m out, past a stake's inner face at 0.9 m. (The logs that yard seeds 1018,
+# 1023, 1025 and 1027 lifted out with the opened tongs rode out on a tong tip in every lane.)
 TIP_CLEARANCE_M = 0.02
 _LANE = (0.5 * desc.BUNK.width - desc.BUNK.stake_section - TIP_CLEARANCE_M - 0.5 * desc.GRAPPLE.tong_thickness
-         - desc.GRAPPLE.tip_across(desc.GRAPPLE.angle_for_opening(desc.GRAPPLE.opening_max_cm)))
+         - desc.GRAPPLE.opening_max_cm / 200.0)
 LANES = (0.0, -_LANE, _LANE)
 # Logs nest into the grooves of the layer under them: a layer adds this share of a diameter.
 LAYER_PITCH = 0.87

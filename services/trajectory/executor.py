@@ -43,6 +43,8 @@ class Executor:
         if not 0 < lag_slow < lag_stop:
             raise ValueError(f"need 0 < lag_slow < lag_stop, got {lag_slow}, {lag_stop}")
         self.steps = steps
+        # per step, 1 for each joint it tracks, 0 for the ones it lets the load turn (Step.yielding)
+        self._tracked = [np.array([0.0 if j in step.yielding else 1.0 for j in JOINTS]) for step in steps]
         self.tolerance = tolerance
         self.tracking_timeout_s = tracking_timeout_s
         self.max_advance_s = max_advance_s
@@ -69,7 +71,7 @@ class Executor:
         if holding:
             scale, why = 0.0, f"the CAN bridge holds the crane ({holding})"
         elif moving and measured is not None:
-            lag = np.abs(measured - self._setpoint) * self._tracked(step)
+            lag = np.abs(measured - self._setpoint) * self._tracked[self.index]
             worst = int(np.argmax(lag))
             scale = float(np.clip((self.lag_stop - lag[worst]) / (self.lag_stop - self.lag_slow), 0.0, 1.0))
             if scale <= STALLED_SCALE:   # the clock creeps towards lag_stop, never quite stops
@@ -123,7 +125,7 @@ class Executor:
                 tick.position = self.hold.copy()
                 tick.velocity = np.zeros_like(self.hold)
                 if self._reached_at is None:
-                    errors = None if measured is None else np.abs(measured - self.hold) * self._tracked(step)
+                    errors = None if measured is None else np.abs(measured - self.hold) * self._tracked[self.index]
                     error = np.inf if errors is None else float(np.max(errors))
                     if step.track and error > self.tolerance:
                         if elapsed - step.path.duration > self.tracking_timeout_s:
@@ -144,11 +146,6 @@ class Executor:
                 tick.done = True
                 return tick
             self._enter(self.index + 1, now, tick)
-
-    @staticmethod
-    def _tracked(step: Step | None) -> np.ndarray:
-        """1 for each joint the step tracks, 0 for the ones it lets the load turn (Step.yielding)."""
-        return np.array([0.0 if step is not None and j in step.yielding else 1.0 for j in JOINTS])
 
     @property
     def setpoint(self) -> np.ndarray:

@@ -299,17 +299,17 @@ class MotionPlanner:
         try:
             over = self.highest((x, y), over_z, z, grapple_yaw(dict(zip(JOINTS, current))), current[4],
                                 "rise after opening")
-            rise = [Step("return", self.timed([current] + self.vertical(current, over)))]
         except RefusedError:
             # at the edge of reach a pose that sags a hair outward has no point straight above it
             # in reach (yard seed 1027: 6.6 m out after a miss, the release was refused and the
             # tongs stayed shut): over a pile, open where it is and go; over the bunk, rise or refuse
             if not bed_problem((x, y, max(z, b.bed_height))):
                 raise
-            over, rise = current, []
+            over = None
+        rise = [] if over is None else [Step("return", self.timed([current] + self.vertical(current, over)))]
         goal = self.look_pose(return_slew) if math.isfinite(return_slew) else self.home_joints
         return [Step("open", grapple=OPEN, wait_s=s.open_time_s), *rise,
-                Step("return", self.free_path(over, goal, self.free, "return"))]
+                Step("return", self.free_path(current if over is None else over, goal, self.free, "return"))]
 
     def look_pose(self, slew: float) -> np.ndarray:
         goal = self.home_joints.copy()
