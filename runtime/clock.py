@@ -30,6 +30,10 @@ class WallClock:
     def sleep(self, dt: float) -> bool:
         return self.sleep_until(self.now() + dt)
 
+    def wait_started(self) -> bool:
+        """The wall clock always runs: True unless the service is stopping."""
+        return not self._stopping.is_set()
+
 
 class SimClock:
     """Time from the plant's clock messages; before the first message it reads 0."""
@@ -39,6 +43,7 @@ class SimClock:
     def __init__(self, stopping: threading.Event):
         self._stopping = stopping
         self._now = 0.0
+        self._started = False  # a first clock message has arrived
         self._backsteps = 0  # times the clock went back (a plant restart)
         self._cond = threading.Condition()
 
@@ -47,6 +52,7 @@ class SimClock:
             if t < self._now:  # a reset plant goes back in time: follow it, wake every sleeper
                 self._backsteps += 1
             self._now = t
+            self._started = True
             self._cond.notify_all()
 
     def now(self) -> float:
@@ -67,6 +73,19 @@ class SimClock:
 
     def sleep(self, dt: float) -> bool:
         return self.sleep_until(self.now() + dt)
+
+    def wait_started(self) -> bool:
+        """Wait for the first clock message; False if the service is stopping.
+
+        A service restarted mid-run reads 0 until then and jumps to the plant's time at the first
+        message, so a wait timed on the clock from before it would count the whole run as waited
+        (a restarted trajectory service refused its first motion at once: "no fresh joint_states
+        within 80 s").
+        """
+        with self._cond:
+            while not self._started and not self._stopping.is_set():
+                self._cond.wait(0.05)
+        return not self._stopping.is_set()
 
     def wake(self) -> None:
         with self._cond:

@@ -107,6 +107,7 @@ def test_cycle_resumes_or_aborts_cleanly_when_any_one_service_is_killed(tmp_path
                 assert done.reason, f"after killing {killed} the cycle ended without a reason"
                 outcomes[killed] = done.reason
             # an abort with its reason is clean, but after a restart the cycle should resume
-            assert all(reason.startswith("picked") for reason in outcomes.values()), outcomes
+            assert all(reason.startswith("picked") for reason in outcomes.values()), \
+                "; ".join(f"after killing {killed}: {reason}" for killed, reason in outcomes.items())
         finally:
             listener.close()

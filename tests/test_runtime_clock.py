@@ -151,3 +151,17 @@ def test_timer_keeps_ticking_when_the_wall_clock_steps_back_or_ahead(zenoh_ns, w
         assert np.diff(ahead[1:]).min() > 0.5 * period, ahead
     finally:
         svc.close()
+
+
+def test_the_sim_clock_waits_for_its_first_message_and_gives_up_when_the_service_stops():
+    stopping = threading.Event()
+    clock = clock_module.SimClock(stopping)
+    threading.Timer(0.2, clock.advance, args=(500.0,)).start()
+    started = time.monotonic()
+    assert clock.wait_started() and clock.now() == 500.0
+    assert time.monotonic() - started >= 0.15
+    assert clock.wait_started()   # once started, at once
+    idle = clock_module.SimClock(stopping)
+    threading.Timer(0.2, stopping.set).start()
+    assert not idle.wait_started()
+    assert clock_module.WallClock(threading.Event()).wait_started()

@@ -5,6 +5,7 @@ following crane would (the CAN bridge and plant have their own tests).
 """
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -121,4 +122,40 @@ def test_grasp_phases_setpoints_and_refusal(zenoh_ns, fast_config):
     finally:
         stop.set()
         crane.join(timeout=2)
+        zs.close()
+
+
+def test_a_service_started_mid_run_times_its_joint_states_wait_from_the_first_clock_message(
+        zenoh_ns, tmp_path, monkeypatch):
+    # A restarted trajectory service reads 0 on the sim clock until the plant's next message; a
+    # request that came before it must not count the whole run (t = 500 s) as waited for joint_states
+    # (the loading-restart test's cycle was refused at once, "no fresh joint_states within 80 s").
+    doc = tomllib.loads((procs.ROOT / "config" / "sim.toml").read_text())
+    doc.setdefault("trajectory", {}).update(FAST, joint_states_wait_s=30.0)
+    config = tmp_path / "sim-clock.toml"
+    config.write_text(dump_toml(doc))
+    monkeypatch.setenv("LOADER_CONFIG", str(config))
+    home = [0.0, 1.2, -0.6, 0.13, 0.0]
+    zs = procs.session()
+    try:
+        _, statuses = procs.typed_sub(zs, "motion_status")
+        with procs.running("services.trajectory", zsession=zs):
+            procs.typed_pub(zs, "motion_request").wait_matched()(request(11, "home"))
+            time.sleep(0.5)   # the request waits in the service, on a clock that has not started
+            clock, states = procs.typed_pub(zs, "sim_clock"), procs.typed_pub(zs, "joint_states")
+            t = 500.0
+            deadline = time.monotonic() + 20.0
+            status = None
+            while status is None and time.monotonic() < deadline:
+                clock(T("rosgraph_msgs/msg/Clock")(clock=codec.stamp(t)))
+                states(T("sensor_msgs/msg/JointState")(
+                    header=codec.header(t), name=list(JOINTS), position=np.array(home),
+                    velocity=np.zeros(len(JOINTS)), effort=np.zeros(0)))
+                t += 0.02
+                time.sleep(0.02)
+                with contextlib.suppress(queue.Empty):
+                    status = statuses.get_nowait()
+            assert status is not None, "no motion_status for the request within 20 s"
+            assert status.request_id == 11 and status.state != "refused", status.reason
+    finally:
         zs.close()

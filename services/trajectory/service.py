@@ -48,6 +48,7 @@ def main(argv=None):
             requests.put(msg)
 
     def planning_worker() -> None:
+        svc.clock.wait_started()   # the joint_states wait is timed on the clock: not from its 0
         while not svc.stopping.is_set():
             try:
                 msg = requests.get(timeout=0.1)
