@@ -101,13 +101,17 @@ def grasp_outcomes(events: list) -> list[tuple[float, float, bool]]:
 
 # A log that ends out of reach this far from where it lay at the start was carried there.
 CARRIED_M = 1.5
+# A log that ends this far from where it lay at the start has moved (a grasp or a drop moved it).
+MOVED_M = 0.5
 
 
-def classify_left(position, yard_map, finish_reason: str, timed_out: bool) -> str:
-    """Why a reachable log is not in the bunk, from where it lies and the final yard map."""
+def classify_left(position, yard_map, finish_reason: str, timed_out: bool, moved: bool = True) -> str:
+    """Why a reachable log is not in the bunk, from where it lies and the final yard map.
+    moved: it does not lie where it lay at the start (a pile laid beside the bunk that the crane
+    never lifted is not a log dropped there: yards 1034, 1035 and 1042 counted theirs so)."""
     xy = np.array(position[:2])
     bunk = np.array(desc.BUNK.centre)
-    if np.linalg.norm(xy - bunk) <= 3.0:
+    if moved and np.linalg.norm(xy - bunk) <= 3.0:
         return "dropped_in_carry"    # it fell at the bunk
     if yard_map is not None:
         for log, reason in zip(yard_map.left, yard_map.left_reasons):
@@ -231,8 +235,10 @@ def score(scene: Scene, latest: dict, sim_s: float, events: list, finish, wall_s
             left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2),
                          "reason": "beyond reach (truth)"})
             continue
-        carried = not r_now and i in start and math.dist(p[:2], start[i][1][:2]) > CARRIED_M
-        kind = "dropped_in_carry" if carried else classify_left(p, yard_map, finish_reason, timed_out)
+        shift = math.dist(p[:2], start[i][1][:2]) if i in start else math.inf
+        carried = not r_now and i in start and shift > CARRIED_M
+        kind = "dropped_in_carry" if carried else classify_left(p, yard_map, finish_reason, timed_out,
+                                                                moved=shift > MOVED_M)
         failures[kind] += 1
         left.append({"x": round(p[0], 2), "y": round(p[1], 2), "distance_m": round(r_axis, 2), "reason": kind})
     failures["unload_refused_events"] = sum(1 for e in events if "unload refused" in e.reason)

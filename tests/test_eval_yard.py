@@ -35,6 +35,10 @@ def test_a_left_log_is_classified_by_where_it_lies_and_the_map():
     m = yard_map(logs=[log(4.0, 1.0)], left=[log(4.0, -1.0), log(5.0, 2.0)],
                  reasons=["missed 2 times", "grasp refused: above-target pose in collision"])
     assert classify_left((bx + 0.5, by - 2.0, 0.15), m, "area clear", False) == "dropped_in_carry"
+    # a pile laid behind the bunk and never lifted: its logs were missed there, not dropped
+    behind = yard_map(left=[log(bx + 0.4, by - 2.5)], reasons=["missed 2 times"])
+    assert classify_left((bx + 0.5, by - 2.5, 0.15), behind, "area clear", False, moved=False) == "grasp_missed"
+    assert classify_left((bx + 0.5, by - 2.5, 0.15), behind, "area clear", False, moved=True) == "dropped_in_carry"
     assert classify_left((4.1, -1.0, 0.15), m, "area clear", False) == "grasp_missed"
     assert classify_left((5.0, 2.2, 0.15), m, "area clear", False) == "unreachable"
     assert classify_left((4.0, 1.1, 0.15), m, "bunk full: 30 logs loaded", False) == "bunk_full"
