@@ -1077,3 +1077,27 @@ def test_a_log_the_crane_put_out_of_reach_keeps_the_yard_from_being_clear(from_t
     else:
         assert s.m.finish_reason.startswith("yard done, not clear: 1 log(s) moved out of reach by the crane")
         assert "not there before the crane's grasps: dropped or pushed out of reach" in left
+
+
+@pytest.mark.parametrize("first", [True, False])
+def test_a_pile_a_loaded_bunk_would_hide_is_taken_before_the_nearest_one(first):
+    # yards 1034, 1035 and 1042: a pile 6 m out behind the bunk, taken after the nearer ones, lay
+    # hidden by the bunk's load by then; its grasps went by a stale map and missed twice each
+    from services.clustering.clusters import cluster_message
+    from services.clustering.settings import Settings as ClusterSettings
+    b = desc.BUNK
+    behind, near = (b.centre[0] + 0.5, -6.1), (4.0, 0.5)
+    s = Script([near, behind], hidden_piles_first=first)
+    assert s.m.map.hidden_when_full([behind, near]).tolist() == [True, False]
+    assert not s.m.map.hidden_from_every_look(behind)        # the bunk is empty: seen now
+    s.scan()
+    clusters = cluster_message(s.last_map(), ClusterSettings())
+    assert len(clusters.clusters) == 2 and clusters.target_index == 0
+    nearest = clusters.clusters[0].centre
+    assert np.hypot(nearest.x - near[0], nearest.y - near[1]) < 0.1   # the clustering's target: the near pile
+    s.t += 0.2
+    s.feed(s.m.on_clusters(clusters, s.t))
+    target = [a for a in s.out if isinstance(a, RenderCommand)][-1].cluster.centre
+    expected = behind if first else near
+    assert np.hypot(target.x - expected[0], target.y - expected[1]) < 0.1
+    assert ("a loaded bunk would hide it" in s.events()[-1].reason) == first

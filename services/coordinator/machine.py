@@ -772,10 +772,21 @@ class CycleMachine:
                     self._emit("transition", "decide", "no pile among the map's logs")
                     self._decide(now)
             else:
-                self.target = msg.clusters[msg.target_index]
+                chosen, why = self._pile_to_take(msg)
+                self.target = msg.clusters[chosen]
                 self._go("render", now, f"pile {self.target.id} of {len(self.target.logs)} logs, "
-                                        f"{self.target.distance_to_base:.2f} m out")
+                                        f"{self.target.distance_to_base:.2f} m out{why}")
         return self._flush()
+
+    def _pile_to_take(self, msg) -> tuple[int, str]:
+        """The clustering's target (the pile nearest the base, 3.2), unless in load mode another
+        pile lies where a full bunk would hide it: that one first (the nearest such), and why."""
+        if self.settings.mode != "load" or not self.settings.hidden_piles_first:
+            return msg.target_index, ""
+        for i, cluster in enumerate(msg.clusters):   # nearest first
+            if self.map.hidden_when_full([(log.pose.position.x, log.pose.position.y) for log in cluster.logs]).any():
+                return i, "" if i == msg.target_index else ": first, a loaded bunk would hide it"
+        return msg.target_index, ""
 
     def on_virtual_depth(self, msg, now: float) -> list:
         if self.state == "render" and msg.request_id == self.request_id:

@@ -104,6 +104,11 @@ class Settings:
     # hangs level) when it lies farther than balance_slide_min_m from it, as far as no other mapped
     # log lies over the log (within balance_clearance_m of touching it), m.
     balance_grasps: bool = True
+    # Load mode: a pile that a full bunk would hide from every look pose (behind the bunk from the
+    # column) is taken before the nearest one, while the crane camera still sees it after each
+    # grasp. Taken last, the bunk's load hid it and grasps went by a stale map (yards 1034, 1035 and
+    # 1042: 11 logs left behind the bunk after two misses each).
+    hidden_piles_first: bool = True
     balance_slide_min_m: float = 0.15
     balance_clearance_m: float = 0.15
     # A load is placed by the centre of the log aimed at (its mapped centroid, when the tongs

@@ -247,12 +247,13 @@ class YardMap:
                                     for slew, mask in zip(self.look_slews, self.look_masks)])
         self.sectors.hidden = ~self.seen_masks.any(axis=0)
 
-    def _behind_load(self, points: np.ndarray, slew: float) -> np.ndarray:
-        if self.bunk_top is None:
+    def _behind_load(self, points: np.ndarray, slew: float, top: float | None = None) -> np.ndarray:
+        top = self.bunk_top if top is None else top
+        if top is None:
             return np.zeros(len(points), bool)
         b = desc.BUNK
         lo = (b.centre[0] - 0.5 * b.length, b.centre[1] - 0.5 * b.width, b.bed_height)
-        hi = (b.centre[0] + 0.5 * b.length, b.centre[1] + 0.5 * b.width, self.bunk_top)
+        hi = (b.centre[0] + 0.5 * b.length, b.centre[1] + 0.5 * b.width, top)
         return behind_box(points, self.coverage.origin(slew), lo, hi)
 
     def _sees(self, points: np.ndarray, slew: float) -> np.ndarray:
@@ -262,6 +263,17 @@ class YardMap:
     def hidden_from_every_look(self, xy) -> bool:
         point = np.array([[xy[0], xy[1], 0.0]])
         return not any(bool(self._sees(point, float(slew))[0]) for slew in self.look_slews)
+
+    def hidden_when_full(self, xy) -> np.ndarray:
+        """Bool per (N, 2) ground point: no look pose would see it over a bunk loaded to the tops
+        of its stakes."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        points = np.column_stack([xy, np.zeros(len(xy))])
+        top = desc.BUNK.bed_height + desc.BUNK.stake_height
+        seen = np.zeros(len(points), bool)
+        for slew in self.look_slews:
+            seen |= self.coverage.visible(points, float(slew)) & ~self._behind_load(points, float(slew), top)
+        return ~seen
 
     # --- where to look
     def scan_plan(self, slew: float) -> list[float]:
