@@ -3,7 +3,7 @@ as the yard's cycle takes them (grasp, face the camera, unload at the coordinato
 release), and count what stays in the bunk.
 
     python -m sim.probe_bunk_fill [--loads 8] [--seed 1] [--pairs] [--clearance 0.35] [--holds 0]
-                                  [--off-centre 0]
+                                  [--off-centre 0] [--max-length 4]
 
 --pairs: each load is two parallel logs side by side, grasped between them. --holds S: short
 CAN-bridge holds about every S s of sim time (sim.probe_grasp_holds). --clearance: how far the
@@ -37,12 +37,13 @@ from sim.scenes.model import LogSpec, Scene
 JOINTS = desc.ACTUATED_JOINTS
 
 
-def ground_loads(n: int, rng: random.Random, pairs: bool) -> list[list[LogSpec]]:
-    """n loads on a ring in front of the crane, radial: a log, or two touching side by side."""
+def ground_loads(n: int, rng: random.Random, pairs: bool, max_length: float = 4.0) -> list[list[LogSpec]]:
+    """n loads on a ring in front of the crane, radial: a log, or two touching side by side
+    (lengths 2.5 m to max_length)."""
     loads = []
     for i in range(n):
         b, r = -0.85 + 2.05 * i / max(1, n - 1), rng.uniform(4.2, 5.2)
-        d, length = rng.uniform(0.1, 0.3), rng.uniform(2.5, 4.0)
+        d, length = rng.uniform(0.1, 0.3), rng.uniform(2.5, max_length)
         yaw = b + rng.uniform(-0.25, 0.25)
         centre = np.array([r * math.cos(b), r * math.sin(b)])
         if not pairs:
@@ -51,7 +52,7 @@ def ground_loads(n: int, rng: random.Random, pairs: bool) -> list[list[LogSpec]]
         d2 = rng.uniform(0.1, 0.3)
         side = np.array([-math.sin(yaw), math.cos(yaw)])
         loads.append([LogSpec(2 * i, length, d, (*(centre + (d / 2 + 0.005) * side), d / 2), (0.0, 0.0, yaw)),
-                      LogSpec(2 * i + 1, rng.uniform(2.5, 4.0), d2, (*(centre - (d2 / 2 + 0.005) * side), d2 / 2),
+                      LogSpec(2 * i + 1, rng.uniform(2.5, max_length), d2, (*(centre - (d2 / 2 + 0.005) * side), d2 / 2),
                               (0.0, 0.0, yaw))])
     return loads
 
@@ -64,11 +65,15 @@ def main(argv=None) -> None:
     ap.add_argument("--clearance", type=float, default=0.35)
     ap.add_argument("--holds", type=float, default=0.0, help="mean s of sim time between bridge holds (0: none)")
     ap.add_argument("--off-centre", type=float, default=0.0, help="grasp up to this far off each log's middle, m")
+    ap.add_argument("--max-length", type=float, default=4.0,
+                    help="logs 2.5 m to this long, m (the yard's: 2.8, thesis 4.1.3)")
     args = ap.parse_args(argv)
     if args.off_centre < 0:
         ap.error(f"--off-centre must not be negative, got {args.off_centre}")
     rng = random.Random(args.seed)
-    loads = ground_loads(args.loads, rng, args.pairs)
+    if args.max_length < 2.5:
+        ap.error(f"--max-length must be at least 2.5, got {args.max_length}")
+    loads = ground_loads(args.loads, rng, args.pairs, args.max_length)
     holding = hold_schedule(args.holds, random.Random(args.seed + 100))
     planner = MotionPlanner(Settings())
     plant = Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0))

@@ -9,7 +9,8 @@ A case is a directory with a case.toml and its MCAP (see recordings/README.md):
     inputs = ["cycle_command"]         # key names fed to the service, in recorded order
     outputs = ["cycle_events"]         # key names captured and compared, per key in order
     mode = "response"                  # response: one input at a time, wait for its outputs
-                                       # paced: inputs at recorded timing, outputs collected
+                                       # paced: inputs at recorded timing (each after the outputs
+                                       # recorded before it), outputs collected
     speed = 1.0                        # paced: that timing compressed (services on the sim clock)
     ignore = ["header.stamp"]          # field paths not compared (fnmatch, list items as .N.)
     rtol = 1e-6                        # float tolerances (numpy isclose, NaN == NaN)
@@ -327,6 +328,7 @@ def _wait_alive(session, name: str, proc, timeout: float = 30.0) -> None:
 
 
 RESEND_AFTER_S = 5.0   # an input with no answer by then is checked against the service's messages_in
+PACED_WAIT_S = 10.0    # paced: the longest an input waits for the outputs recorded before it
 
 
 def _messages_in(session, name: str) -> int | None:
@@ -426,10 +428,22 @@ def run_service(case: Case, inputs: list[Recorded], counts: list[int] | None, co
         else:
             first = inputs[0].log_time if inputs else 0
             started = time.monotonic_ns()
-            for m in inputs:
+            due, in_step = 0, True
+            for m, count in zip(inputs, counts):
                 delay = (started + (m.log_time - first) / case.speed - time.monotonic_ns()) / 1e9
                 if delay > 0:
                     time.sleep(delay)
+                # Not before the outputs recorded ahead of this input have come: an answer must
+                # not overtake the request it answers (the coordinator case's pile came while the
+                # service, slowed by the full suite, had not yet asked, and its cycle stopped
+                # there). The schedule moves on by the wait; a service out of step (fewer outputs
+                # than recorded: the diff reports it) is not waited for again.
+                if in_step and len(captured) < due:
+                    waited_from = time.monotonic_ns()
+                    wait_count(due, PACED_WAIT_S)
+                    in_step = len(captured) >= due
+                    started += time.monotonic_ns() - waited_from
+                due += count
                 marks.append(time.monotonic_ns())
                 pubs[m.topic].put(m.data)
             wait_count(sum(counts), case.timeout_s)
