@@ -173,3 +173,10 @@ def test_the_bunk_fill_probe_refuses_a_negative_off_centre(capsys):
     with pytest.raises(SystemExit):
         main(["--off-centre", "-0.5"])
     assert "--off-centre must not be negative, got -0.5" in capsys.readouterr().err
+
+
+def test_the_bunk_fill_probe_refuses_logs_shorter_than_the_yards(capsys):
+    from sim.probe_bunk_fill import main
+    with pytest.raises(SystemExit) as exc:
+        main(["--max-length", "2.0"])
+    assert exc.value.code == 2 and "--max-length must be at least 2.5" in capsys.readouterr().err

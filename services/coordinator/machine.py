@@ -783,10 +783,11 @@ class CycleMachine:
         pile lies where a full bunk would hide it: that one first (the nearest such), and why."""
         if self.settings.mode != "load" or not self.settings.hidden_piles_first:
             return msg.target_index, ""
-        for i, cluster in enumerate(msg.clusters):   # nearest first
-            if self.map.hidden_when_full([(log.pose.position.x, log.pose.position.y) for log in cluster.logs]).any():
-                return i, "" if i == msg.target_index else ": first, a loaded bunk would hide it"
-        return msg.target_index, ""
+        pile = [i for i, cluster in enumerate(msg.clusters) for _ in cluster.logs]
+        hidden = self.map.hidden_when_full([(log.pose.position.x, log.pose.position.y)
+                                            for cluster in msg.clusters for log in cluster.logs])
+        first = min((i for i, h in zip(pile, hidden) if h), default=msg.target_index)   # nearest first
+        return first, "" if first == msg.target_index else ": first, a loaded bunk would hide it"
 
     def on_virtual_depth(self, msg, now: float) -> list:
         if self.state == "render" and msg.request_id == self.request_id:

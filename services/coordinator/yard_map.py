@@ -256,9 +256,10 @@ class YardMap:
         hi = (b.centre[0] + 0.5 * b.length, b.centre[1] + 0.5 * b.width, top)
         return behind_box(points, self.coverage.origin(slew), lo, hi)
 
-    def _sees(self, points: np.ndarray, slew: float) -> np.ndarray:
-        """What a view from `slew` sees of `points`: in the frustum, not behind the boom or the load."""
-        return self.coverage.visible(points, slew) & ~self._behind_load(points, slew)
+    def _sees(self, points: np.ndarray, slew: float, top: float | None = None) -> np.ndarray:
+        """What a view from `slew` sees of `points`: in the frustum, not behind the boom or the load
+        (the bunk's, or one reaching `top`)."""
+        return self.coverage.visible(points, slew) & ~self._behind_load(points, slew, top)
 
     def hidden_from_every_look(self, xy) -> bool:
         point = np.array([[xy[0], xy[1], 0.0]])
@@ -272,7 +273,7 @@ class YardMap:
         top = desc.BUNK.bed_height + desc.BUNK.stake_height
         seen = np.zeros(len(points), bool)
         for slew in self.look_slews:
-            seen |= self.coverage.visible(points, float(slew)) & ~self._behind_load(points, float(slew), top)
+            seen |= self._sees(points, float(slew), top)
         return ~seen
 
     # --- where to look
