@@ -100,6 +100,15 @@ class Script:
         return self.feed(self.m.on_motion_status(status_msg(self.t, motion.request_id,
                                                             state, reason=reason), self.t))
 
+    def lower(self):
+        """Finish the unload: a load staged over the bunk is looked at there (no frame comes: it is
+        lowered where planned) and then lowered."""
+        self.finish_motion()
+        if self.m.place == "look":
+            self.advance(self.m.settings.perceive_settle_s + self.m.settings.place_look_s + 0.1)
+            assert self.m.state == "unload" and self.last_motion().action == "unload", self.m.state
+            self.finish_motion()
+
     def in_view(self):
         pts = np.array([[x, y, 0.0] for x, y, *_ in self.yard]).reshape(-1, 3)
         seen = self.m.map.coverage.visible(pts, self.m.slew) if len(pts) else []
@@ -173,14 +182,14 @@ class Script:
         self.count(held, classes=classes, probabilities=probabilities)
         assert self.m.state == "unload", self.m.state
         self.yard = [p for p in self.yard if np.hypot(p[0] - target[0], p[1] - target[1]) > 0.05]
-        self.finish_motion()                       # lowered over the bunk, still held
+        self.lower()                               # lowered over the bunk, still held
         assert self.m.state == "release" and self.last_motion().action == "release", self.m.state
         self.finish_motion()                       # released
 
 
 def counting_checks(script):
     """The check events about the count (not about where the load was placed)."""
-    return [e for e in script.events("check") if "off its centre" not in e.reason]
+    return [e for e in script.events("check") if "off its centre" not in e.reason and "over the bunk" not in e.reason]
 
 
 def at_bearing(deg, r=4.5):
@@ -214,8 +223,9 @@ def test_scan_then_load_every_log_then_the_area_is_clear():
     assert (inv.cycles, inv.grasps_attempted, inv.grasps_succeeded, inv.logs_loaded) == (3, 3, 3, 4)
     assert len(inv.cycle_times) == 3 and all(t > 0 for t in inv.cycle_times)
     assert s.last_map().area_clear and not s.last_map().logs
-    drops = [m.point for m in s.motions() if m.action == "unload"]
-    assert len({(round(p[1], 2), round(p[2], 2)) for p in drops}) == 3   # three different places
+    motions = s.motions()   # the unloads that the tongs opened after (a pair is lowered in two)
+    drops = [m.point for m, then in zip(motions, motions[1:]) if m.action == "unload" and then.action == "release"]
+    assert len(drops) == 3 and len({(round(p[1], 2), round(p[2], 2)) for p in drops}) == 3   # three places
 
 
 def test_a_pile_60_deg_off_the_home_bearing_is_found():
@@ -834,6 +844,57 @@ def test_a_load_of_two_logs_side_by_side_is_centred_between_them_as_far_as_the_a
         assert [abs(e[0] - desc.BUNK.centre[0]) for e in ends] == pytest.approx(gaps, abs=1e-6), (shift, held)
 
 
+def test_a_pair_is_looked_at_over_the_bunk_and_moved_along_it_until_its_middle_is_the_beds():
+    from crane.kinematics import grapple_yaw, plumb_grasp_centre, solve_grasp_ik
+    target = at_bearing(0.0)
+    for held, staged_first in ((1, False), (2, True)):
+        s = Script(yard=[target], balance_grasps=False)
+        s.scan()
+        s.cluster()
+        s.lift_and_face(target)
+        s.count(held)
+        first = s.last_motion()
+        (x, y, z), yaw, planned_middle = s.m.place_drop
+        assert first.action == "unload" and (s.m.place == "stage") == staged_first
+        assert first.point == pytest.approx((x, y, z + (s.m.settings.place_stage_m if staged_first else 0.0)))
+    joints = solve_grasp_ik(first.point, first.yaw, 0.0, directed=True).actuated()
+    s.m.on_slew(joints["slew"], joints["rotator"], joints)
+    s.finish_motion()                                       # over the bunk: looking, not released
+    assert s.m.state == "unload" and s.m.place == "look" and s.last_motion() is first
+    centre, hinge = plumb_grasp_centre(joints), grapple_yaw(joints)
+    axis = np.array([np.cos(hinge), np.sin(hinge)])
+    at = lambda along, dz=0.0: (*(centre[:2] + along * axis), centre[2] + dz)
+    loaded = (centre[0] - 0.6 * axis[0], centre[1], z - 0.6)   # in the bunk under the load, not held
+    for _ in range(s.m.settings.place_views):
+        s.t += 0.7
+        s.feed(s.m.on_logs(logs_msg(s.t, [at(0.3), at(0.7, -0.2), loaded]), s.t))
+    lowered = s.last_motion()
+    middle = centre[0] + 0.5 * axis[0]                      # halfway between the two held logs
+    assert lowered.action == "unload" and lowered.point[1:] == pytest.approx((y, z))
+    assert lowered.point[0] == pytest.approx(x + planned_middle - middle, abs=1e-6)
+    assert abs(lowered.point[0] - x) > 0.3
+    assert [e for e in s.events("check") if "over the bunk" in e.reason and "lowered at x" in e.reason]
+    s.finish_motion()
+    assert s.m.state == "release" and s.m.dropped_at == pytest.approx((lowered.point[0], y))
+
+
+def test_a_pair_not_seen_over_the_bunk_is_lowered_where_planned_after_the_look():
+    target = at_bearing(0.0)
+    s = Script(yard=[target])
+    s.scan()
+    s.cluster()
+    s.lift_and_face(target)
+    s.count(2)
+    first = s.last_motion()
+    s.finish_motion()
+    s.advance(s.m.settings.place_look_s)                     # no frame yet: still looking
+    assert s.m.place == "look" and s.last_motion() is first
+    s.advance(1.0)
+    lowered = s.last_motion()
+    assert lowered.action == "unload" and lowered.point == pytest.approx(s.m.place_drop[0])
+    assert [e for e in s.events("check") if "no held log seen over the bunk (0 of 0 frames)" in e.reason]
+
+
 def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_first():
     target = at_bearing(0.0)
     s = Script(yard=[target])
@@ -846,7 +907,7 @@ def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_firs
     s.m, s.out = CycleMachine(s.m.settings, kept), []
     s.feed(s.m.start(s.t))
     assert s.m.state == "unload" and s.last_motion().action == "unload"
-    s.finish_motion()
+    s.lower()
     assert s.last_motion().action == "release"
     s.finish_motion()
     assert s.m.inventory.logs_loaded == 2 and s.m.inventory.held_pending == 0

@@ -241,6 +241,22 @@ def test_an_unload_points_the_hinge_axis_the_way_asked_not_modulo_pi(planner):
         assert abs(math.remainder(grapple_yaw(joints(drop)) - yaw, 2 * math.pi)) < 1e-6, yaw
 
 
+def test_a_load_held_over_the_bunk_is_moved_along_it_and_lowered_without_rising_again(planner):
+    """The coordinator looks where a pair hangs over the bunk, then asks for the drop point moved."""
+    lifted = planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end
+    b = desc.BUNK
+    staged = planner.unload(lifted, (b.centre[0], b.centre[1], b.bed_height + 1.5), 0.0)[-1].end
+    point = (b.centre[0] + 0.4, b.centre[1], b.bed_height + 0.9)
+    steps = planner.unload(staged, point, 0.0)
+    assert [s.phase for s in steps] == ["lower"]
+    heights = [planner.centre(q)[2] for q in steps[0].path.waypoints]
+    assert max(heights) <= b.bed_height + 1.5 + 1e-6            # no rise to the transfer height
+    np.testing.assert_allclose(planner.centre(steps[0].end), point, atol=1e-3)
+    # below the point asked (or off the bed) it is a transfer as before
+    assert [s.phase for s in planner.unload(steps[0].end, (b.centre[0], b.centre[1], b.bed_height + 1.5), 0.0)] == [
+        "transfer", "lower"]
+
+
 @pytest.mark.parametrize("target, reason", [
     ((9.0, 0.0, 0.2), "beyond"),
     ((-3.0, -0.5, 0.2), "slew"),

@@ -194,6 +194,12 @@ class CycleMachine:
         self.held_views: list[list[float]] = []   # and as perception saw them at the count pose, per frame
         self.joints: dict[str, float] | None = None   # the latest measured joints (encoders)
         self.load_offset = 0.0
+        # an unload in steps (Settings.place_min_logs): "stage" on the way to the look point over
+        # the bunk, "look" collecting where perception sees the held logs there, "drop" lowering
+        self.place = ""
+        self.place_views: list[list[float]] = []
+        self.place_from = math.inf          # frames stamped from then on are looked at
+        self.place_drop: tuple | None = None   # (drop point, hinge yaw, x of the load's planned middle)
         self.carries: list[Carry] = []      # loads whose fallen logs would still be noticed
         self.fallen_pending: dict[int, Carry] = {}   # new map entries that seem to have fallen, unconfirmed
         self.grasp_sent_at = math.inf       # when the latest grasp motion was sent (it may push logs)
@@ -261,8 +267,13 @@ class CycleMachine:
             self.grasp_sent_at = now
             self._out.append(MotionCommand(self._next_id(), "grasp", self.grasp))
         elif s == "unload":
-            point, yaw = self._placed(self._drop())
+            drop = self._drop()
+            point, yaw = self._placed(drop)
             self.dropped_at = (point[0], point[1])
+            self.place_drop = (point, yaw, drop.point[0])
+            self.place = "stage" if 0 < self.settings.place_min_logs <= self.held else "drop"
+            if self.place == "stage":
+                point = (point[0], point[1], point[2] + self.settings.place_stage_m)
             self._out.append(MotionCommand(self._next_id(), "unload", point=point, yaw=yaw))
         elif s == "release":
             # from the bunk straight to where the next look sees the pile just grasped
@@ -750,13 +761,45 @@ class CycleMachine:
             remaining = self._logs_left_in_pile(msg)
             self._verified(now, len(self.target.logs) - remaining, "perception")
         elif self.state == "verify" and stamp_of(msg) >= self.counting_from and self.joints is not None:
-            s = self.settings   # the load hangs still facing the camera: where its logs lie in the tongs
-            lengths = [log.length for log in self.target.logs] if self.target is not None else []
-            whole = s.held_min_length_share * float(np.median(lengths)) if lengths else 0.0
-            self.held_views.append(logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
-                                                 s.held_lateral_m, s.held_below_m, s.held_above_m, s.held_centre_dz_m,
-                                                 whole))
+            # the load hangs still facing the camera: where its logs lie in the tongs
+            self.held_views.append(self._in_tongs(msg, self.settings.held_below_m))
+        elif (self.state == "unload" and self.place == "look" and stamp_of(msg) >= self.place_from
+              and self.joints is not None):
+            # over the bunk, side-on to the camera; the logs loaded lie lower than the load hangs
+            s = self.settings
+            self.place_views.append(self._in_tongs(msg, min(s.held_below_m, s.place_stage_m + s.bunk_drop_clearance_m)))
+            if len(self.place_views) >= s.place_views:
+                self._lower_placed(now)
         return self._flush()
+
+    def _in_tongs(self, msg, below_m: float) -> list[float]:
+        """held_load.logs_in_tongs of a LogArray, for the joints measured last."""
+        s = self.settings
+        lengths = [log.length for log in self.target.logs] if self.target is not None else []
+        whole = s.held_min_length_share * float(np.median(lengths)) if lengths else 0.0
+        return logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
+                             s.held_lateral_m, below_m, s.held_above_m, s.held_centre_dz_m, whole)
+
+    def _lower_placed(self, now: float) -> None:
+        """Lower the load held over the bunk, moved along it by how far its logs' middle, as seen
+        there, lies from where the drop was planned to put it (the load's, not the grasp centre's)."""
+        s, b = self.settings, desc.BUNK
+        (x, y, z), yaw, planned_middle = self.place_drop
+        offset = load_offset_seen(self.place_views, max(self.held, 1), s.held_window_m)
+        frames = f"{sum(1 for v in self.place_views if v)} of {len(self.place_views)} frames"
+        if offset is None:
+            self._emit("check", self.state, f"no held log seen over the bunk ({frames}): lowered where planned")
+        else:
+            centre = plumb_grasp_centre(self.joints)
+            middle = float(centre[0]) + offset * math.cos(grapple_yaw(self.joints))
+            limit = 0.5 * b.length - s.drop_end_margin_m
+            moved = float(np.clip(x + planned_middle - middle, b.centre[0] - limit, b.centre[0] + limit))
+            if abs(moved - x) >= s.place_tolerance_m:
+                self._emit("check", self.state, f"the load's middle seen at x {middle:.2f} over the bunk ({frames}): "
+                                                f"lowered at x {moved:.2f} instead of {x:.2f}")
+                x = moved
+        self.place, self.entered, self.dropped_at = "drop", now, (x, y)
+        self._out.append(MotionCommand(self._next_id(), "unload", point=(x, y, z), yaw=yaw))
 
     def _empty_view(self, now: float) -> None:
         self.empty_perceptions += 1
@@ -832,7 +875,8 @@ class CycleMachine:
         return self._flush()
 
     def on_motion_status(self, msg, now: float) -> list:
-        if self.state not in MOTION_STATES or msg.request_id != self.request_id or msg.state == "running":
+        if (self.state not in MOTION_STATES or msg.request_id != self.request_id or msg.state == "running"
+                or (self.state == "unload" and self.place == "look")):
             return self._flush()
         if self.state == "verify":       # the load turned to the camera (or could not be): count it
             self.counting_from = now + self.settings.perceive_settle_s
@@ -853,6 +897,10 @@ class CycleMachine:
                 else:
                     self.held_offsets, self.held_views = self._held_offsets(), []
                     self._go("verify", now, "grasp executed and lifted")
+            elif self.state == "unload" and self.place == "stage":
+                self.place, self.place_views = "look", []
+                self.place_from, self.entered = now + self.settings.perceive_settle_s, now
+                self._emit("check", self.state, "load held over the bunk: looking where its logs hang")
             elif self.state == "unload":
                 self._go("release", now, "load lowered over the bunk")
             else:
@@ -952,6 +1000,8 @@ class CycleMachine:
         return self._flush()
 
     def tick(self, now: float) -> list:
+        if self.state == "unload" and self.place == "look" and now - self.place_from > self.settings.place_look_s:
+            self._lower_placed(now)
         if self.state in WAITING_STATES:
             step, since = self.state, self.entered
             if self.state == "verify" and self.settings.verify_source == "grapple_state":

@@ -135,6 +135,18 @@ class Settings:
     # ... no farther than this from the log held best (the aimed one), m: a 2.5 m log centred
     # within 0.43 m of the 2.4 m bed's middle reaches both bolsters.
     held_window_m: float = 0.3
+    # A load of at least place_min_logs logs (0: none) stops place_stage_m above its drop point,
+    # where the crane camera sees it side-on over the bunk, for place_views frames (or what came
+    # within place_look_s); when its logs' middle lies more than place_tolerance_m off the bed's,
+    # it is moved along the bunk by the difference before it is lowered. At the count pose the
+    # logs point at the camera, and their offsets along the tongs come from depth (yard seed
+    # 1060: a pair seen 0.60 m off, truly 0.45; another lost one log in the carry and its other
+    # went down 0.55 m off the middle, into the gap between the bolsters).
+    place_min_logs: int = 2
+    place_stage_m: float = 0.6
+    place_views: int = 2
+    place_look_s: float = 4.0
+    place_tolerance_m: float = 0.1
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
@@ -192,6 +204,11 @@ class Settings:
         if not 0 <= self.load_axis_tolerance_rad <= math.pi / 2 or not 0 <= self.drop_end_margin_m < 1.2:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
+        if (self.place_min_logs < 0 or self.place_views < 1 or not 0 < self.place_stage_m <= 1.5
+                or self.place_look_s <= 0 or self.place_tolerance_m < 0):
+            raise ValueError(f"place_min_logs must be >= 0, place_views >= 1, place_stage_m in (0, 1.5] m, "
+                             f"place_look_s > 0 and place_tolerance_m >= 0, got {self.place_min_logs}, "
+                             f"{self.place_views}, {self.place_stage_m}, {self.place_look_s}, {self.place_tolerance_m}")
         if self.balance_slide_min_m <= 0 or self.balance_clearance_m < 0:
             raise ValueError(f"balance_slide_min_m must be > 0 and balance_clearance_m >= 0, got "
                              f"{self.balance_slide_min_m}, {self.balance_clearance_m}")
