@@ -794,10 +794,12 @@ class CycleMachine:
             middle = float(centre[0]) + offset * math.cos(grapple_yaw(self.joints))
             limit = 0.5 * b.length - s.drop_end_margin_m
             moved = float(np.clip(x + planned_middle - middle, b.centre[0] - limit, b.centre[0] + limit))
+            seen = f"the load's middle seen at x {middle:.2f} over the bunk ({frames}, planned {planned_middle:.2f})"
             if abs(moved - x) >= s.place_tolerance_m:
-                self._emit("check", self.state, f"the load's middle seen at x {middle:.2f} over the bunk ({frames}): "
-                                                f"lowered at x {moved:.2f} instead of {x:.2f}")
+                self._emit("check", self.state, f"{seen}: lowered at x {moved:.2f} instead of {x:.2f}")
                 x = moved
+            else:
+                self._emit("check", self.state, f"{seen}: lowered where planned")
         self.place, self.entered, self.dropped_at = "drop", now, (x, y)
         self._out.append(MotionCommand(self._next_id(), "unload", point=(x, y, z), yaw=yaw))
 
