@@ -83,3 +83,35 @@ def test_free_moves_are_shaped_when_asked_and_not_by_default():
 def test_settings_refuse_what_is_not_a_shaper(bad):
     with pytest.raises(ValueError, match="swing"):
         Settings(**bad)
+
+
+def tip_residual_swing(planner, path, period_s: float = 2.4, damping: float = 0.15, dt: float = 0.004) -> float:
+    """Largest swing (rad) after the move of a pendulum of `period_s` hung from the grasp centre,
+    driven by its horizontal acceleration (both axes, small angles)."""
+    w = 2 * math.pi / period_s
+    length = 9.81 / w ** 2
+    times = np.arange(0.0, path.duration + 3 * period_s, dt)
+    xy = np.array([planner.centre(path.sample(float(t))[0] if t < path.duration else path.end)[:2] for t in times])
+    accel = np.gradient(np.gradient(xy, dt, axis=0), dt, axis=0)
+    theta, rate, after = np.zeros(2), np.zeros(2), 0.0
+    for t, a in zip(times, accel):
+        rate += dt * (-2 * damping * w * rate - w * w * theta - a / length)
+        theta += dt * rate
+        if t >= path.duration:
+            after = max(after, float(np.linalg.norm(theta)))
+    return after
+
+
+def test_the_lower_into_the_bunk_is_shaped_for_the_loaded_pendulum_and_leaves_less_swing():
+    from crane import description as desc
+    point = (desc.BUNK.centre[0], desc.BUNK.centre[1], desc.BUNK.bed_height + 0.5)
+    swings = {}
+    for kind in ("none", Settings().lower_shaper):
+        planner = MotionPlanner(Settings(lower_shaper=kind))
+        lifted = planner.grasp(planner.home_joints, (4.0, 0.0, 0.15), 0.0)[-1].end
+        transfer, lower = planner.unload(lifted, point, 0.0)
+        assert lower.phase == "lower" and isinstance(lower.path, ShapedPath) == (kind != "none")
+        assert np.allclose(planner.centre(lower.path.end), point, atol=1e-3)
+        swings[kind] = tip_residual_swing(planner, lower.path)
+    assert swings["none"] > math.radians(0.5)       # the plain lower leaves the load swinging
+    assert swings[Settings().lower_shaper] < 0.2 * swings["none"], {k: math.degrees(v) for k, v in swings.items()}

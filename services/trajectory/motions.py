@@ -97,6 +97,7 @@ class MotionPlanner:
         self.home_joints = as_vector(s.home)
         self.shaper = Shaper.for_pendulum(s.swing_shaper, s.swing_period_s, s.swing_damping)
         self.loaded_shaper = Shaper.for_pendulum(s.swing_shaper, s.swing_period_loaded_s, s.swing_damping_loaded)
+        self.lower_shaper = Shaper.for_pendulum(s.lower_shaper, s.swing_period_loaded_s, s.swing_damping_loaded)
 
     def scaled_limits(self, k: float) -> Limits:
         s = self.settings
@@ -283,13 +284,19 @@ class MotionPlanner:
         here = self.centre(current)
         if point is not None and any(point) and not bed_problem(tuple(here)) and z <= here[2] <= over_z + 1e-6:
             drop = self.ik((x, y, z), yaw, current[4], "bunk drop point", directed=True)
-            return [Step("lower", self.timed([current] + self.vertical(current, drop), loaded=True))]
+            return [self.lower(current, drop)]
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk", directed=True)
         drop = self.ik((x, y, z), yaw, over[4], "bunk drop point", directed=True)
         return [
             Step("transfer", self.free_path(current, over, self.loaded, "transfer"), wait_s=s.carry_settle_s),
-            Step("lower", self.timed([over] + self.vertical(over, drop), loaded=True)),
+            self.lower(over, drop),
         ]
+
+    def lower(self, start, drop) -> Step:
+        """Down the straight line to the drop point, shaped for the loaded pendulum (lower_shaper)
+        so the load hangs still when the tongs open. Not collision-checked: it goes into the
+        bunk's load space on purpose."""
+        return Step("lower", shaped(self.timed([start] + self.vertical(start, drop), loaded=True), self.lower_shaper))
 
     def release(self, current, return_slew: float = math.nan) -> list[Step]:
         """Open the tongs where they are (over the bunk after an unload, or over the pile after a

@@ -108,6 +108,13 @@ class Settings:
     # `python -m sim.probe_swing`. Off: it halves the carry's swing but kept no more logs in the
     # tongs, for a period more per move (services/trajectory/README.md).
     swing_shaper: str = "none"
+    # The unload's lower into the bunk, shaped for the loaded pendulum whatever swing_shaper is:
+    # the tongs open as it ends, and a lower from the transfer height that stopped at its waypoints
+    # left the load swinging 20-28 deg there (recorded yard seed 1027), the opened tongs swept a
+    # log against a stake and carried it out as they rose. ZVD: on a linear pendulum hung from the
+    # grasp centre (tests/test_trajectory_shaper.py) a lower of 1.9 m leaves 0.12 deg against
+    # 1.67 unshaped, ZV 0.96 (the blend is of joints, not of the line), for 2.4 s more.
+    lower_shaper: str = "zvd"
     swing_period_s: float = 1.7
     swing_damping: float = 0.3
     swing_period_loaded_s: float = 2.4
@@ -192,8 +199,9 @@ class Settings:
         if not (self.grasp_opening_cm == 0 or 0 < self.grasp_opening_cm <= g.opening_max_cm):
             raise ValueError(f"grasp_opening_cm must be 0 (fully open) or in (0, {g.opening_max_cm}], "
                              f"got {self.grasp_opening_cm}")
-        if self.swing_shaper not in ("none", "zv", "zvd"):
-            raise ValueError(f"swing_shaper must be 'none', 'zv' or 'zvd', got {self.swing_shaper!r}")
+        for name in ("swing_shaper", "lower_shaper"):
+            if getattr(self, name) not in ("none", "zv", "zvd"):
+                raise ValueError(f"{name} must be 'none', 'zv' or 'zvd', got {getattr(self, name)!r}")
         for period, damping in (("swing_period_s", "swing_damping"),
                                 ("swing_period_loaded_s", "swing_damping_loaded")):
             if not getattr(self, period) > 0 or not 0 <= getattr(self, damping) < 1:
