@@ -263,8 +263,8 @@ class MotionPlanner:
         centre stops for the tongs to open (base frame, m) with the tong hinge axis pointing along
         `yaw` (directed, not modulo pi); None or all
         zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
-        load hangs there until a release. A load already held over the bed, above the point and
-        no higher than the transfer (the coordinator looked where its logs hang and moves it
+        load hangs there until a release. A load already held over the bed, at or above the point
+        (a retry finds it there, 5 cm down at most) and no higher than the transfer (the coordinator looked where its logs hang and moves it
         along the bunk), goes straight there, without rising to the transfer height again."""
         s = self.settings
         b = desc.BUNK
@@ -282,7 +282,7 @@ class MotionPlanner:
             over_z = max(over_z, z + s.drop_approach_m)
         # the hinge axis points along yaw itself: the coordinator places a load held off its centre
         here = self.centre(current)
-        if point is not None and any(point) and not bed_problem(tuple(here)) and z <= here[2] <= over_z + 1e-6:
+        if point is not None and any(point) and not bed_problem(tuple(here)) and z - 0.05 <= here[2] <= over_z + 1e-6:
             drop = self.ik((x, y, z), yaw, current[4], "bunk drop point", directed=True)
             return [self.lower(current, drop)]
         over = self.ik((x, y, over_z), yaw, current[4], "over the bunk", directed=True)
