@@ -252,6 +252,9 @@ def test_a_load_held_over_the_bunk_is_moved_along_it_and_lowered_without_rising_
     heights = [planner.centre(q)[2] for q in steps[0].path.waypoints]
     assert max(heights) <= b.bed_height + 1.5 + 1e-6            # no rise to the transfer height
     np.testing.assert_allclose(planner.centre(steps[0].end), point, atol=1e-3)
+    # asked again for the point it holds the load at (a retried request): lowered in place
+    again = planner.unload(staged, (b.centre[0], b.centre[1], b.bed_height + 1.5), 0.0)
+    assert [s.phase for s in again] == ["lower"] and again[0].path.duration < 0.5
     # below the point asked (or off the bed) it is a transfer as before
     assert [s.phase for s in planner.unload(steps[0].end, (b.centre[0], b.centre[1], b.bed_height + 1.5), 0.0)] == [
         "transfer", "lower"]
