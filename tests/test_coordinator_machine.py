@@ -865,15 +865,15 @@ def test_a_pair_is_looked_at_over_the_bunk_and_moved_along_it_until_its_middle_i
     axis = np.array([np.cos(hinge), np.sin(hinge)])
     at = lambda along, dz=0.0: (*(centre[:2] + along * axis), centre[2] + dz)
     loaded = (centre[0] - 0.6 * axis[0], centre[1], z - 0.6)   # in the bunk under the load, not held
-    for _ in range(s.m.settings.place_views):
+    for _ in range(s.m.settings.place_views):   # the pair rides up in the tongs (yard seed 1054: 0.38 m)
         s.t += 0.7
-        s.feed(s.m.on_logs(logs_msg(s.t, [at(0.3), at(0.7, -0.2), loaded]), s.t))
+        s.feed(s.m.on_logs(logs_msg(s.t, [at(0.3, 0.38), at(0.7, 0.3), loaded]), s.t))
     lowered = s.last_motion()
     middle = centre[0] + 0.5 * axis[0]                      # halfway between the two held logs
     assert lowered.action == "unload" and lowered.point[1:] == pytest.approx((y, z))
     assert lowered.point[0] == pytest.approx(x + planned_middle - middle, abs=1e-6)
     assert abs(lowered.point[0] - x) > 0.3
-    assert [e for e in s.events("check") if "over the bunk" in e.reason and "lowered at x" in e.reason]
+    assert [e for e in s.events("check") if "over the bunk (2 of 2 frames" in e.reason and "lowered at x" in e.reason]
     s.finish_motion()
     assert s.m.state == "release" and s.m.dropped_at == pytest.approx((lowered.point[0], y))
 

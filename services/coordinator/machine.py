@@ -762,23 +762,25 @@ class CycleMachine:
             self._verified(now, len(self.target.logs) - remaining, "perception")
         elif self.state == "verify" and stamp_of(msg) >= self.counting_from and self.joints is not None:
             # the load hangs still facing the camera: where its logs lie in the tongs
-            self.held_views.append(self._in_tongs(msg, self.settings.held_below_m))
+            s = self.settings
+            self.held_views.append(self._in_tongs(msg, s.held_below_m, s.held_above_m, s.held_centre_dz_m))
         elif (self.state == "unload" and self.place == "look" and stamp_of(msg) >= self.place_from
               and self.joints is not None):
             # over the bunk, side-on to the camera; the logs loaded lie lower than the load hangs
             s = self.settings
-            self.place_views.append(self._in_tongs(msg, min(s.held_below_m, s.place_stage_m + s.bunk_drop_clearance_m)))
+            self.place_views.append(self._in_tongs(msg, min(s.held_below_m, s.place_stage_m + s.bunk_drop_clearance_m),
+                                                   s.place_above_m, s.place_above_m))
             if len(self.place_views) >= s.place_views:
                 self._lower_placed(now)
         return self._flush()
 
-    def _in_tongs(self, msg, below_m: float) -> list[float]:
+    def _in_tongs(self, msg, below_m: float, above_m: float, centre_dz_m: float) -> list[float]:
         """held_load.logs_in_tongs of a LogArray, for the joints measured last."""
         s = self.settings
         lengths = [log.length for log in self.target.logs] if self.target is not None else []
         whole = s.held_min_length_share * float(np.median(lengths)) if lengths else 0.0
         return logs_in_tongs(msg.logs, plumb_grasp_centre(self.joints), grapple_yaw(self.joints),
-                             s.held_lateral_m, below_m, s.held_above_m, s.held_centre_dz_m, whole)
+                             s.held_lateral_m, below_m, above_m, centre_dz_m, whole)
 
     def _lower_placed(self, now: float) -> None:
         """Lower the load held over the bunk, moved along it by how far its logs' middle, as seen

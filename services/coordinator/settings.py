@@ -147,6 +147,10 @@ class Settings:
     place_views: int = 2
     place_look_s: float = 4.0
     place_tolerance_m: float = 0.1
+    # ... the held logs taken up to this far over the grasp centre, the nearest anywhere in that
+    # window (not held_centre_dz_m): a pair rides up in the tongs (yard seed 1054: 0.38 m over it,
+    # and the look saw no held log in 7 of 13 loads with held_above_m's 0.15), m.
+    place_above_m: float = 0.6
     # A log that appears after a load in ground seen empty before the load went over it counts as
     # fallen from it (it comes off the inventory): within fallen_corridor_m of the load's way from
     # the pile to the bunk and farther than fallen_pile_clearance_m from where it was grasped (the
@@ -205,7 +209,7 @@ class Settings:
             raise ValueError("load_axis_tolerance_rad must be in [0, pi/2] and drop_end_margin_m in [0, 1.2) m, "
                              f"got {self.load_axis_tolerance_rad}, {self.drop_end_margin_m}")
         if (self.place_min_logs < 0 or self.place_views < 1 or not 0 < self.place_stage_m <= 1.5
-                or self.place_look_s <= 0 or self.place_tolerance_m < 0):
+                or self.place_look_s <= 0 or self.place_tolerance_m < 0 or not 0 < self.place_above_m <= 1.0):
             raise ValueError(f"place_min_logs must be >= 0, place_views >= 1, place_stage_m in (0, 1.5] m, "
                              f"place_look_s > 0 and place_tolerance_m >= 0, got {self.place_min_logs}, "
                              f"{self.place_views}, {self.place_stage_m}, {self.place_look_s}, {self.place_tolerance_m}")
