@@ -168,6 +168,13 @@ class Script:
         assert self.m.state == "verify" and self.last_motion().action == "face"
         self.finish_motion()                       # the load turned to the camera
 
+    def counted(self, target, held):
+        """From the start: scan, cluster, grasp `target`, face the camera and count `held`."""
+        self.scan()
+        self.cluster()
+        self.lift_and_face(target)
+        self.count(held)
+
     def miss(self):
         """The count says nothing is held: the tongs open over the pile before anything else."""
         self.count(0)
@@ -849,10 +856,7 @@ def test_a_pair_is_looked_at_over_the_bunk_and_moved_along_it_until_its_middle_i
     target = at_bearing(0.0)
     for held, staged_first in ((1, False), (2, True)):
         s = Script(yard=[target], balance_grasps=False)
-        s.scan()
-        s.cluster()
-        s.lift_and_face(target)
-        s.count(held)
+        s.counted(target, held)
         first = s.last_motion()
         (x, y, z), yaw, planned_middle = s.m.place_drop
         assert first.action == "unload" and (s.m.place == "stage") == staged_first
@@ -881,10 +885,7 @@ def test_a_pair_is_looked_at_over_the_bunk_and_moved_along_it_until_its_middle_i
 def test_a_pair_not_seen_over_the_bunk_is_lowered_where_planned_after_the_look():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.scan()
-    s.cluster()
-    s.lift_and_face(target)
-    s.count(2)
+    s.counted(target, 2)
     first = s.last_motion()
     s.finish_motion()
     s.advance(s.m.settings.place_look_s)                     # no frame yet: still looking
@@ -898,10 +899,7 @@ def test_a_pair_not_seen_over_the_bunk_is_lowered_where_planned_after_the_look()
 def test_a_coordinator_restarted_with_a_counted_load_unloads_and_tallies_it_first():
     target = at_bearing(0.0)
     s = Script(yard=[target])
-    s.scan()
-    s.cluster()
-    s.lift_and_face(target)
-    s.count(2)
+    s.counted(target, 2)
     assert s.m.state == "unload" and s.m.inventory.held_pending == 2
     kept = dataclasses.replace(s.m.inventory)             # what the state file holds at the kill
     s.m, s.out = CycleMachine(s.m.settings, kept), []
