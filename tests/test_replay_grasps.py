@@ -3,6 +3,7 @@ import math
 
 import pytest
 
+from services.coordinator.settings import Settings as CoordinatorSettings
 from services.trajectory.motions import MotionPlanner
 from services.trajectory.settings import Settings
 from sim.plant.plant import Plant
@@ -29,8 +30,12 @@ def test_an_unloaded_single_log_ends_in_the_bunk():
     log = table43_scene(1, 0, 0).logs[0]
     x, y, z = log.position
     planner = MotionPlanner(Settings())
+    # opened as the coordinator opens it, its lowest log bunk_drop_clearance_m over the bed (replay's
+    # 0.85 m default is older: from there this log, lowered by the shaped lower, rode out in the tongs)
+    clearance = CoordinatorSettings().bunk_drop_clearance_m
     with Plant(PlantSettings(seed=0), CameraSettings(crane_rate_hz=0, grapple_rate_hz=0)) as plant:
-        counts = replay(plant, planner, 1, 0, (x, y, z + log.diameter / 2, log.rpy[2]), unload=True)
+        counts = replay(plant, planner, 1, 0, (x, y, z + log.diameter / 2, log.rpy[2]), unload=True,
+                        drop_clearance=clearance)
     assert counts == {"lift": 1, "face": 1, "transfer": 1, "bunk": 1}
 
 
