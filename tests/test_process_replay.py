@@ -23,9 +23,11 @@ def test_there_is_at_least_the_harness_case():
 def test_case_reproduces_its_recorded_outputs(case_file):
     case = load_case(case_file)
     result = run_case(case)
-    if result.differences and case.companions:
+    if result.differences and (case.companions or case.mode == "paced"):
         # simulated CAN devices run on wall-time timers: on a starved host a node can miss its
-        # heartbeat and be restarted mid-case; one rerun, and the first run's differences are shown
+        # heartbeat and be restarted mid-case; and a paced case's service can fall out of the
+        # recorded schedule (the coordinator's, in a fresh-clone suite of session 25: 13 events of
+        # 23, while it passes alone): one rerun, and the first run's differences are shown
         print("first run:\n" + "\n".join(result.differences[:20]))
         result = run_case(case)
     assert not result.differences, "\n".join(result.differences[:40]) + "\n" + result.run.service_output[-2000:]
