@@ -1160,3 +1160,10 @@ def test_a_pile_a_loaded_bunk_would_hide_is_taken_before_the_nearest_one(first):
     expected = behind if first else near
     assert np.hypot(target.x - expected[0], target.y - expected[1]) < 0.1
     assert ("a loaded bunk would hide it" in s.events()[-1].reason) == first
+
+
+@pytest.mark.parametrize("bad", [{"place_views": 0}, {"place_min_logs": -1}, {"place_stage_m": 0.0},
+                                 {"place_look_s": 0.0}, {"place_tolerance_m": -0.1}, {"place_above_m": 0.0}])
+def test_a_bad_look_over_the_bunk_setting_is_refused_naming_it(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        Settings(**bad)

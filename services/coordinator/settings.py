@@ -211,8 +211,9 @@ class Settings:
         if (self.place_min_logs < 0 or self.place_views < 1 or not 0 < self.place_stage_m <= 1.5
                 or self.place_look_s <= 0 or self.place_tolerance_m < 0 or not 0 < self.place_above_m <= 1.0):
             raise ValueError(f"place_min_logs must be >= 0, place_views >= 1, place_stage_m in (0, 1.5] m, "
-                             f"place_look_s > 0 and place_tolerance_m >= 0, got {self.place_min_logs}, "
-                             f"{self.place_views}, {self.place_stage_m}, {self.place_look_s}, {self.place_tolerance_m}")
+                             f"place_look_s > 0, place_tolerance_m >= 0 and place_above_m in (0, 1] m, got "
+                             f"{self.place_min_logs}, {self.place_views}, {self.place_stage_m}, {self.place_look_s}, "
+                             f"{self.place_tolerance_m}, {self.place_above_m}")
         if self.balance_slide_min_m <= 0 or self.balance_clearance_m < 0:
             raise ValueError(f"balance_slide_min_m must be > 0 and balance_clearance_m >= 0, got "
                              f"{self.balance_slide_min_m}, {self.balance_clearance_m}")

@@ -264,8 +264,9 @@ class MotionPlanner:
         `yaw` (directed, not modulo pi); None or all
         zeros (the legacy request): the bed's centre at bunk_drop_height_m, along bunk_yaw. The
         load hangs there until a release. A load already held over the bed, at or above the point
-        (a retry finds it there, 5 cm down at most) and no higher than the transfer (the coordinator looked where its logs hang and moves it
-        along the bunk), goes straight there, without rising to the transfer height again."""
+        (a retry finds it there, 5 cm down at most) and no higher than the transfer (the
+        coordinator looked where its logs hang and moves it along the bunk), goes straight there,
+        without rising to the transfer height again."""
         s = self.settings
         b = desc.BUNK
         current = np.asarray(current, float)
